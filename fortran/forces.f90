@@ -1,0 +1,235 @@
+! Forces of the paper's model (Eq. overdamped_dynamics, right-hand side):
+!   f_i = f_i^int + f_i^wall + f_i^obs + (f_ext, 0)
+! with
+!   pair      v(r) = (eps/alpha) (1 - r/s_ij)^alpha   for r < s_ij     (Eq. potential)
+!   walls     V = (K/2) (y - w)^2 below y = w, (K/2) (y - (ly - w))^2 above ly - w
+!   obstacle  V = (K/2) (r - sigma_obs/2)^2 for r < sigma_obs/2, centre (lx/2, ly/2)
+!
+! The wall term is applied for every y < w (not only 0 <= y <= w as the paper's
+! case split reads): a particle pushed past y = 0 is still pushed back instead of
+! escaping; docs/model.md discusses it.  No state is kept between calls.
+module pyflow_forces
+  implicit none
+  private
+  public :: compute_forces, measure_state, nmeas
+  integer, parameter :: nmeas = 12
+  ! meas(:) layout, filled only when measure /= 0 (see pyflow/simulation.py):
+  !  1 e_pair  2 e_wall  3 e_obs  4 drag_x  5 drag_y  6 sum f_x  7 sum f_y
+  !  8 max |f_i|  9 W_xx  10 W_xy  11 W_yy  12 number of contacts (pairs r < s_ij)
+
+contains
+
+  ! Total forces f (and, with measure /= 0, the measurements meas).
+  ! mode: 1 Hertz (alpha = 5/2), 2 harmonic (alpha = 2), 0 general alpha > 1.
+  ! walls, obstacle: 0 leaves that term out (a scene without it).
+  ! work(npmax, 2): scratch for the pair forces.
+  ! status: 0 ok; 4 two particles at the same point (measure only; bad = the first);
+  ! 5 a particle exactly at the obstacle centre (bad = particle).
+  subroutine compute_forces(n, x, npmax, npairs, pi, pj, shx, ivs, lx, ly, w, sigma_obs, &
+                            kw, alpha, eps, f_ext, mode, walls, obstacle, measure, &
+                            work, f, meas, status, bad)
+    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, measure
+    real(8), intent(in) :: x(n, 2), shx(npmax), ivs(npmax)
+    integer, intent(in) :: pi(npmax), pj(npmax)
+    real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
+    real(8), intent(inout) :: work(npmax, 2)
+    real(8), intent(out) :: f(n, 2), meas(12)   ! 12 = nmeas (f2py needs a literal)
+    integer, intent(out) :: status, bad
+    integer :: i, j, k
+    real(8) :: dx, dy, r2, r, u, fr, fx, fy, is2, rho, am1, fm2
+    real(8) :: e_wall, e_obs, dragx, dragy, ytop, cx, cy, rad, gap, yi
+    real(8), parameter :: tiny_rho = 1d-150   ! rho = 0 only for coincident particles
+
+    status = 0
+    bad = 0
+    meas = 0d0
+    e_wall = 0d0; e_obs = 0d0; dragx = 0d0; dragy = 0d0
+    am1 = alpha - 1d0
+
+    do i = 1, n
+      f(i, 1) = f_ext
+      f(i, 2) = 0d0
+    end do
+
+    if (walls /= 0) then
+      ytop = ly - w
+      do i = 1, n
+        yi = x(i, 2)
+        if (yi < w) then
+          f(i, 2) = f(i, 2) + kw * (w - yi)
+          if (measure /= 0) e_wall = e_wall + 0.5d0 * kw * (w - yi)**2
+        else if (yi > ytop) then
+          f(i, 2) = f(i, 2) - kw * (yi - ytop)
+          if (measure /= 0) e_wall = e_wall + 0.5d0 * kw * (yi - ytop)**2
+        end if
+      end do
+    end if
+
+    if (obstacle /= 0) then
+      cx = 0.5d0 * lx
+      cy = 0.5d0 * ly
+      rad = 0.5d0 * sigma_obs
+      do i = 1, n
+        dy = x(i, 2) - cy
+        if (abs(dy) >= rad) cycle
+        dx = x(i, 1) - cx                  ! x is only locally unwrapped: nearest image
+        if (dx > cx) then
+          dx = dx - lx
+        else if (dx < -cx) then
+          dx = dx + lx
+        end if
+        r2 = dx * dx + dy * dy
+        if (r2 >= rad * rad) cycle
+        r = sqrt(r2)
+        gap = r - rad                      ! < 0 inside
+        if (r > 0d0) then
+          fx = -kw * gap * dx / r
+          fy = -kw * gap * dy / r
+        else
+          fx = 0d0                         ! at the centre the direction is undefined
+          fy = 0d0
+          status = 5
+          bad = i
+        end if
+        f(i, 1) = f(i, 1) + fx
+        f(i, 2) = f(i, 2) + fy
+        if (measure /= 0) then
+          e_obs = e_obs + 0.5d0 * kw * gap * gap
+          dragx = dragx - fx                ! force of the particles on the obstacle
+          dragy = dragy - fy
+        end if
+      end do
+    end if
+
+    ! Pair forces in two passes: a branch-free pass over the flat list that the
+    ! compiler vectorises, then the scatter.  With rho = r/s_ij and u = max(0, 1-rho),
+    ! f_ij = (eps/s) u^(alpha-1) r_ij/r = eps (1/s)^2 u^(alpha-1) / rho * r_ij,
+    ! which is exactly zero for pairs out of contact.
+    select case (mode)
+    case (1)                                 ! Hertz: u^(3/2) = u sqrt(u), no pow
+      do k = 1, npairs
+        i = pi(k)
+        j = pj(k)
+        dx = x(i, 1) - x(j, 1) + shx(k)
+        dy = x(i, 2) - x(j, 2)
+        is2 = ivs(k) * ivs(k)
+        rho = sqrt((dx * dx + dy * dy) * is2)
+        u = max(0d0, 1d0 - rho)
+        fr = eps * is2 * u * sqrt(u) / max(rho, tiny_rho)
+        work(k, 1) = fr * dx
+        work(k, 2) = fr * dy
+      end do
+    case (2)                                 ! harmonic: u^1
+      do k = 1, npairs
+        i = pi(k)
+        j = pj(k)
+        dx = x(i, 1) - x(j, 1) + shx(k)
+        dy = x(i, 2) - x(j, 2)
+        is2 = ivs(k) * ivs(k)
+        rho = sqrt((dx * dx + dy * dy) * is2)
+        u = max(0d0, 1d0 - rho)
+        fr = eps * is2 * u / max(rho, tiny_rho)
+        work(k, 1) = fr * dx
+        work(k, 2) = fr * dy
+      end do
+    case default                             ! general alpha > 1
+      do k = 1, npairs
+        i = pi(k)
+        j = pj(k)
+        dx = x(i, 1) - x(j, 1) + shx(k)
+        dy = x(i, 2) - x(j, 2)
+        is2 = ivs(k) * ivs(k)
+        rho = sqrt((dx * dx + dy * dy) * is2)
+        u = max(0d0, 1d0 - rho)
+        fr = eps * is2 * u**am1 / max(rho, tiny_rho)
+        work(k, 1) = fr * dx
+        work(k, 2) = fr * dy
+      end do
+    end select
+    do k = 1, npairs
+      i = pi(k)
+      j = pj(k)
+      f(i, 1) = f(i, 1) + work(k, 1)
+      f(i, 2) = f(i, 2) + work(k, 2)
+      f(j, 1) = f(j, 1) - work(k, 1)
+      f(j, 2) = f(j, 2) - work(k, 2)
+    end do
+
+    if (measure /= 0) then
+      call pair_measure(n, x, npmax, npairs, pi, pj, shx, ivs, alpha, eps, mode, &
+                        work, meas, status, bad)
+      fm2 = 0d0
+      do i = 1, n
+        fm2 = max(fm2, f(i, 1)**2 + f(i, 2)**2)
+      end do
+      meas(2) = e_wall
+      meas(3) = e_obs
+      meas(4) = dragx
+      meas(5) = dragy
+      meas(6) = sum(f(:, 1))
+      meas(7) = sum(f(:, 2))
+      meas(8) = sqrt(fm2)
+    end if
+  end subroutine compute_forces
+
+  ! Pair energy, virial and contact count from the pair forces in work (meas 1, 9-12).
+  subroutine pair_measure(n, x, npmax, npairs, pi, pj, shx, ivs, alpha, eps, mode, &
+                          work, meas, status, bad)
+    integer, intent(in) :: n, npmax, npairs, mode
+    real(8), intent(in) :: x(n, 2), shx(npmax), ivs(npmax), alpha, eps, work(npmax, 2)
+    integer, intent(in) :: pi(npmax), pj(npmax)
+    real(8), intent(inout) :: meas(12)
+    integer, intent(inout) :: status, bad
+    integer :: i, j, k
+    real(8) :: dx, dy, r2, u, e, wxx, wxy, wyy, nc
+    e = 0d0; wxx = 0d0; wxy = 0d0; wyy = 0d0; nc = 0d0
+    do k = 1, npairs
+      i = pi(k)
+      j = pj(k)
+      dx = x(i, 1) - x(j, 1) + shx(k)
+      dy = x(i, 2) - x(j, 2)
+      r2 = dx * dx + dy * dy
+      if (r2 * ivs(k)**2 >= 1d0) cycle
+      if (r2 == 0d0 .and. status == 0) then
+        status = 4
+        bad = i
+      end if
+      u = 1d0 - sqrt(r2) * ivs(k)
+      select case (mode)
+      case (1)
+        e = e + eps * u * u * sqrt(u) / alpha
+      case (2)
+        e = e + 0.5d0 * eps * u * u
+      case default
+        e = e + eps * u**alpha / alpha
+      end select
+      wxx = wxx + dx * work(k, 1)
+      wxy = wxy + dx * work(k, 2)
+      wyy = wyy + dy * work(k, 2)
+      nc = nc + 1d0
+    end do
+    meas(1) = e
+    meas(9) = wxx
+    meas(10) = wxy
+    meas(11) = wyy
+    meas(12) = nc
+  end subroutine pair_measure
+
+  ! Forces and measurements of one state, for callers outside the step loop.
+  subroutine measure_state(n, x, npmax, npairs, pi, pj, shx, ivs, lx, ly, w, sigma_obs, &
+                           kw, alpha, eps, f_ext, mode, walls, obstacle, f, meas, &
+                           status, bad)
+    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle
+    real(8), intent(in) :: x(n, 2), shx(npmax), ivs(npmax)
+    integer, intent(in) :: pi(npmax), pj(npmax)
+    real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
+    real(8), intent(out) :: f(n, 2), meas(12)
+    integer, intent(out) :: status, bad
+    real(8), allocatable :: work(:, :)
+    allocate (work(max(1, npairs), 2))
+    call compute_forces(n, x, max(1, npairs), npairs, pi, pj, shx, ivs, lx, ly, w, &
+                        sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, 1, &
+                        work, f, meas, status, bad)
+  end subroutine measure_state
+
+end module pyflow_forces

@@ -1,0 +1,62 @@
+project(
+  'pyflow',
+  'c', 'fortran',
+  version: '0.1.0',
+  license: 'MIT',
+  meson_version: '>= 1.1',
+  # release optimisation by default (-O3, NDEBUG); float64 throughout, no fast-math
+  default_options: ['buildtype=release', 'b_ndebug=if-release', 'warning_level=1'],
+)
+
+py = import('python').find_installation(pure: false)
+py_dep = py.dependency()
+
+# -march=native only on request: cluster login and compute nodes differ
+if get_option('native')
+  add_project_arguments('-march=native', language: ['fortran', 'c'])
+endif
+
+# numpy's headers as paths relative to the source dir: meson refuses absolute paths
+# into the source tree, where a venv (./.venv) may hold numpy
+incdirs = run_command(py, ['-c',
+  'import os, sys, numpy, numpy.f2py; r = lambda p: os.path.relpath(p, sys.argv[1]); ' +
+  'print(r(numpy.get_include())); print(r(numpy.f2py.get_include()))',
+  meson.current_source_dir()], check: true).stdout().strip().split('\n')
+incdir_numpy = incdirs[0]
+incdir_f2py = incdirs[1]
+inc_np = include_directories(incdir_numpy, incdir_f2py)
+
+kernel_sources = files('fortran/cells.f90', 'fortran/forces.f90', 'fortran/integrate.f90')
+
+kernels_wrapper = custom_target(
+  'kernels-f2py',
+  input: kernel_sources,
+  output: ['_kernelsmodule.c', '_kernels-f2pywrappers2.f90'],
+  command: [py, '-m', 'numpy.f2py', '@INPUT@', '-m', '_kernels', '--lower',
+            '--build-dir', '@OUTDIR@'],
+)
+
+py.extension_module(
+  '_kernels',
+  [kernel_sources, kernels_wrapper, incdir_f2py / 'fortranobject.c'],
+  include_directories: inc_np,
+  dependencies: py_dep,
+  install: true,
+  subdir: 'pyflow',
+)
+
+# record how the kernels were compiled, for the provenance of every output file
+fc = meson.get_compiler('fortran')
+buildinfo = configuration_data()
+buildinfo.set_quoted('FC', fc.get_id() + ' ' + fc.version())
+buildinfo.set_quoted('BUILDTYPE', get_option('buildtype'))
+buildinfo.set_quoted('NATIVE', get_option('native').to_string())
+configure_file(
+  input: 'pyflow/_buildinfo.py.in',
+  output: '_buildinfo.py',
+  configuration: buildinfo,
+  install: true,
+  install_dir: py.get_install_dir() / 'pyflow',
+)
+
+subdir('pyflow')

@@ -1,0 +1,85 @@
+"""Sample and box of the paper's channel: diameters, L_y from phi, Poisson start.
+
+Paper, "Simulation methods": the packing fraction counts only the accessible area,
+    phi = sum_i pi (sigma_i/2)^2 / (L_x (L_y - 2 w) - pi (sigma_obs/2)^2),
+with L_x = gamma L_y.  This is a quadratic in L_y, solved exactly below.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .params import Params
+
+__all__ = ["diameters", "channel_box", "accessible_area", "poisson_positions"]
+
+
+def diameters(N: int, delta: float, rng: np.random.Generator) -> np.ndarray:
+    """N Gaussian draws rescaled affinely to sample mean exactly 1 and population
+    standard deviation exactly delta (paper Eq. 1; as the seed authors' code does).
+
+    Raises ValueError when delta > 0 cannot be realised (N = 1) or when the
+    rescaled sample has a diameter <= 0 (possible for delta >~ 0.3).
+    """
+    if delta == 0.0:
+        return np.ones(N)
+    if N < 2:
+        raise ValueError(f"delta = {delta!r} needs N >= 2 (one disk has no spread); "
+                         f"allowed range for N = {N}: delta = 0")
+    z = rng.standard_normal(N)
+    z -= z.mean()
+    z /= np.sqrt(np.mean(z * z))
+    sigma = 1.0 + delta * z
+    # remove the last-bit drift of the affine map so the mean is 1 to rounding
+    sigma += 1.0 - sigma.mean()
+    smin = float(sigma.min())
+    if smin <= 0.0:
+        raise ValueError(
+            f"delta = {delta!r} gives {int(np.sum(sigma <= 0))} non-positive diameter(s) "
+            f"(smallest {smin:.3g}) for this seed: a Gaussian sample needs roughly "
+            f"delta < 1/{abs(float(z.min())):.2f} = {1.0 / abs(float(z.min())):.3f} here")
+    return sigma
+
+
+def accessible_area(p: Params, L_x: float, L_y: float) -> float:
+    """Area open to particle centres: the channel minus the walls and the obstacle."""
+    return L_x * (L_y - 2.0 * p.w) - math.pi * (p.sigma_obs / 2.0) ** 2
+
+
+def channel_box(p: Params, sigma: np.ndarray) -> tuple[float, float]:
+    """(L_x, L_y) for packing fraction phi of these diameters (exact quadratic root).
+
+    gamma L_y^2 - 2 w gamma L_y - (A_disks / phi + pi sigma_obs^2 / 4) = 0.
+    Raises ValueError when the obstacle does not fit the channel.
+    """
+    a_disks = math.pi / 4.0 * float(np.sum(sigma * sigma))
+    c = a_disks / p.phi + math.pi * p.sigma_obs**2 / 4.0
+    L_y = p.w + math.sqrt(p.w**2 + c / p.gamma)
+    L_x = p.gamma * L_y
+    free_y = L_y - 2.0 * p.w
+    if p.sigma_obs > 0.0 and not (p.sigma_obs < free_y and p.sigma_obs < L_x):
+        raise ValueError(
+            f"sigma_obs = {p.sigma_obs!r} does not fit the channel: with N = {p.N}, "
+            f"phi = {p.phi!r}, gamma = {p.gamma!r} the free height is L_y - 2w = "
+            f"{free_y:.4g} and L_x = {L_x:.4g}; allowed range 0 <= sigma_obs < "
+            f"{min(free_y, L_x):.4g} (or raise N, lower phi)")
+    return L_x, L_y
+
+
+def poisson_positions(p: Params, box: tuple[float, float],
+                      rng: np.random.Generator) -> np.ndarray:
+    """Uniform (Poisson) positions of N centres in the accessible region: x in
+    [0, L_x), y in [w, L_y - w], outside the obstacle disk (rejection sampling)."""
+    L_x, L_y = box
+    cx, cy, rad2 = L_x / 2.0, L_y / 2.0, (p.sigma_obs / 2.0) ** 2
+    out = np.empty((p.N, 2))
+    filled = 0
+    while filled < p.N:
+        m = max(16, int(1.3 * (p.N - filled)))
+        xy = np.column_stack([rng.uniform(0.0, L_x, m), rng.uniform(p.w, L_y - p.w, m)])
+        keep = xy[((xy[:, 0] - cx) ** 2 + (xy[:, 1] - cy) ** 2) >= rad2]
+        take = min(len(keep), p.N - filled)
+        out[filled:filled + take] = keep[:take]
+        filled += take
+    return out

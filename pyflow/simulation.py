@@ -1,0 +1,330 @@
+"""Simulation: owns the state arrays and drives the Fortran kernels.
+
+No physics is computed here: forces, energies and the Euler steps are the kernels'
+(fortran/forces.f90, fortran/integrate.f90); this class validates input, keeps the
+arrays the kernels work on, grows the neighbour list when the kernels ask for it,
+and turns the kernels' status codes into clear errors.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _kernels
+from .geometry import accessible_area, channel_box, diameters, poisson_positions
+from .params import Params
+
+__all__ = ["Simulation", "Samples", "SimulationError", "SAMPLE_COLUMNS"]
+
+_K = _kernels.pyflow_integrate
+_C = _kernels.pyflow_cells
+_F = _kernels.pyflow_forces
+
+#: columns of the kernels' sample records (fortran/integrate.f90, forces.f90)
+SAMPLE_COLUMNS = ("step", "max_disp", "e_pair", "e_wall", "e_obs", "drag_x", "drag_y",
+                  "sum_fx", "sum_fy", "f_max", "W_xx", "W_xy", "W_yy", "contacts")
+_MEAS = SAMPLE_COLUMNS[2:]
+
+
+class SimulationError(RuntimeError):
+    """The dynamics cannot go on (non-finite state, coincident particles, ...).
+
+    Attributes: step (the step at which it was detected), particle (0-based index
+    or None), cause (short code).
+    """
+
+    def __init__(self, message: str, step: int, particle: int | None, cause: str):
+        super().__init__(message)
+        self.step, self.particle, self.cause = step, particle, cause
+
+
+@dataclass
+class Samples:
+    """Measurements at sampled steps, one entry per sample (arrays of equal length).
+
+    t: time; step; max_disp: largest particle displacement since the previous sample;
+    e_pair, e_wall, e_obs: potential energy parts (total: energy); drag_x, drag_y:
+    force of the particles on the obstacle; v_x, v_y: mean particle velocity
+    (sum of forces / (N zeta)); f_max: largest |f_i|; W_xx, W_xy, W_yy: pair virial
+    sum_{i<j} r_ij,a f_ij,b (stress = -W/A; pressure (W_xx + W_yy)/(2A)); contacts:
+    number of overlapping pairs.
+    """
+
+    t: np.ndarray
+    step: np.ndarray
+    max_disp: np.ndarray
+    e_pair: np.ndarray
+    e_wall: np.ndarray
+    e_obs: np.ndarray
+    drag_x: np.ndarray
+    drag_y: np.ndarray
+    v_x: np.ndarray
+    v_y: np.ndarray
+    f_max: np.ndarray
+    W_xx: np.ndarray
+    W_xy: np.ndarray
+    W_yy: np.ndarray
+    contacts: np.ndarray
+
+    @property
+    def energy(self) -> np.ndarray:
+        return self.e_pair + self.e_wall + self.e_obs
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+_STATUS = {
+    2: ("nonfinite", "a position became NaN or infinite (the step is unstable: lower dt)"),
+    3: ("box", "the box is too short in x for the neighbour cutoff"),
+    4: ("coincident", "two particles sit at the same point (force direction undefined)"),
+    5: ("obstacle_centre", "a particle sits at the obstacle centre (force direction "
+                           "undefined)"),
+    6: ("samples", "internal: sample buffer too small"),
+}
+
+
+class Simulation:
+    """One realisation of the paper's model.
+
+    Parameters
+    ----------
+    params : Params
+    seed : int or numpy SeedSequence, seeds the numpy Generator that draws the
+        diameters and then the Poisson initial positions.
+    skin : Verlet-list skin (numerical only: the trajectory is the same physics for
+        any skin; the default is the fastest measured for the paper's case).
+    """
+
+    def __init__(self, params: Params, seed=0, skin: float = 0.3):
+        if not isinstance(params, Params):
+            raise TypeError(f"params must be a pyflow.Params, got {type(params).__name__}")
+        if not (isinstance(skin, (int, float)) and math.isfinite(skin) and skin > 0):
+            raise ValueError(f"skin = {skin!r} is invalid: allowed range skin > 0")
+        self.params = params
+        self.skin = float(skin)
+        rng = np.random.default_rng(seed)
+        self._d = diameters(params.N, params.delta, rng)
+        self._box = channel_box(params, self._d)
+        L_x = self._box[0]
+        need = 2.0 * (float(self._d.max()) + self.skin)
+        if L_x < need:
+            raise ValueError(
+                f"the box is too short for the minimum image: L_x = {L_x:.4g} but needs "
+                f">= 2 (sigma_max + skin) = {need:.4g}; raise N or gamma, or lower skin")
+        self._walls = 1 if params.K > 0.0 else 0
+        self._obstacle = 1 if (params.sigma_obs > 0.0 and params.K > 0.0) else 0
+        n = params.N
+        # kernel state, Fortran-ordered (N, 2): column 0 all x, column 1 all y
+        self._x = np.asfortranarray(poisson_positions(params, self._box, rng))
+        self._img = np.zeros(n, dtype=np.int32)
+        self._xref = np.zeros((n, 2), order="F")
+        self._xs = self._x.copy(order="F")
+        self._f = np.zeros((n, 2), order="F")
+        # step, last sampled step, build needed, builds so far, pairs in the list
+        self._ctr = np.array([0, -1, 1, 0, 0], dtype=np.int64)
+        self._grow(4 * n)
+        self._ensure_list()
+
+    # ---- state -------------------------------------------------------------------
+    @property
+    def N(self) -> int:
+        return self.params.N
+
+    @property
+    def box(self) -> tuple[float, float]:
+        """(L_x, L_y): L_y from phi over the accessible area, L_x = gamma L_y."""
+        return self._box
+
+    @property
+    def accessible_area(self) -> float:
+        return accessible_area(self.params, *self._box)
+
+    @property
+    def diameters(self) -> np.ndarray:
+        return self._d.copy()
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, 2) float64 copy, x wrapped into [0, L_x)."""
+        pos = np.array(self._x, order="C")
+        L_x = self._box[0]
+        x = np.mod(pos[:, 0], L_x)
+        x[x >= L_x] = 0.0           # mod can round up to L_x itself
+        pos[:, 0] = x
+        return pos
+
+    @positions.setter
+    def positions(self, pos) -> None:
+        pos = np.array(pos, dtype=np.float64)
+        if pos.shape != (self.N, 2):
+            raise ValueError(f"positions must have shape ({self.N}, 2), got {pos.shape}")
+        if not np.all(np.isfinite(pos)):
+            bad = int(np.argwhere(~np.isfinite(pos))[0, 0])
+            raise ValueError(f"positions must be finite: particle {bad} is {pos[bad]}")
+        self._x[:] = pos
+        self._img[:] = 0
+        self._img += np.floor(self._x[:, 0] / self._box[0]).astype(np.int32)
+        self._x[:, 0] -= self._img * self._box[0]
+        self._xs[:] = self._x
+        self._xs[:, 0] += self._img * self._box[0]
+        self._ctr[2] = 1                      # positions changed: rebuild the list
+        self._ctr[1] = -1
+        self._ensure_list()
+
+    @property
+    def unwrapped_positions(self) -> np.ndarray:
+        """(N, 2) positions with x unwrapped across the periodic seam since the start
+        (or since positions were last set): for displacements over long lags."""
+        pos = np.array(self._x, order="C")
+        pos[:, 0] += self._img * self._box[0]
+        return pos
+
+    @property
+    def step(self) -> int:
+        return int(self._ctr[0])
+
+    @property
+    def time(self) -> float:
+        return self.step * self.params.dt
+
+    @property
+    def n_builds(self) -> int:
+        """Neighbour-list builds so far (a diagnostic of the skin)."""
+        return int(self._ctr[3])
+
+    @property
+    def n_pairs(self) -> int:
+        """Pairs in the current Verlet list."""
+        return int(self._ctr[4])
+
+    def neighbour_pairs(self) -> np.ndarray:
+        """(M, 2) 0-based pairs (i < j) of the current Verlet half list."""
+        m = self.n_pairs
+        return np.column_stack([self._pi[:m] - 1, self._pj[:m] - 1])
+
+    # ---- kernels -----------------------------------------------------------------
+    def _kernel_args(self):
+        p = self.params
+        L_x, L_y = self._box
+        return (L_x, L_y, p.w, p.sigma_obs, p.K, p.alpha, p.eps, p.f_ext)
+
+    def _raise(self, status: int, bad: int) -> None:
+        cause, text = _STATUS.get(status, ("unknown", f"kernel status {status}"))
+        particle = bad - 1 if bad > 0 else None
+        where = f" (particle {particle})" if particle is not None else ""
+        raise SimulationError(f"step {self.step}: {text}{where}", self.step, particle, cause)
+
+    def _grow(self, needed: int) -> None:
+        cap = int(needed * 1.25) + 64
+        self._pi = np.zeros(cap, dtype=np.int32)
+        self._pj = np.zeros(cap, dtype=np.int32)
+        self._shx = np.zeros(cap)
+        self._ivs = np.zeros(cap)
+
+    def _ensure_list(self) -> None:
+        """Run zero steps: builds the list if needed (growing it until it fits)."""
+        self._call(0, 0)
+
+    def _call(self, nsteps: int, sample_every: int, nsmp: int = 1):
+        p = self.params
+        L_x, L_y, w, sigma_obs, K, alpha, eps, f_ext = self._kernel_args()
+        rows, left = [], int(nsteps)
+        while True:
+            samples, nsampled, done, npairs, status, bad = _K.run_euler(
+                x=self._x, img=self._img, xref=self._xref, xs=self._xs, d=self._d,
+                lx=L_x, ly=L_y, w=w, sigma_obs=sigma_obs, kw=K, alpha=alpha, eps=eps,
+                f_ext=f_ext, zeta=p.zeta, dt=p.dt, skin=self.skin, mode=p.mode,
+                walls=self._walls, obstacle=self._obstacle, pi=self._pi, pj=self._pj,
+                shx=self._shx, ivs=self._ivs, ctr=self._ctr, nsteps=left,
+                sample_every=sample_every, nsmp=nsmp, f=self._f)
+            if nsampled:
+                rows.append(samples[:, :nsampled].copy())
+            left -= int(done)
+            if status == 1:
+                self._grow(int(npairs))
+                continue
+            if status != 0:
+                self._raise(int(status), int(bad))
+            return rows
+
+    def _measure(self) -> np.ndarray:
+        """Forces and measurements of the current state (one kernel call)."""
+        L_x, L_y, w, sigma_obs, K, alpha, eps, f_ext = self._kernel_args()
+        self._ensure_list()
+        f, meas, status, bad = _F.measure_state(
+            x=self._x, npairs=self.n_pairs, pi=self._pi, pj=self._pj, shx=self._shx,
+            ivs=self._ivs, lx=L_x, ly=L_y, w=w, sigma_obs=sigma_obs, kw=K, alpha=alpha,
+            eps=eps, f_ext=f_ext, mode=self.params.mode, walls=self._walls,
+            obstacle=self._obstacle)
+        if status != 0:
+            self._raise(int(status), int(bad))
+        return f, meas
+
+    def forces(self) -> np.ndarray:
+        """(N, 2) total force on each particle: pairs + walls + obstacle + (f_ext, 0)."""
+        return np.array(self._measure()[0], order="C")
+
+    def energy(self) -> float:
+        """Total potential energy (pairs + walls + obstacle; not per particle)."""
+        m = self._measure()[1]
+        return float(m[0] + m[1] + m[2])
+
+    def energy_parts(self) -> dict[str, float]:
+        """{'pair', 'wall', 'obstacle'} parts of the potential energy."""
+        m = self._measure()[1]
+        return {"pair": float(m[0]), "wall": float(m[1]), "obstacle": float(m[2])}
+
+    def drag(self) -> np.ndarray:
+        """(2,) total force the particles exert on the obstacle."""
+        return self._measure()[1][3:5].copy()
+
+    def virial(self) -> np.ndarray:
+        """(2, 2) pair virial W_ab = sum_{i<j} r_ij,a f_ij,b (stress tensor -W/A)."""
+        m = self._measure()[1]
+        return np.array([[m[8], m[9]], [m[9], m[10]]])
+
+    def stress(self) -> np.ndarray:
+        """(2, 2) pair (virial) stress -W / A over the accessible area A."""
+        return -self.virial() / self.accessible_area
+
+    def run(self, nsteps: int, sample_every: int = 0) -> Samples | None:
+        """Advance nsteps Euler steps of dt inside the kernels (one call).
+
+        With sample_every = k > 0, measures every state whose global step is a
+        multiple of k (the current one included if not yet sampled) and returns them
+        as Samples; the trajectory is the same bits with or without sampling.
+        """
+        nsteps = _count("nsteps", nsteps, 0)
+        k = _count("sample_every", sample_every, 0)
+        if k == 0:
+            self._call(nsteps, 0)
+            return None
+        s0 = self.step
+        first = s0 if (s0 % k == 0 and self._ctr[1] != s0) else (s0 // k + 1) * k
+        nsmp = max(1, (s0 + nsteps - first) // k + 1) if first <= s0 + nsteps else 1
+        rows = self._call(nsteps, k, nsmp)
+        data = np.concatenate(rows, axis=1) if rows else np.zeros((len(SAMPLE_COLUMNS), 0))
+        cols = dict(zip(SAMPLE_COLUMNS, data))
+        step = cols["step"].astype(np.int64)
+        scale = 1.0 / (self.N * self.params.zeta)
+        return Samples(t=step * self.params.dt, step=step, max_disp=cols["max_disp"],
+                       e_pair=cols["e_pair"], e_wall=cols["e_wall"], e_obs=cols["e_obs"],
+                       drag_x=cols["drag_x"], drag_y=cols["drag_y"],
+                       v_x=cols["sum_fx"] * scale, v_y=cols["sum_fy"] * scale,
+                       f_max=cols["f_max"], W_xx=cols["W_xx"], W_xy=cols["W_xy"],
+                       W_yy=cols["W_yy"], contacts=cols["contacts"].astype(np.int64))
+
+    def __repr__(self) -> str:
+        return (f"Simulation(N={self.N}, phi={self.params.phi}, delta={self.params.delta}, "
+                f"f_ext={self.params.f_ext}, t={self.time:g})")
+
+
+def _count(name: str, value, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} = {value!r} is invalid: allowed range integer >= {minimum}")
+    if value < minimum:
+        raise ValueError(f"{name} = {value!r} is invalid: allowed range integer >= {minimum}")
+    return int(value)

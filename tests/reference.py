@@ -1,0 +1,65 @@
+"""Independent all-pairs numpy implementation of the paper's model, for the tests.
+
+Written from the paper's equations directly (not from the kernels): O(N^2) pairs
+with the minimum image in x only, walls and obstacle as in "Simulation methods".
+"""
+import numpy as np
+
+
+def pair_separations(pos, L_x):
+    d = pos[:, None, :] - pos[None, :, :]
+    d[..., 0] -= L_x * np.round(d[..., 0] / L_x)
+    return d
+
+
+def forces_energy(pos, sigma, box, p):
+    """Total forces (N, 2) and energy parts (pair, wall, obstacle)."""
+    L_x, L_y = box
+    N = len(pos)
+    f = np.zeros((N, 2))
+    f[:, 0] = p.f_ext
+    d = pair_separations(pos, L_x)
+    r = np.sqrt(np.sum(d * d, axis=-1))
+    s = 0.5 * (sigma[:, None] + sigma[None, :])
+    iu = np.triu_indices(N, 1)
+    contact = np.zeros((N, N), bool)
+    contact[iu] = r[iu] < s[iu]
+    ii, jj = np.nonzero(contact)
+    u = 1.0 - r[ii, jj] / s[ii, jj]
+    e_pair = np.sum(p.eps / p.alpha * u**p.alpha)
+    mag = p.eps / s[ii, jj] * u ** (p.alpha - 1.0)          # -dv/dr
+    fij = (mag / r[ii, jj])[:, None] * d[ii, jj]
+    np.add.at(f, ii, fij)
+    np.add.at(f, jj, -fij)
+    e_wall = 0.0
+    if p.K > 0:
+        y = pos[:, 1]
+        lo = y < p.w
+        hi = y > L_y - p.w
+        f[lo, 1] += p.K * (p.w - y[lo])
+        f[hi, 1] -= p.K * (y[hi] - (L_y - p.w))
+        e_wall = 0.5 * p.K * (np.sum((y[lo] - p.w) ** 2) + np.sum((y[hi] - (L_y - p.w)) ** 2))
+    e_obs = 0.0
+    if p.K > 0 and p.sigma_obs > 0:
+        c = np.array([L_x / 2, L_y / 2])
+        dc = pos - c
+        dc[:, 0] -= L_x * np.round(dc[:, 0] / L_x)
+        rc = np.sqrt(np.sum(dc * dc, axis=1))
+        R = p.sigma_obs / 2
+        inside = rc < R
+        f[inside] += (-p.K * (rc[inside] - R) / rc[inside])[:, None] * dc[inside]
+        e_obs = 0.5 * p.K * np.sum((rc[inside] - R) ** 2)
+    return f, (e_pair, e_wall, e_obs)
+
+
+def list_pairs(pos, sigma, L_x, skin):
+    """All pairs i < j within s_ij + skin (minimum image in x)."""
+    d = pair_separations(pos, L_x)
+    r = np.sqrt(np.sum(d * d, axis=-1))
+    s = 0.5 * (sigma[:, None] + sigma[None, :])
+    i, j = np.nonzero(np.triu(r < s + skin, 1))
+    return set(zip(i.tolist(), j.tolist()))
+
+
+def contacts(pos, sigma, L_x):
+    return list_pairs(pos, sigma, L_x, 0.0)

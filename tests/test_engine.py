@@ -1,0 +1,338 @@
+"""The engine against independent computations: brute force, finite differences,
+analytic cases (issue 2)."""
+import math
+
+import numpy as np
+import pytest
+
+import pyflow
+from pyflow import _kernels
+from pyflow.geometry import accessible_area
+
+from reference import contacts, forces_energy, list_pairs
+
+SMALL = dict(N=120, phi=1.2, sigma_obs=3.0)
+
+
+def small(**kw):
+    return pyflow.Params(**{**SMALL, **kw})
+
+
+def relaxed(p, seed=1, steps=200):
+    sim = pyflow.Simulation(p, seed=seed)
+    sim.run(steps)
+    return sim
+
+
+# ---- geometry -----------------------------------------------------------------------
+
+@pytest.mark.parametrize("phi,expected", [(1.3, 15.1), (0.9, 17.6)])
+def test_paper_channel_heights(phi, expected):
+    sim = pyflow.Simulation(pyflow.Params(phi=phi, delta=0.15), seed=3)
+    L_x, L_y = sim.box
+    assert abs(L_y - expected) < 0.06
+    assert L_x == pytest.approx(3.0 * L_y, rel=1e-15)
+
+
+@pytest.mark.parametrize("phi,delta,sigma_obs,w", [(1.2, 0.15, 10.0, 0.5), (0.4, 0.3, 0.0, 0.0),
+                                                   (1.6, 0.0, 4.0, 1.5)])
+def test_box_gives_phi_over_accessible_area(phi, delta, sigma_obs, w):
+    p = pyflow.Params(phi=phi, delta=delta, sigma_obs=sigma_obs, w=w)
+    sim = pyflow.Simulation(p, seed=11)
+    L_x, L_y = sim.box
+    area = L_x * (L_y - 2 * w) - math.pi * (sigma_obs / 2) ** 2
+    assert area == pytest.approx(accessible_area(p, L_x, L_y), rel=1e-14)
+    phi_back = np.sum(math.pi * (sim.diameters / 2) ** 2) / area
+    assert phi_back == pytest.approx(phi, rel=1e-13)
+
+
+@pytest.mark.parametrize("N,delta", [(900, 0.15), (900, 0.001), (2, 0.3), (5000, 0.07)])
+def test_exact_diameter_statistics(N, delta):
+    d = pyflow.Simulation(pyflow.Params(N=N, delta=delta, sigma_obs=0.0), seed=5).diameters
+    assert abs(d.mean() - 1.0) < 1e-14
+    assert abs(d.std() - delta) < 1e-13        # population std (ddof = 0)
+
+
+def test_initial_positions_in_accessible_region():
+    p = pyflow.Params()
+    sim = pyflow.Simulation(p, seed=2)
+    L_x, L_y = sim.box
+    pos = sim.positions
+    assert np.all((pos[:, 0] >= 0) & (pos[:, 0] < L_x))
+    assert np.all((pos[:, 1] >= p.w) & (pos[:, 1] <= L_y - p.w))
+    rc = np.hypot(pos[:, 0] - L_x / 2, pos[:, 1] - L_y / 2)
+    assert np.all(rc >= p.sigma_obs / 2)
+
+
+# ---- forces -------------------------------------------------------------------------
+
+@pytest.mark.parametrize("alpha", [2.5, 2.0, 3.3, 1.5])
+def test_forces_match_brute_force_and_energy(alpha):
+    p = small(alpha=alpha, delta=0.3)
+    sim = relaxed(p)
+    f_ref, e_ref = forces_energy(sim.positions, sim.diameters, sim.box, p)
+    np.testing.assert_allclose(sim.forces(), f_ref, rtol=1e-11, atol=1e-13)
+    parts = sim.energy_parts()
+    assert parts["pair"] == pytest.approx(e_ref[0], rel=1e-12)
+    assert parts["wall"] == pytest.approx(e_ref[1], rel=1e-12, abs=1e-300)
+    assert parts["obstacle"] == pytest.approx(e_ref[2], rel=1e-12, abs=1e-300)
+
+
+def _state_with_all_terms(alpha):
+    """A state with pair overlaps, particles in both walls and in the obstacle."""
+    p = small(alpha=alpha, delta=0.2, N=60, phi=1.0)
+    sim = pyflow.Simulation(p, seed=4)
+    pos = sim.positions
+    L_x, L_y = sim.box
+    pos[0] = (3.0, 0.2)                 # in the bottom wall
+    pos[1] = (3.6, 0.5 * p.w)           # in the bottom wall, overlapping 0
+    pos[2] = (7.0, L_y - 0.1)           # in the top wall
+    pos[3] = (L_x / 2 + 1.0, L_y / 2 + 0.3)   # inside the obstacle
+    pos[4] = (L_x - 0.1, 4.0)           # across the periodic seam from 5
+    pos[5] = (0.3, 4.1)
+    sim.positions = pos
+    return p, sim
+
+
+@pytest.mark.parametrize("alpha", [2.5, 2.0, 3.3])
+def test_forces_are_minus_gradient_of_energy(alpha):
+    p, sim = _state_with_all_terms(alpha)
+    pos0 = sim.positions
+    f = sim.forces() - np.array([p.f_ext, 0.0])
+    parts0 = sim.energy_parts()
+    assert parts0["pair"] > 0 and parts0["wall"] > 0 and parts0["obstacle"] > 0
+    h = 1e-6
+    fd = np.zeros_like(pos0)
+    for i in range(len(pos0)):
+        for a in range(2):
+            e = []
+            for sgn in (+1, -1):
+                q = pos0.copy()
+                q[i, a] += sgn * h
+                sim.positions = q
+                e.append(sim.energy())
+            fd[i, a] = -(e[0] - e[1]) / (2 * h)
+    np.testing.assert_allclose(f, fd, rtol=1e-6, atol=1e-8)
+
+
+def test_newtons_third_law_and_force_balance():
+    p = small(delta=0.3)
+    sim = relaxed(p)
+    pos = sim.positions
+    # with no walls, obstacle or drive the pair forces alone must sum to zero
+    free = pyflow.Simulation(small(delta=0.3, K=0.0, f_ext=0.0), seed=1)
+    free.positions = pos
+    assert np.abs(free.forces().sum(axis=0)).max() < 1e-12
+    # with them: sum F = N f_ext + walls + obstacle, and the drag is minus the obstacle part
+    L_x, L_y = sim.box
+    c = np.array([L_x / 2, L_y / 2])
+    dc = pos - c
+    rc = np.hypot(dc[:, 0], dc[:, 1])
+    R = p.sigma_obs / 2
+    inside = rc < R
+    f_obs = (-p.K * (rc[inside] - R) / rc[inside])[:, None] * dc[inside]
+    y = pos[:, 1]
+    f_wall = np.sum(np.where(y < p.w, p.K * (p.w - y), 0) - np.where(y > L_y - p.w,
+                    p.K * (y - L_y + p.w), 0))
+    expect = np.array([p.N * p.f_ext, f_wall]) + f_obs.sum(axis=0)
+    np.testing.assert_allclose(sim.forces().sum(axis=0), expect, atol=1e-11)
+    np.testing.assert_allclose(sim.drag(), -f_obs.sum(axis=0), atol=1e-12)
+
+
+def test_analytic_pair_wall_obstacle():
+    """Two disks, one wall contact, one obstacle contact: closed-form values."""
+    p = pyflow.Params(N=2, phi=0.005, delta=0.0, sigma_obs=2.0, f_ext=0.0, K=7.0)
+    sim = pyflow.Simulation(p, seed=0)
+    L_x, L_y = sim.box
+    r = 0.8
+    y0 = L_y / 2 + 2.5              # clear of the obstacle and the walls
+    sim.positions = [[1.0, y0], [1.0 + r, y0]]
+    u = 1.0 - r / 1.0
+    fmag = u**1.5                              # (eps/s) u^(alpha - 1), s = 1
+    np.testing.assert_allclose(sim.forces(), [[-fmag, 0], [fmag, 0]], rtol=1e-14)
+    assert sim.energy() == pytest.approx(u**2.5 / 2.5, rel=1e-14)
+    # a particle at depth 0.2 in the bottom wall, the other 0.3 inside the obstacle
+    sim.positions = [[1.0, p.w - 0.2], [L_x / 2 + 0.7, L_y / 2]]
+    f = sim.forces()
+    np.testing.assert_allclose(f[0], [0, 7.0 * 0.2], rtol=1e-13)
+    np.testing.assert_allclose(f[1], [7.0 * 0.3, 0], rtol=1e-13)
+    np.testing.assert_allclose(sim.drag(), [-7.0 * 0.3, 0], rtol=1e-13)
+    parts = sim.energy_parts()
+    assert parts["wall"] == pytest.approx(0.5 * 7 * 0.04, rel=1e-13)
+    assert parts["obstacle"] == pytest.approx(0.5 * 7 * 0.09, rel=1e-13)
+
+
+def test_virial_matches_brute_force():
+    p = small(delta=0.3)
+    sim = relaxed(p)
+    pos, sig = sim.positions, sim.diameters
+    from reference import pair_separations
+    d = pair_separations(pos, sim.box[0])
+    r = np.sqrt((d * d).sum(-1))
+    s = 0.5 * (sig[:, None] + sig[None, :])
+    i, j = np.nonzero(np.triu(r < s, 1))
+    u = 1 - r[i, j] / s[i, j]
+    fij = (u**1.5 / s[i, j] / r[i, j])[:, None] * d[i, j]
+    W = np.einsum("ka,kb->ab", d[i, j], fij)
+    np.testing.assert_allclose(sim.virial(), W, rtol=1e-12)
+    np.testing.assert_allclose(sim.stress(), -W / sim.accessible_area, rtol=1e-12)
+
+
+# ---- neighbour list -----------------------------------------------------------------
+
+@pytest.mark.parametrize("delta,seed", [(0.0, 1), (0.15, 2), (0.3, 3)])
+def test_verlet_list_equals_brute_force(delta, seed):
+    p = pyflow.Params(N=400, delta=delta, phi=1.1, sigma_obs=5.0)
+    sim = pyflow.Simulation(p, seed=seed)
+    rng = np.random.default_rng(seed)
+    pos = sim.positions
+    # pile particles onto the periodic seam so pairs across it are tested
+    seam = rng.choice(p.N, 60, replace=False)
+    pos[seam, 0] = rng.uniform(-0.8, 0.8, 60) % sim.box[0]
+    sim.positions = pos
+    got = set(map(tuple, sim.neighbour_pairs().tolist()))
+    want = list_pairs(sim.positions, sim.diameters, sim.box[0], sim.skin)
+    assert got == want
+    assert any(abs(sim.positions[i, 0] - sim.positions[j, 0]) > sim.box[0] / 2 for i, j in got)
+
+
+def test_no_contact_missed_during_a_fast_run():
+    """Every contact present after every step is in the list, for the largest pair
+    diameter of the actual sample (delta = 0.3), under a strong drive."""
+    p = pyflow.Params(N=300, delta=0.3, phi=1.0, sigma_obs=4.0, f_ext=0.3)
+    sim = pyflow.Simulation(p, seed=9, skin=0.2)
+    assert sim.diameters.max() > 1.7
+    builds0 = sim.n_builds
+    for _ in range(150):
+        sim.run(1)
+        pos = sim.positions
+        listed = set(map(tuple, sim.neighbour_pairs().tolist()))
+        assert contacts(pos, sim.diameters, sim.box[0]) <= listed
+        f_ref, _ = forces_energy(pos, sim.diameters, sim.box, p)
+        np.testing.assert_allclose(sim.forces(), f_ref, rtol=1e-10, atol=1e-12)
+    assert sim.n_builds - builds0 >= 5            # the list really was rebuilt
+
+
+def test_list_grows_instead_of_truncating():
+    p = pyflow.Params(N=500, phi=1.3, delta=0.2)
+    sim = pyflow.Simulation(p, seed=1)
+    want = list_pairs(sim.positions, sim.diameters, sim.box[0], sim.skin)
+    sim._grow(10)                                  # capacity far below the need
+    sim.positions = sim.positions                  # forces a rebuild
+    assert set(map(tuple, sim.neighbour_pairs().tolist())) == want
+    assert len(sim._pi) >= len(want)
+
+
+# ---- dynamics -----------------------------------------------------------------------
+
+def euler_reference(pos, sigma, box, p, nsteps):
+    for _ in range(nsteps):
+        f, _ = forces_energy(pos, sigma, box, p)
+        pos = pos + p.dt / p.zeta * f
+    return pos
+
+
+@pytest.mark.parametrize("alpha,f_ext", [(2.5, 1e-2), (2.0, 3e-2)])
+def test_trajectory_equals_all_pairs_euler(alpha, f_ext):
+    p = small(alpha=alpha, f_ext=f_ext, delta=0.2, N=150, dt=0.05)
+    sim = pyflow.Simulation(p, seed=6, skin=0.15)
+    start = sim.unwrapped_positions
+    sim.run(300)
+    ref = euler_reference(start, sim.diameters, sim.box, p, 300)
+    np.testing.assert_allclose(sim.unwrapped_positions, ref, rtol=0, atol=1e-10)
+    assert sim.time == pytest.approx(300 * p.dt)
+    assert sim.n_builds > 1
+
+
+def test_seed_reproduces_bits_and_splitting_does_not_matter():
+    p = small(f_ext=1e-2)
+    a, b, c = (pyflow.Simulation(p, seed=21) for _ in range(3))
+    a.run(400)
+    for _ in range(4):
+        b.run(100)
+    s = c.run(400, sample_every=7)        # sampling must not perturb the trajectory
+    assert np.array_equal(a.unwrapped_positions, b.unwrapped_positions)
+    assert np.array_equal(a.unwrapped_positions, c.unwrapped_positions)
+    assert len(s) == 400 // 7 + 1 and s.step[0] == 0 and s.step[-1] == 399
+    d = pyflow.Simulation(p, seed=22)
+    assert not np.array_equal(d.positions, pyflow.Simulation(p, seed=21).positions)
+
+
+def test_samples_are_the_state_measurements():
+    p = small(f_ext=1e-2)
+    sim = pyflow.Simulation(p, seed=3)
+    s1 = sim.run(50, sample_every=25)
+    assert list(s1.step) == [0, 25, 50]
+    e_now = sim.energy()
+    assert s1.energy[-1] == pytest.approx(e_now, rel=1e-13)
+    f = sim.forces()
+    assert s1.v_x[-1] == pytest.approx(f[:, 0].mean() / p.zeta, rel=1e-12)
+    s2 = sim.run(50, sample_every=25)     # the state at step 50 is not sampled twice
+    assert list(s2.step) == [75, 100]
+    assert np.all(s2.max_disp > 0)
+
+
+def test_positions_wrapped_and_unwrapped():
+    p = small(f_ext=0.2, K=10.0)
+    sim = pyflow.Simulation(p, seed=8)
+    u0 = sim.unwrapped_positions
+    sim.run(1500)
+    L_x = sim.box[0]
+    pos = sim.positions
+    assert np.all((pos[:, 0] >= 0) & (pos[:, 0] < L_x))
+    un = sim.unwrapped_positions
+    assert np.allclose((un[:, 0] - pos[:, 0]) / L_x, np.round((un[:, 0] - pos[:, 0]) / L_x))
+    assert (un[:, 0] - u0[:, 0]).mean() > L_x       # the sample crossed the seam
+    assert np.all(np.abs(un[:, 0] - u0[:, 0]) < p.f_ext / p.zeta * sim.time + 5.0)
+
+
+# ---- f2py kind mapping --------------------------------------------------------------
+
+def test_f2py_passes_float64_and_int32_exactly():
+    """real(real64)-style kinds would be mapped to C float by f2py: a value that
+    float32 cannot hold must come back exact."""
+    k = _kernels.pyflow_cells
+    x = np.asfortranarray([[1.0 + 2.0**-40 + 7.0 * 3.0, 0.5]])
+    img = np.zeros(1, np.int32)
+    k.wrap_x(x, img, 3.0 + 2.0**-45)
+    # x - 7 L_x computed in float64 is exact here; float32 would lose 2^-40
+    assert x[0, 0] == (1.0 + 2.0**-40 + 21.0) - 7 * (3.0 + 2.0**-45)
+    assert img[0] == 7
+    for name in ("run_euler",):
+        doc = getattr(_kernels.pyflow_integrate, name).__doc__
+        assert "array('f')" not in doc and "array('d')" in doc
+
+
+# ---- validation ---------------------------------------------------------------------
+
+@pytest.mark.parametrize("field,value", [
+    ("N", 0), ("N", 2.5), ("phi", 0.0), ("phi", -1.0), ("phi", float("nan")),
+    ("delta", -0.1), ("dt", 0.0), ("dt", float("inf")), ("K", -1.0), ("alpha", 1.0),
+    ("zeta", 0.0), ("gamma", -3.0), ("sigma_obs", -1.0), ("w", -0.5), ("f_ext", float("nan")),
+    ("eps", 0.0), ("phi", "1.2"),
+])
+def test_invalid_parameters_name_field_and_range(field, value):
+    with pytest.raises(ValueError, match=rf"^{field} = .*allowed range"):
+        pyflow.Params(**{field: value})
+
+
+def test_obstacle_that_does_not_fit():
+    with pytest.raises(ValueError, match="sigma_obs = 10.0 does not fit the channel"):
+        pyflow.Simulation(pyflow.Params(N=50), seed=0)
+
+
+def test_positions_setter_validates():
+    sim = pyflow.Simulation(small(), seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        sim.positions = np.zeros((3, 2))
+    bad = sim.positions
+    bad[4, 1] = np.nan
+    with pytest.raises(ValueError, match="particle 4"):
+        sim.positions = bad
+    with pytest.raises(ValueError, match="nsteps"):
+        sim.run(-1)
+
+
+def test_negative_diameter_is_a_clear_error():
+    with pytest.raises(ValueError, match="delta = 0.5 gives .* non-positive diameter"):
+        pyflow.Simulation(pyflow.Params(delta=0.5), seed=0)
