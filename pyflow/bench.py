@@ -1,1 +1,104 @@
+"""Engine benchmark: ``python -m pyflow.bench [--quick] [--memory N]``.
 
+Prints microseconds per step and nanoseconds per particle-step for the paper's case
+(N = 900, phi = 1.2, delta = 0.15, f_ext = 1e-3, energy sampled every 100 steps) and
+for N = 3600, 14400, 57600 at the same phi, in this one process (one core), and the
+peak memory of a run at N = 10^6 (measured in a child process).  Figures go into
+docs/benchmarks.md by hand, with the machine they were measured on.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import resource
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from . import _buildinfo
+from .params import Params
+from .simulation import Simulation
+
+__all__ = ["time_steps", "main"]
+
+
+def time_steps(N: int, steps: int, repeats: int = 3, relax: int = 2000, seed: int = 1,
+               sample_every: int = 100, **model) -> dict:
+    """Median and best wall-clock time per step of `repeats` runs of `steps` steps,
+    after `relax` steps that take the state past the initial transient."""
+    p = Params(N=N, **model)
+    sim = Simulation(p, seed=seed)
+    sim.run(relax)
+    times = []
+    b0 = sim.n_builds
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sim.run(steps, sample_every=sample_every)
+        times.append((time.perf_counter() - t0) / steps)
+    us = 1e6 * float(np.median(times))
+    return {"N": N, "us_per_step": us, "ns_per_particle_step": 1e3 * us / N,
+            "best_us_per_step": 1e6 * min(times), "steps": steps, "repeats": repeats,
+            "builds_per_1000_steps": 1000 * (sim.n_builds - b0) / (steps * repeats),
+            "pairs_per_particle": sim.n_pairs / N}
+
+
+def _peak_memory_child(N: int, steps: int) -> None:
+    p = Params(N=N)
+    sim = Simulation(p, seed=1)
+    sim.run(steps, sample_every=10)
+    rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(json.dumps({"N": N, "peak_rss_MB": rss_mb, "pairs": sim.n_pairs}))
+
+
+def peak_memory(N: int, steps: int = 20) -> dict:
+    """Peak resident memory of a fresh process that builds and runs an N-particle
+    simulation (includes the interpreter and numpy, about 40 MB)."""
+    out = subprocess.run([sys.executable, "-m", "pyflow.bench", "--_child", str(N),
+                          str(steps)], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m pyflow.bench", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="fewer steps, N = 900 and 3600 only")
+    ap.add_argument("--memory", type=int, default=1_000_000,
+                    help="N for the peak-memory run (0 skips it; default 10^6)")
+    ap.add_argument("--_child", nargs=2, type=int, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args._child:
+        _peak_memory_child(*args._child)
+        return 0
+
+    print(f"pyflow.bench on {platform.node()} ({platform.machine()}, "
+          f"{platform.processor() or 'cpu'}), Python {platform.python_version()}, "
+          f"numpy {np.__version__}")
+    print(f"kernels: {_buildinfo.FC}, buildtype {_buildinfo.BUILDTYPE}, "
+          f"-march=native {_buildinfo.NATIVE}")
+    print("case: phi = 1.2, delta = 0.15, f_ext = 1e-3, dt = 0.1, energy every 100 steps")
+    sizes = [(900, 20000), (3600, 5000)] if args.quick else \
+        [(900, 20000), (3600, 5000), (14400, 1500), (57600, 400)]
+    print(f"{'N':>7} {'us/step':>10} {'ns/particle-step':>17} {'best us/step':>13} "
+          f"{'builds/1000':>12} {'pairs/N':>8}")
+    rows = []
+    for N, steps in sizes:
+        r = time_steps(N, steps, repeats=3, relax=4000)
+        rows.append(r)
+        print(f"{N:>7} {r['us_per_step']:>10.2f} {r['ns_per_particle_step']:>17.2f} "
+              f"{r['best_us_per_step']:>13.2f} {r['builds_per_1000_steps']:>12.2f} "
+              f"{r['pairs_per_particle']:>8.2f}", flush=True)
+    if len(rows) > 1:
+        ratio = rows[-1]["ns_per_particle_step"] / rows[0]["ns_per_particle_step"]
+        print(f"cost per particle-step at N = {rows[-1]['N']} / at N = 900: {ratio:.2f}")
+    if args.memory:
+        m = peak_memory(args.memory)
+        print(f"peak memory at N = {m['N']}: {m['peak_rss_MB']:.0f} MB "
+              f"({m['pairs']} pairs in the list)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -82,4 +82,8 @@ def poisson_positions(p: Params, box: tuple[float, float],
         take = min(len(keep), p.N - filled)
         out[filled:filled + take] = keep[:take]
         filled += take
-    return out
+    # Particle labels are arbitrary: number the disks column by column (cells of
+    # width about 1.5), so neighbours in space are near in memory (cache locality
+    # of the kernels' gathers at large N).  The diameters were drawn independently.
+    col = np.floor(out[:, 0] / 1.5)
+    return out[np.lexsort((out[:, 1], col))]

@@ -328,3 +328,4 @@ def _count(name: str, value, minimum: int) -> int:
     if value < minimum:
         raise ValueError(f"{name} = {value!r} is invalid: allowed range integer >= {minimum}")
     return int(value)
+

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Install everything pyflow needs into ./.venv on a fresh Debian 12 machine (as root):
+# Debian's gfortran, then a venv with the build tools, MPICH and mpi4py from PyPI, and
+# pyflow itself as an editable meson-python install (rebuilt on import when the
+# Fortran or Python sources change).  Safe to run again: it only adds what is missing.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+if ! command -v gfortran >/dev/null 2>&1; then
+  if [ "$(id -u)" != 0 ]; then
+    echo "install.sh: gfortran is missing; as root run: apt-get install -y gfortran" >&2
+    exit 1
+  fi
+  apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq gfortran >/dev/null
+fi
+
+PY=${PYTHON:-python3}
+[ -x .venv/bin/python ] || "$PY" -m venv .venv
+export PATH="$PWD/.venv/bin:$PATH"      # meson-python's editable build needs the venv tools
+pip_q() { .venv/bin/python -m pip install -q --disable-pip-version-check "$@"; }
+pip_q --upgrade pip
+pip_q meson-python meson ninja numpy
+pip_q --no-build-isolation -e '.[mpi,test]'
+.venv/bin/python -c "import pyflow, pyflow._kernels; print('pyflow', pyflow.__version__, 'installed in .venv')"
