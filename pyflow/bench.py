@@ -1,4 +1,4 @@
-"""Engine benchmark: ``python -m pyflow.bench [--quick] [--memory N]``.
+"""Benchmarks: ``python -m pyflow.bench [--quick] [--memory N] [--ensemble]``.
 
 Prints microseconds per step and nanoseconds per particle-step for the paper's case
 (N = 900, phi = 1.2, delta = 0.15, f_ext = 1e-3, energy sampled every 100 steps) and
@@ -61,16 +61,73 @@ def peak_memory(N: int, steps: int = 20) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+_EFF_CONFIG = """
+[model]
+N = 900
+phi = 1.2
+f_ext = 1e-2
+[run]
+realizations = {tasks}
+t_max = {t_max}
+seed = 3
+energy_every = 10.0
+checkpoint_every = {ckpt}
+[arrest]
+window = 1000.0
+"""
+
+
+def ensemble_efficiency(tasks: int = 8, t_max: float = 20000.0, ranks: int = 2) -> dict:
+    """Wall time of `tasks` equal tasks (same parameters and length, no early arrest:
+    f_ext = 1e-2 flows) on 1 and on `ranks` MPI ranks; parallel efficiency
+    T_1 / (ranks T_ranks) and the driver's overhead per task on one rank
+    ((T_1 - sum of the tasks' own compute time) / tasks)."""
+    import tempfile
+    from pathlib import Path
+    from .store import open_ensemble
+    mpirun = str(Path(sys.executable).parent / "mpirun")
+    out = {}
+    with tempfile.TemporaryDirectory() as d:
+        cfg = Path(d) / "eff.toml"
+        cfg.write_text(_EFF_CONFIG.format(tasks=tasks, t_max=t_max, ckpt=t_max / 4))
+        for p in (1, ranks):
+            h5 = Path(d) / f"eff{p}.h5"
+            t0 = time.perf_counter()
+            subprocess.run([mpirun, "-n", str(p), sys.executable, "-m", "pyflow.ensemble",
+                            str(cfg), "-o", str(h5)], check=True, capture_output=True)
+            out[p] = time.perf_counter() - t0
+            if p == 1:
+                with open_ensemble(h5) as ens:
+                    compute = sum(float(g.attrs["wall_seconds"]) for g in ens.tasks.values())
+                    statuses = sorted({str(g.attrs["status"]) for g in ens.tasks.values()})
+    return {"tasks": tasks, "steps_per_task": int(t_max / 0.1), "T1": out[1],
+            f"T{ranks}": out[ranks], "efficiency": out[1] / (ranks * out[ranks]),
+            "task_compute_s": compute, "overhead_per_task_s": (out[1] - compute) / tasks,
+            "statuses": statuses}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pyflow.bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="fewer steps, N = 900 and 3600 only")
     ap.add_argument("--memory", type=int, default=1_000_000,
                     help="N for the peak-memory run (0 skips it; default 10^6)")
+    ap.add_argument("--ensemble", action="store_true",
+                    help="measure the MPI driver instead: efficiency of 8 equal tasks on 2 "
+                         "ranks and the overhead per task")
     ap.add_argument("--_child", nargs=2, type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args._child:
         _peak_memory_child(*args._child)
+        return 0
+    if args.ensemble:
+        r = ensemble_efficiency()
+        print(f"ensemble: {r['tasks']} equal tasks of {r['steps_per_task']} steps (N = 900, "
+              f"phi = 1.2, f_ext = 1e-2; statuses {r['statuses']})")
+        print(f"  1 rank: {r['T1']:.2f} s   2 ranks: {r['T2']:.2f} s   parallel efficiency "
+              f"{100 * r['efficiency']:.1f}%")
+        print(f"  driver overhead per task (1 rank, start-up included): "
+              f"{r['overhead_per_task_s']:.3f} s of {r['T1'] / r['tasks']:.2f} s")
         return 0
 
     print(f"pyflow.bench on {platform.node()} ({platform.machine()}, "

@@ -1,10 +1,15 @@
 py.install_sources(
   [
     '__init__.py',
-    'params.py',
-    'geometry.py',
-    'simulation.py',
+    'arrest.py',
     'bench.py',
+    'config.py',
+    'ensemble.py',
+    'geometry.py',
+    'params.py',
+    'simulation.py',
+    'store.py',
+    'task.py',
   ],
   subdir: 'pyflow',
 )

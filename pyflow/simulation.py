@@ -205,6 +205,46 @@ class Simulation:
         m = self.n_pairs
         return np.column_stack([self._pi[:m] - 1, self._pj[:m] - 1])
 
+    # ---- checkpoints ---------------------------------------------------------------
+    def get_state(self) -> dict[str, np.ndarray]:
+        """Everything the continuation depends on, as plain arrays (a checkpoint).
+
+        The Verlet list is not stored: it is a function of xref alone and is rebuilt
+        from it bit for bit by set_state, so a restored run continues with the same
+        bits as one never interrupted.
+        """
+        return {"x": np.array(self._x), "img": self._img.copy(), "xref": np.array(self._xref),
+                "xs": np.array(self._xs), "ctr": self._ctr.copy(), "diameters": self._d.copy()}
+
+    def set_state(self, state: dict[str, np.ndarray]) -> None:
+        """Restore a state from get_state (same Params, same skin)."""
+        n = self.N
+        d = np.asarray(state["diameters"], dtype=np.float64)
+        if d.shape != (n,):
+            raise ValueError(f"state has {d.shape[0]} particles, this simulation {n}")
+        self._d = d.copy()
+        self._box = channel_box(self.params, self._d)
+        for name in ("x", "xref", "xs"):
+            getattr(self, "_" + name)[:] = np.asarray(state[name], dtype=np.float64)
+        self._img[:] = np.asarray(state["img"], dtype=np.int32)
+        self._ctr[:] = np.asarray(state["ctr"], dtype=np.int64)
+        if self._ctr[2] == 0:               # the list in force was built from xref
+            self._build_from_xref()
+
+    def _build_from_xref(self) -> None:
+        L_x, L_y = self._box
+        while True:
+            npairs, status, bad = _C.build_list(
+                xb=self._xref, d=self._d, lx=L_x, ly=L_y, skin=self.skin, pi=self._pi,
+                pj=self._pj, shx=self._shx, ivs=self._ivs)
+            if status == 1:
+                self._grow(int(npairs))
+                continue
+            if status != 0:
+                self._raise(int(status), int(bad))
+            self._ctr[4] = npairs
+            return
+
     # ---- kernels -----------------------------------------------------------------
     def _kernel_args(self):
         p = self.params

@@ -336,3 +336,17 @@ def test_positions_setter_validates():
 def test_negative_diameter_is_a_clear_error():
     with pytest.raises(ValueError, match="delta = 0.5 gives .* non-positive diameter"):
         pyflow.Simulation(pyflow.Params(delta=0.5), seed=0)
+
+
+def test_checkpoint_state_continues_bit_for_bit():
+    p = small(f_ext=2e-2, delta=0.2)
+    a = pyflow.Simulation(p, seed=31)
+    a.run(137)
+    state = a.get_state()
+    b = pyflow.Simulation(p, seed=999)          # another start, then the restored state
+    b.set_state(state)
+    sa = a.run(400, sample_every=10)
+    sb = b.run(400, sample_every=10)
+    assert np.array_equal(a.unwrapped_positions, b.unwrapped_positions)
+    assert np.array_equal(sa.energy, sb.energy) and np.array_equal(sa.max_disp, sb.max_disp)
+    assert a.n_builds == b.n_builds

@@ -1,0 +1,259 @@
+"""Ensemble configuration: a TOML file with [model], [run] and [arrest] tables.
+
+[model]   any Params field; a list is a scan over its values (Cartesian product, in
+          the order the keys are written).
+[run]     realizations, t_max, seed, energy_every, snapshot_times | snapshot_every,
+          checkpoint_every, skin (all times in t0 units; each must be a whole number
+          of steps dt, for every dt of the scan).
+[arrest]  window, energy_rtol, disp_tol, flow_vfrac (see pyflow/arrest.py).
+
+Unknown keys, wrong types and invalid values raise ConfigError naming the key; the
+check runs before anything is written.
+"""
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from .arrest import ArrestRule
+from .params import Params
+
+__all__ = ["ConfigError", "EnsembleConfig", "Task", "DEFAULT_CONFIG", "load_config",
+           "parse_config"]
+
+
+class ConfigError(ValueError):
+    """An invalid ensemble configuration; the message names the key."""
+
+
+#: the embedded default: a small yield-drag scan at the paper's phi = 1.2 that
+#: finishes in a few minutes on 2 cores (smaller N and t_max than the paper's study)
+DEFAULT_CONFIG = """\
+# pyflow default ensemble: a small yield-drag scan of the paper's system (N = 900,
+# phi = 1.2, delta = 0.15, sigma_obs = 10, dt = 0.1) at three drives, four realizations
+# each, up to t = 5e4 (the paper classifies at 1e5: runs/yield_drag_full.toml).
+# About a minute on 2 cores: arrested runs stop early, flowing ones run to t_max.
+[model]
+phi = 1.2
+f_ext = [1e-5, 1e-4, 1e-3]
+
+[run]
+realizations = 4
+t_max = 50000.0
+seed = 2024
+energy_every = 10.0
+snapshot_times = []
+checkpoint_every = 10000.0
+
+[arrest]
+window = 1000.0
+energy_rtol = 1e-10
+disp_tol = 1e-7
+flow_vfrac = 0.05
+"""
+
+_RUN_KEYS = {
+    "realizations": int, "t_max": float, "seed": int, "energy_every": float,
+    "snapshot_times": list, "snapshot_every": float, "checkpoint_every": float,
+    "skin": float,
+}
+_RUN_DEFAULTS = {"snapshot_times": None, "snapshot_every": None, "skin": 0.3}
+_ARREST_KEYS = {"window": float, "energy_rtol": float, "disp_tol": float, "flow_vfrac": float}
+
+
+@dataclass(frozen=True)
+class Task:
+    """One realization of one parameter cell."""
+
+    index: int                 # position in the ensemble's task list
+    cell: int                  # index of the parameter cell in the scan
+    realization: int
+    params: Params
+    seed_entropy: int
+    seed_key: tuple[int, int]  # SeedSequence spawn key: (cell hash, realization)
+
+    @property
+    def task_id(self) -> str:
+        return f"c{self.cell:04d}_r{self.realization:04d}"
+
+    def seed_sequence(self) -> np.random.SeedSequence:
+        return np.random.SeedSequence(self.seed_entropy, spawn_key=self.seed_key)
+
+
+@dataclass(frozen=True)
+class EnsembleConfig:
+    text: str                                   # the TOML text (stored with the results)
+    scan: dict[str, list]                       # scanned model keys -> values
+    fixed: dict[str, object]                    # other model keys given
+    realizations: int
+    t_max: float
+    seed: int
+    energy_every: float
+    snapshot_times: tuple[float, ...]
+    checkpoint_every: float
+    skin: float
+    arrest: ArrestRule
+    cells: tuple[Params, ...] = field(repr=False)
+
+    def tasks(self) -> list[Task]:
+        out = []
+        for c, p in enumerate(self.cells):
+            key = _cell_hash(p)
+            for r in range(self.realizations):
+                out.append(Task(len(out), c, r, p, self.seed, (key, r)))
+        return out
+
+    def steps(self, p: Params, t: float) -> int:
+        return int(round(t / p.dt))
+
+
+def _cell_hash(p: Params) -> int:
+    """A stable 32-bit identity of the physical parameters (for the seed): a task
+    keeps its seed when other values are added to the scan."""
+    text = json.dumps(p.to_dict(), sort_keys=True)
+    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")
+
+
+def _typed(table: str, key: str, value, kind):
+    where = f"[{table}] {key}"
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where} = {value!r}: expected an integer")
+        return value
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where} = {value!r}: expected a number")
+        if not math.isfinite(value):
+            raise ConfigError(f"{where} = {value!r}: expected a finite number")
+        return float(value)
+    if kind is list:
+        if not isinstance(value, list):
+            raise ConfigError(f"{where} = {value!r}: expected a list of numbers")
+        return [_typed(table, key, v, float) for v in value]
+    raise AssertionError(kind)
+
+
+def _multiple_of_dt(key: str, t: float, cells, allow_zero=False) -> None:
+    for p in cells:
+        n = t / p.dt
+        if abs(n - round(n)) > 1e-9 * max(1.0, abs(n)) or (round(n) < 1 and not allow_zero):
+            raise ConfigError(f"[run] {key} = {t!r} must be a positive whole number of steps "
+                              f"dt = {p.dt!r}")
+
+
+def parse_config(text: str) -> EnsembleConfig:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config is not valid TOML: {exc}") from None
+    unknown = sorted(set(data) - {"model", "run", "arrest"})
+    if unknown:
+        raise ConfigError(f"unknown table(s) {unknown}: allowed [model], [run], [arrest]")
+    for t in ("model", "run"):
+        if not isinstance(data.get(t), dict):
+            raise ConfigError(f"the config needs a [{t}] table")
+
+    # [model]
+    known = [f.name for f in fields(Params)]
+    model = data["model"]
+    scan, fixed = {}, {}
+    for key, value in model.items():
+        if key not in known:
+            raise ConfigError(f"[model] {key}: unknown key; allowed keys are {known}")
+        if isinstance(value, list):
+            if not value:
+                raise ConfigError(f"[model] {key} = []: a scan needs at least one value")
+            if len(set(map(repr, value))) != len(value):
+                raise ConfigError(f"[model] {key} = {value!r}: repeated values")
+            scan[key] = value
+        else:
+            fixed[key] = value
+    cells = []
+    for combo in itertools.product(*scan.values()):
+        values = {**fixed, **dict(zip(scan, combo))}
+        try:
+            cells.append(Params(**values))
+        except (ValueError, TypeError) as exc:
+            key = str(exc).split(" ", 1)[0]
+            raise ConfigError(f"[model] {key}: {exc}") from None
+
+    # [run]
+    run = data["run"]
+    for key in run:
+        if key not in _RUN_KEYS:
+            raise ConfigError(f"[run] {key}: unknown key; allowed keys are {sorted(_RUN_KEYS)}")
+    for key in ("realizations", "t_max", "seed", "energy_every", "checkpoint_every"):
+        if key not in run:
+            raise ConfigError(f"[run] {key}: missing (required)")
+    r = {k: _typed("run", k, v, _RUN_KEYS[k]) for k, v in run.items()}
+    r = {**_RUN_DEFAULTS, **r}
+    if r["realizations"] < 1:
+        raise ConfigError(f"[run] realizations = {r['realizations']}: allowed range >= 1")
+    if r["seed"] < 0:
+        raise ConfigError(f"[run] seed = {r['seed']}: allowed range >= 0")
+    for key in ("t_max", "energy_every", "checkpoint_every", "skin"):
+        if not r[key] > 0:
+            raise ConfigError(f"[run] {key} = {r[key]!r}: allowed range > 0")
+    if r["snapshot_times"] is not None and r["snapshot_every"] is not None:
+        raise ConfigError("[run] snapshot_times and snapshot_every: give one of them")
+    if r["snapshot_every"] is not None:
+        if not r["snapshot_every"] > 0:
+            raise ConfigError(f"[run] snapshot_every = {r['snapshot_every']!r}: allowed "
+                              "range > 0")
+        _multiple_of_dt("snapshot_every", r["snapshot_every"], cells)
+        k = int(math.floor(r["t_max"] / r["snapshot_every"] + 1e-9))
+        snaps = [r["snapshot_every"] * i for i in range(1, k + 1)]
+    else:
+        snaps = r["snapshot_times"] or []
+    for t in snaps:
+        if not 0 <= t <= r["t_max"]:
+            raise ConfigError(f"[run] snapshot_times: {t!r} outside the allowed range "
+                              f"0 <= t <= t_max = {r['t_max']!r}")
+        _multiple_of_dt("snapshot_times", t, cells, allow_zero=True)
+    if sorted(set(snaps)) != list(snaps):
+        raise ConfigError("[run] snapshot_times must be increasing without repeats")
+    for key in ("t_max", "energy_every", "checkpoint_every"):
+        _multiple_of_dt(key, r[key], cells)
+
+    # [arrest]
+    a = data.get("arrest", {})
+    if not isinstance(a, dict):
+        raise ConfigError("[arrest] must be a table")
+    for key in a:
+        if key not in _ARREST_KEYS:
+            raise ConfigError(f"[arrest] {key}: unknown key; allowed keys are "
+                              f"{sorted(_ARREST_KEYS)}")
+    a = {k: _typed("arrest", k, v, float) for k, v in a.items()}
+    try:
+        rule = ArrestRule(**a)
+    except ValueError as exc:
+        raise ConfigError(f"[arrest] {exc}") from None
+    if rule.window < r["energy_every"] * 2:
+        raise ConfigError(f"[arrest] window = {rule.window!r}: allowed range >= 2 energy_every "
+                          f"= {2 * r['energy_every']!r} (the window needs samples)")
+    _multiple_of_dt_window = rule.window / r["energy_every"]
+    if abs(_multiple_of_dt_window - round(_multiple_of_dt_window)) > 1e-9:
+        raise ConfigError(f"[arrest] window = {rule.window!r} must be a whole number of "
+                          f"energy_every = {r['energy_every']!r}")
+
+    return EnsembleConfig(text=text, scan=scan, fixed=fixed, realizations=r["realizations"],
+                          t_max=r["t_max"], seed=r["seed"], energy_every=r["energy_every"],
+                          snapshot_times=tuple(snaps), checkpoint_every=r["checkpoint_every"],
+                          skin=r["skin"], arrest=rule, cells=tuple(cells))
+
+
+def load_config(path: str | None) -> EnsembleConfig:
+    if path is None:
+        return parse_config(DEFAULT_CONFIG)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+    except OSError as exc:
+        raise ConfigError(f"cannot read config {path}: {exc.strerror}") from None
+    return parse_config(text)

@@ -1,0 +1,489 @@
+"""The ensemble driver: ``mpirun -n P python -m pyflow.ensemble [CONFIG.toml] [-o OUT.h5]``.
+
+Distributes independent realizations over MPI ranks (or runs them in one process
+without mpirun), writes every finished task to disk before taking in the next result,
+checkpoints tasks in flight, resumes an interrupted run, and ends with the flow-
+fraction table and plot.  ``python -m pyflow.ensemble summary OUT.h5`` prints the table
+of any ensemble file.
+
+Scheduling: rank 0 owns the file and hands out tasks one at a time to whichever rank
+asks; between chunks of its own task it serves the others, so all P ranks compute.
+A task's seed depends only on (config seed, task identity), and its chunking only on
+the config, so the results are the same bits for any P and any scheduling order.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import math
+import os
+import platform
+import signal
+import subprocess
+import sys
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__, _buildinfo, store
+from .config import ConfigError, EnsembleConfig, load_config
+from .task import Stopped, TaskRun
+
+__all__ = ["main", "run_ensemble", "summary_table", "wilson_interval"]
+
+TAG_READY, TAG_CKPT, TAG_RESULT, TAG_STOPPED, TAG_TASK, TAG_STOP, TAG_DONE = range(1, 8)
+EXIT_CONFIG, EXIT_SIGINT, EXIT_SIGTERM = 2, 130, 143
+
+_stop_signal = {"sig": 0}
+
+
+def _on_signal(signum, frame):
+    _stop_signal["sig"] = signum
+
+
+# ---- MPI ---------------------------------------------------------------------------
+
+class _Serial:
+    """Stand-in for a one-rank communicator when mpi4py is absent."""
+    rank, size = 0, 1
+
+    def Get_rank(self):
+        return 0
+
+    def Get_size(self):
+        return 1
+
+    def Iprobe(self, **kw):
+        return False
+
+    def bcast(self, obj, root=0):
+        return obj
+
+
+def _comm():
+    try:
+        from mpi4py import MPI
+    except ImportError:
+        return _Serial(), None
+    return MPI.COMM_WORLD, MPI
+
+
+def _mpi_library(MPI) -> str:
+    if MPI is None:
+        return "none (serial)"
+    return MPI.Get_library_version().strip().splitlines()[0]
+
+
+def _git_commit() -> str:
+    here = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"],
+                             capture_output=True, text=True, timeout=5)
+        if out.returncode == 0:
+            dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain",
+                                    "--untracked-files=no"], capture_output=True,
+                                   text=True, timeout=5).stdout.strip()
+            return out.stdout.strip() + ("-dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return "unknown"
+
+
+def _now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+
+
+def provenance(MPI, size: int) -> dict:
+    import h5py
+    return {"package": "pyflow", "package_version": __version__, "git_commit": _git_commit(),
+            "compiler": _buildinfo.FC, "buildtype": _buildinfo.BUILDTYPE,
+            "march_native": _buildinfo.NATIVE, "mpi_library": _mpi_library(MPI),
+            "mpi_size": size, "host": platform.node(), "python": platform.python_version(),
+            "numpy": np.__version__, "h5py": h5py.__version__, "started": _now(),
+            "finished": ""}
+
+
+def canonical(cfg: EnsembleConfig) -> str:
+    """The config's meaning (not its comments or layout), for resume checks."""
+    return json.dumps({"cells": [p.to_dict() for p in cfg.cells],
+                       "realizations": cfg.realizations, "t_max": cfg.t_max,
+                       "seed": cfg.seed, "energy_every": cfg.energy_every,
+                       "snapshot_times": list(cfg.snapshot_times),
+                       "checkpoint_every": cfg.checkpoint_every, "skin": cfg.skin,
+                       "arrest": vars(cfg.arrest)}, sort_keys=True)
+
+
+# ---- progress -----------------------------------------------------------------------
+
+class Progress:
+    """tqdm bar on a terminal, one log line per interval otherwise (batch jobs)."""
+
+    def __init__(self, total: int, done: int, log_every: float):
+        self.total, self.done, self.failed, self.running = total, done, 0, 0
+        self.t0, self.d0, self.last, self.log_every = time.time(), done, 0.0, log_every
+        self.bar = None
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+            self.bar = tqdm(total=total, initial=done, unit="task", dynamic_ncols=True)
+
+    def update(self, done=0, failed=0, running=None):
+        self.done += done
+        self.failed += failed
+        if running is not None:
+            self.running = running
+        if self.bar is not None:
+            self.bar.update(done)
+            self.bar.set_postfix(running=self.running, failed=self.failed)
+            return
+        now = time.time()
+        if now - self.last >= self.log_every or self.done == self.total:
+            self.last = now
+            rate = (self.done - self.d0) / max(now - self.t0, 1e-9)
+            eta = (self.total - self.done) / rate if rate > 0 else float("inf")
+            eta_s = f"{eta / 60:.1f} min" if math.isfinite(eta) else "unknown"
+            print(f"[{_now()}] tasks {self.done}/{self.total} done, {self.running} running, "
+                  f"{self.failed} failed, ETA {eta_s}", file=sys.stderr, flush=True)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+# ---- the run ------------------------------------------------------------------------
+
+def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int):
+    """Create or check OUT.h5 (rank 0); returns the set of finished task ids."""
+    if force:
+        store.remove(out)
+    parts = store.parts_dir(out)
+    if out.exists():
+        try:
+            with store.open_ensemble(out) as ens:
+                stored = str(ens.attrs.get("config_canonical", ""))
+                finished = set(ens.tasks)
+        except (OSError, store.StoreError) as exc:
+            raise ConfigError(f"{out} exists but is not a readable pyflow ensemble ({exc}); "
+                              "use --force to overwrite it or choose another -o") from None
+        if stored != canonical(cfg):
+            raise ConfigError(f"{out} holds a different configuration: rerun with the "
+                              "config stored in it (python -m pyflow.ensemble summary "
+                              f"{out} --config prints it), or use --force or a new -o")
+        return finished
+    if parts.exists() and any(parts.iterdir()):
+        raise ConfigError(f"{parts} exists without {out}: use --force to start over")
+    prov = provenance(MPI, size)
+    prov["config_canonical"] = canonical(cfg)
+    store.create(out, cfg.text, prov)
+    return set()
+
+
+def _root(comm, MPI, cfg, out, finished, log_every) -> int:
+    tasks = cfg.tasks()
+    todo = deque(t for t in tasks if t.task_id not in finished)
+    size = comm.Get_size()
+    prog = Progress(len(tasks), len(tasks) - len(todo), log_every)
+    busy: dict[int, int] = {}
+    released: set[int] = set()
+    own: TaskRun | None = None
+    stopping = False
+    status = MPI.Status() if MPI is not None else None
+
+    def give(dest):
+        if dest in released:
+            return
+        if todo and not stopping:
+            t = todo.popleft()
+            comm.send((t.index, store.read_checkpoint(out, t)), dest=dest, tag=TAG_TASK)
+            busy[dest] = t.index
+        else:
+            comm.send(None, dest=dest, tag=TAG_STOP if stopping else TAG_DONE)
+            released.add(dest)
+
+    def finish(task, result):
+        store.write_task(out, task, result)
+        bad = result["status"] in ("failed", "unstable")
+        prog.update(done=1, failed=int(bad), running=len(busy) + (own is not None))
+
+    def serve():
+        nonlocal stopping
+        while size > 1 and comm.Iprobe(source=MPI.ANY_SOURCE, tag=MPI.ANY_TAG, status=status):
+            src, tag = status.Get_source(), status.Get_tag()
+            msg = comm.recv(source=src, tag=tag)
+            if tag == TAG_READY:
+                give(src)
+            elif tag == TAG_CKPT:
+                idx, ck = msg
+                store.write_checkpoint(out, tasks[idx], ck)
+            elif tag == TAG_RESULT:
+                idx, result = msg
+                busy.pop(src, None)
+                finish(tasks[idx], result)
+            elif tag == TAG_STOPPED:
+                busy.pop(src, None)
+                stopping = True
+
+    while True:
+        serve()
+        if _stop_signal["sig"] and not stopping:
+            stopping = True
+        if stopping:
+            for r in range(1, size):
+                if r not in released:
+                    comm.send(None, dest=r, tag=TAG_STOP)
+                    released.add(r)
+            if own is not None:
+                store.write_checkpoint(out, own.task, own.checkpoint())
+                own = None
+        if own is None and todo and not stopping:
+            own = TaskRun(cfg, todo.popleft())
+            ck = store.read_checkpoint(out, own.task)
+            if ck is not None:
+                own.restore(ck)
+            prog.update(running=len(busy) + 1)
+        if own is not None:
+            own.advance()
+            if own.at_checkpoint():
+                store.write_checkpoint(out, own.task, own.checkpoint())
+            if own.done:
+                task, result = own.task, own.result()
+                own = None
+                finish(task, result)
+        elif busy or len(released) < size - 1:
+            time.sleep(0.002)                  # only the workers have work: wait for them
+        else:
+            break
+    prog.close()
+    store.merge(out, {"finished": _now() if not stopping else ""})
+    if stopping:
+        sig = _stop_signal["sig"] or signal.SIGTERM
+        print(f"pyflow.ensemble: stopped by {signal.Signals(sig).name}; tasks in flight were "
+              f"checkpointed. Rerun the same command to resume.", file=sys.stderr, flush=True)
+        return EXIT_SIGINT if sig == signal.SIGINT else EXIT_SIGTERM
+    return 0
+
+
+def _worker(comm, MPI, cfg) -> int:
+    tasks = cfg.tasks()
+
+    def should_stop():
+        return bool(_stop_signal["sig"]) or comm.Iprobe(source=0, tag=TAG_STOP)
+
+    def send_ckpt(run):
+        comm.send((run.task.index, run.checkpoint()), dest=0, tag=TAG_CKPT)
+
+    comm.send(None, dest=0, tag=TAG_READY)
+    status = MPI.Status()
+    while True:
+        msg = comm.recv(source=0, tag=MPI.ANY_TAG, status=status)
+        if status.Get_tag() in (TAG_DONE, TAG_STOP):
+            return 0
+        idx, ck = msg
+        run = TaskRun(cfg, tasks[idx])
+        if ck is not None:
+            run.restore(ck)
+        try:
+            run.run_to_end(should_stop=should_stop, on_checkpoint=send_ckpt)
+        except Stopped:
+            send_ckpt(run)
+            comm.send(idx, dest=0, tag=TAG_STOPPED)
+            comm.recv(source=0, tag=TAG_STOP)
+            return 0
+        comm.send((idx, run.result()), dest=0, tag=TAG_RESULT)
+        comm.send(None, dest=0, tag=TAG_READY)
+
+
+def run_ensemble(config: str | None, out: str, force: bool = False,
+                 log_every: float = 60.0, quiet: bool = False) -> int:
+    comm, MPI = _comm()
+    rank, size = comm.Get_rank(), comm.Get_size()
+    signal.signal(signal.SIGTERM, _on_signal)
+    signal.signal(signal.SIGINT, _on_signal)
+    out = Path(out)
+    # every rank parses the config: errors are found before any file is touched
+    err = None
+    try:
+        cfg = load_config(config)
+    except ConfigError as exc:
+        err = str(exc)
+    if rank == 0 and err is None:
+        try:
+            finished = _prepare(cfg, out, force, MPI, size)
+        except ConfigError as exc:
+            err = str(exc)
+    err = comm.bcast(err, root=0)
+    if err is not None:
+        if rank == 0:
+            print(f"pyflow.ensemble: error: {err}", file=sys.stderr)
+        return EXIT_CONFIG
+    if rank != 0:
+        return _worker(comm, MPI, cfg)
+    if not quiet:
+        n = len(cfg.tasks())
+        print(f"pyflow.ensemble: {len(cfg.cells)} parameter cell(s) x {cfg.realizations} "
+              f"realization(s) = {n} tasks on {size} rank(s), {len(finished)} already "
+              f"finished; output {out}", file=sys.stderr, flush=True)
+    code = _root(comm, MPI, cfg, out, finished, log_every)
+    if code == 0 and not quiet:
+        rows = summary_table(out)
+        print(format_table(rows))
+        png = plot_flow_fraction(rows, out.with_name(out.stem + "_flow_fraction.png"))
+        if png:
+            print(f"flow-fraction plot: {png}")
+    return code
+
+
+# ---- summary ------------------------------------------------------------------------
+
+def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """95% Wilson score interval of a binomial proportion k/n."""
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, mid - half), min(1.0, mid + half))
+
+
+def summary_table(path) -> list[dict]:
+    """One row per parameter cell of an ensemble file (see the module docstring)."""
+    from .config import parse_config
+    with store.open_ensemble(path) as ens:
+        cfg = parse_config(ens.config_text)
+        rows = []
+        for c, p in enumerate(cfg.cells):
+            row = {k: getattr(p, k) for k in cfg.scan} or {"cell": c}
+            counts = dict(flowing=0, arrested=0, undecided=0, unstable=0, failed=0)
+            arrest_t, drag, vel = [], [], []
+            for r in range(cfg.realizations):
+                g = ens.tasks.get(f"c{c:04d}_r{r:04d}")
+                if g is None:
+                    continue
+                st = store._str(g.attrs["status"])
+                counts[st] = counts.get(st, 0) + 1
+                if st == "arrested":
+                    arrest_t.append(float(g.attrs["arrest_time"]))
+                tr = g["traces"]
+                n = len(tr["t"])
+                if n and st not in ("failed",):
+                    half = slice(n // 2, None)          # second half of the run
+                    drag.append(float(np.mean(tr["drag_x"][half])))
+                    vel.append(float(np.mean(tr["v_x"][half])))
+            finished = sum(counts.values())
+            decided = counts["flowing"] + counts["undecided"] + counts["arrested"]
+            k = counts["flowing"] + counts["undecided"]
+            lo, hi = wilson_interval(k, decided)
+            row.update(realizations=cfg.realizations, finished=finished, **counts,
+                       flow_fraction=k / decided if decided else float("nan"),
+                       ff_low=lo, ff_high=hi,
+                       mean_arrest_time=float(np.mean(arrest_t)) if arrest_t else float("nan"),
+                       mean_drag=float(np.mean(drag)) if drag else float("nan"),
+                       mean_velocity=float(np.mean(vel)) if vel else float("nan"))
+            rows.append(row)
+        return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    if not rows:
+        return "(no cells)"
+    keys = list(rows[0])
+    head = {"realizations": "real", "finished": "fin", "flowing": "flow", "arrested": "arr",
+            "undecided": "und", "unstable": "unst", "failed": "fail",
+            "flow_fraction": "flow_frac", "ff_low": "95%_low", "ff_high": "95%_high",
+            "mean_arrest_time": "<t_arrest>", "mean_drag": "<drag_x>",
+            "mean_velocity": "<v_x>"}
+
+    def fmt(v):
+        if isinstance(v, float):
+            return f"{v:.4g}"
+        return str(v)
+    cols = [[head.get(k, k)] + [fmt(r[k]) for r in rows] for k in keys]
+    widths = [max(len(x) for x in col) for col in cols]
+    lines = ["  ".join(col[i].rjust(w) for col, w in zip(cols, widths))
+             for i in range(len(rows) + 1)]
+    return "\n".join(lines)
+
+
+def plot_flow_fraction(rows: list[dict], png: Path) -> Path | None:
+    """Flow fraction versus f_ext (log axis) per value of the other scanned keys."""
+    if not rows or "f_ext" not in rows[0]:
+        return None
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    groups: dict[tuple, list[dict]] = {}
+    other = [k for k in rows[0] if k not in ("f_ext",) and k in _scan_keys(rows)]
+    for r in rows:
+        groups.setdefault(tuple(r[k] for k in other), []).append(r)
+    fig, ax = plt.subplots(figsize=(5, 3.6), dpi=150)
+    for key, rs in groups.items():
+        rs = sorted(rs, key=lambda r: r["f_ext"])
+        f = np.array([r["f_ext"] for r in rs])
+        y = np.array([r["flow_fraction"] for r in rs])
+        err = np.array([[r["flow_fraction"] - r["ff_low"] for r in rs],
+                        [r["ff_high"] - r["flow_fraction"] for r in rs]])
+        label = ", ".join(f"{k} = {v:g}" for k, v in zip(other, key)) or None
+        ax.errorbar(f, y, yerr=err, marker="o", capsize=3, label=label)
+    ax.set_xscale("log")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_xlabel(r"$f^{\rm ext}$  [$\epsilon/\bar\sigma$]")
+    ax.set_ylabel("flow fraction (95% Wilson)")
+    if len(groups) > 1 or other:
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png)
+    plt.close(fig)
+    return png
+
+
+def _scan_keys(rows):
+    skip = {"realizations", "finished", "flowing", "arrested", "undecided", "unstable",
+            "failed", "flow_fraction", "ff_low", "ff_high", "mean_arrest_time",
+            "mean_drag", "mean_velocity", "cell"}
+    return [k for k in rows[0] if k not in skip]
+
+
+# ---- command line -------------------------------------------------------------------
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "summary":
+        ap = argparse.ArgumentParser(prog="python -m pyflow.ensemble summary",
+                                     description="Flow-fraction table of an ensemble file.")
+        ap.add_argument("store", help="OUT.h5")
+        ap.add_argument("--config", action="store_true", help="print the stored config")
+        ap.add_argument("--json", action="store_true", help="rows as JSON")
+        a = ap.parse_args(argv[1:])
+        try:
+            if a.config:
+                print(store.stored_config(a.store))
+                return 0
+            rows = summary_table(a.store)
+        except (OSError, store.StoreError) as exc:
+            print(f"pyflow.ensemble summary: error: {exc}", file=sys.stderr)
+            return EXIT_CONFIG
+        print(json.dumps(rows, indent=1) if a.json else format_table(rows))
+        return 0
+    ap = argparse.ArgumentParser(prog="python -m pyflow.ensemble", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("config", nargs="?", help="CONFIG.toml (default: the embedded small "
+                    "yield-drag scan; print it with --print-default)")
+    ap.add_argument("-o", "--output", default="ensemble.h5", help="OUT.h5 (default %(default)s)")
+    ap.add_argument("--force", action="store_true",
+                    help="discard an existing OUT.h5 (and its parts) and start over")
+    ap.add_argument("--log-every", type=float, default=60.0,
+                    help="seconds between progress lines when not on a terminal")
+    ap.add_argument("--print-default", action="store_true", help="print the default config")
+    a = ap.parse_args(argv)
+    if a.print_default:
+        from .config import DEFAULT_CONFIG
+        print(DEFAULT_CONFIG, end="")
+        return 0
+    return run_ensemble(a.config, a.output, force=a.force, log_every=a.log_every)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,184 @@
+"""One realization of an ensemble, run in chunks with checkpoints (no MPI here).
+
+A chunk is one kernel call of many steps.  Chunk ends fall on absolute step numbers
+(multiples of the chunk length, snapshot and checkpoint steps, t_max), so a run
+resumed from a checkpoint meets the same chunk ends, takes the same decisions and
+produces the same bits as one never interrupted.
+"""
+from __future__ import annotations
+
+import time
+import traceback
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .arrest import final_status, first_arrest
+from .config import EnsembleConfig, Task
+from .simulation import Simulation, SimulationError
+
+__all__ = ["TRACE_KEYS", "TaskRun", "Stopped", "chunk_steps"]
+
+#: per-sample traces kept for every task
+TRACE_KEYS = ("t", "e_pair", "e_wall", "e_obs", "drag_x", "drag_y", "v_x", "v_y",
+              "max_disp", "f_max", "contacts")
+
+
+class Stopped(Exception):
+    """Raised inside a run when the driver asked it to stop (signal)."""
+
+
+def chunk_steps(cfg: EnsembleConfig, p) -> int:
+    """Steps per kernel call: about 2 million particle-steps (tens of ms), at most half
+    an arrest window, at least one sample interval."""
+    k = cfg.steps(p, cfg.energy_every)
+    w = cfg.steps(p, cfg.arrest.window)
+    return max(k, min(w // 2, 2_000_000 // p.N))
+
+
+@dataclass
+class TaskRun:
+    """The evolving record of one task; `advance` runs it to its next chunk end."""
+
+    cfg: EnsembleConfig
+    task: Task
+    sim: Simulation = field(init=False)
+    traces: dict = field(init=False)
+    snap_t: list = field(default_factory=list)
+    snap_pos: list = field(default_factory=list)
+    snap_img: list = field(default_factory=list)
+    status: str = "running"
+    error: str = ""
+    arrest_time: float = float("nan")
+    detect_time: float = float("nan")
+    wall_seconds: float = 0.0
+    _checked: int = 0
+
+    def __post_init__(self):
+        p = self.task.params
+        self.sim = Simulation(p, seed=self.task.seed_sequence(), skin=self.cfg.skin)
+        self.traces = {k: np.zeros(0) for k in TRACE_KEYS}
+        self._good = self.sim.get_state()
+        self._k = self.cfg.steps(p, self.cfg.energy_every)
+        self._m = self.cfg.steps(p, self.cfg.arrest.window) // self._k
+        self._end = self.cfg.steps(p, self.cfg.t_max)
+        self._chunk = chunk_steps(self.cfg, p)
+        self._snaps = [self.cfg.steps(p, t) for t in self.cfg.snapshot_times]
+        self._ckpt = self.cfg.steps(p, self.cfg.checkpoint_every)
+
+    # ---- state -------------------------------------------------------------------
+    @property
+    def step(self) -> int:
+        return self.sim.step
+
+    @property
+    def done(self) -> bool:
+        return self.status != "running"
+
+    def checkpoint(self) -> dict:
+        """Everything needed to continue this task exactly (see Simulation.get_state)."""
+        return {"state": self.sim.get_state(), "traces": dict(self.traces),
+                "snap_t": list(self.snap_t), "snap_pos": list(self.snap_pos),
+                "snap_img": list(self.snap_img), "checked": self._checked,
+                "wall_seconds": self.wall_seconds}
+
+    def restore(self, ck: dict) -> None:
+        self.sim.set_state(ck["state"])
+        self.traces = {k: np.asarray(v) for k, v in ck["traces"].items()}
+        self.snap_t, self.snap_pos, self.snap_img = (list(ck["snap_t"]), list(ck["snap_pos"]),
+                                                     list(ck["snap_img"]))
+        self._checked = int(ck["checked"])
+        self.wall_seconds = float(ck["wall_seconds"])
+        self._good = self.sim.get_state()
+
+    # ---- running -----------------------------------------------------------------
+    def next_stop(self) -> int:
+        s = self.step
+        cands = [self._end, (s // self._chunk + 1) * self._chunk,
+                 (s // self._ckpt + 1) * self._ckpt]
+        cands += [t for t in self._snaps if t > s]
+        return min(c for c in cands if c > s)
+
+    def at_checkpoint(self) -> bool:
+        return self.step % self._ckpt == 0 and not self.done
+
+    def advance(self) -> None:
+        """Run to the next chunk end and update the record; never raises for the
+        physics (an unstable run becomes status 'unstable' with its last good state)."""
+        if self.done:
+            return
+        t0 = time.perf_counter()
+        try:
+            if self.step == 0 and 0 in self._snaps and not self.snap_t:
+                self._snapshot()
+            self._good = self.sim.get_state()
+            s = self.sim.run(self.next_stop() - self.step, sample_every=self._k)
+            self._append(s)
+            if self.step in self._snaps:
+                self._snapshot()
+            self._classify()
+        except SimulationError as exc:
+            self.status, self.error = "unstable", str(exc)
+            self.sim.set_state(self._good)
+        except Exception:                         # noqa: BLE001 - recorded, never lost
+            self.status, self.error = "failed", traceback.format_exc()
+        finally:
+            self.wall_seconds += time.perf_counter() - t0
+
+    def _append(self, s) -> None:
+        new = {"t": s.t, "e_pair": s.e_pair, "e_wall": s.e_wall, "e_obs": s.e_obs,
+               "drag_x": s.drag_x, "drag_y": s.drag_y, "v_x": s.v_x, "v_y": s.v_y,
+               "max_disp": s.max_disp, "f_max": s.f_max, "contacts": s.contacts}
+        for k in TRACE_KEYS:
+            self.traces[k] = np.concatenate([self.traces[k], new[k]])
+
+    def _snapshot(self) -> None:
+        st = self.sim.get_state()
+        self.snap_t.append(self.sim.time)
+        self.snap_pos.append(self.sim.positions)
+        self.snap_img.append(st["img"].copy())
+
+    def energy(self) -> np.ndarray:
+        tr = self.traces
+        return tr["e_pair"] + tr["e_wall"] + tr["e_obs"]
+
+    def _classify(self) -> None:
+        rule, p = self.cfg.arrest, self.task.params
+        k = first_arrest(self.energy(), self.traces["max_disp"], self._m, rule,
+                         start=self._checked)
+        self._checked = max(self._checked, len(self.traces["t"]))
+        if k is not None:
+            self.status = "arrested"
+            self.detect_time = float(self.traces["t"][k])
+            self.arrest_time = self.detect_time - self._m * self._k * p.dt
+        elif self.step >= self._end:
+            v = self.traces["v_x"] * (1.0 if p.f_ext >= 0 else -1.0)
+            self.status = final_status(v, self._m, p.f_ext, p.zeta, rule)
+
+    def run_to_end(self, should_stop=lambda: False, on_checkpoint=lambda run: None) -> None:
+        """Advance until done; checkpoints go to on_checkpoint; should_stop() -> True
+        raises Stopped at the next chunk end (after a checkpoint was offered)."""
+        while not self.done:
+            self.advance()
+            if self.at_checkpoint():
+                on_checkpoint(self)
+            if not self.done and should_stop():
+                raise Stopped(self.task.task_id)
+
+    def result(self) -> dict:
+        """The finished record, as plain arrays and scalars (see docs/store.md)."""
+        st = self.sim.get_state()
+        return {
+            "task_id": self.task.task_id, "status": self.status, "error": self.error,
+            "arrest_time": self.arrest_time, "detect_time": self.detect_time,
+            "t_end": self.sim.time, "steps": self.step, "n_builds": self.sim.n_builds,
+            "wall_seconds": self.wall_seconds,
+            "traces": {k: np.asarray(v) for k, v in self.traces.items()},
+            "snapshots": {"t": np.asarray(self.snap_t, dtype=np.float64),
+                          "positions": np.asarray(self.snap_pos, dtype=np.float64).reshape(
+                              -1, self.task.params.N, 2),
+                          "image": np.asarray(self.snap_img, dtype=np.int32).reshape(
+                              -1, self.task.params.N)},
+            "final": {"positions": self.sim.positions, "image": st["img"],
+                      "diameters": self.sim.diameters, "box": np.asarray(self.sim.box)},
+        }

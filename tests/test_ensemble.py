@@ -1,0 +1,308 @@
+"""The ensemble driver end to end (issue 3): MPI ranks, resume after SIGTERM and
+SIGKILL, config errors, and the pieces (arrest rule, Wilson interval, store)."""
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from scipy.stats import binomtest
+
+from pyflow import store
+from pyflow.arrest import ArrestRule, final_status, first_arrest
+from pyflow.config import ConfigError, DEFAULT_CONFIG, parse_config
+from pyflow.ensemble import summary_table, wilson_interval
+
+BIN = Path(sys.executable).parent
+MPIRUN = str(BIN / "mpirun")
+
+TINY = """
+[model]
+N = 80
+phi = 1.2
+sigma_obs = 3.0
+f_ext = [1e-4, 1e-2]
+[run]
+realizations = 3
+t_max = 400.0
+seed = 11
+energy_every = 5.0
+snapshot_times = [0.0, 100.0, 400.0]
+checkpoint_every = 100.0
+[arrest]
+window = 50.0
+"""
+
+# long enough to be interrupted in flight: 6 tasks of 2e5 steps each
+LONG = """
+[model]
+N = 80
+phi = 1.2
+sigma_obs = 3.0
+f_ext = [3e-3, 1e-2]
+[run]
+realizations = 3
+t_max = 20000.0
+seed = 5
+energy_every = 10.0
+snapshot_every = 5000.0
+checkpoint_every = 1000.0
+[arrest]
+window = 500.0
+"""
+
+
+def run_cli(args, np_=None, cwd=None, **kw):
+    cmd = [sys.executable, "-m", "pyflow.ensemble", *args]
+    if np_ is not None:
+        cmd = [MPIRUN, "-n", str(np_), *cmd]
+    return subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, timeout=600, **kw)
+
+
+def task_arrays(path):
+    """{task/path: array} for every dataset, and the attrs except wall-clock time."""
+    out = {}
+    with store.open_ensemble(path) as ens:
+        for name, g in ens.tasks.items():
+            def visit(sub, obj, name=name):
+                if isinstance(obj, h5py.Dataset):
+                    out[f"{name}/{sub}"] = obj[()]
+            g.visititems(visit)
+            for k, v in g.attrs.items():
+                if k != "wall_seconds":
+                    out[f"{name}@{k}"] = v
+    return out
+
+
+def assert_same(a, b):
+    assert sorted(a) == sorted(b)
+    for k in a:
+        va, vb = a[k], b[k]
+        if isinstance(va, np.ndarray):
+            assert va.dtype == vb.dtype and np.array_equal(va, vb, equal_nan=True), k
+        else:
+            assert (va == vb) or (va != va and vb != vb), k
+
+
+@pytest.fixture(scope="module")
+def tiny_runs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("tiny")
+    (d / "tiny.toml").write_text(TINY)
+    r1 = run_cli(["tiny.toml", "-o", "one.h5"], np_=1, cwd=d)
+    r2 = run_cli(["tiny.toml", "-o", "two.h5"], np_=2, cwd=d)
+    return d, r1, r2
+
+
+def test_one_and_two_ranks_give_identical_tasks(tiny_runs):
+    d, r1, r2 = tiny_runs
+    assert r1.returncode == 0, r1.stderr
+    assert r2.returncode == 0, r2.stderr
+    a, b = task_arrays(d / "one.h5"), task_arrays(d / "two.h5")
+    assert len([k for k in a if k.endswith("/traces/t")]) == 6
+    assert_same(a, b)
+    with h5py.File(d / "two.h5") as fh:
+        assert fh.attrs["mpi_size"] == 2 and "MPICH" in fh.attrs["mpi_library"]
+        assert fh.attrs["schema_version"] == store.SCHEMA_VERSION
+        assert fh.attrs["finished"] and fh["config"][()].decode().strip() == TINY.strip()
+        g = fh["tasks/c0001_r0002"]
+        assert list(g["snapshots/t"][()]) == [0.0, 100.0, 400.0]
+        assert g["snapshots/positions"].shape == (3, 80, 2)
+        assert g["snapshots/positions"].dtype == np.float64
+    assert not store.parts_dir(d / "two.h5").exists()
+    assert "flow_frac" in r2.stdout and (d / "two_flow_fraction.png").stat().st_size > 10_000
+
+
+def test_seeds_follow_task_identity(tiny_runs):
+    d, _, _ = tiny_runs
+    cfg = parse_config(TINY)
+    with store.open_ensemble(d / "one.h5") as ens:
+        for t in cfg.tasks():
+            g = ens.tasks[t.task_id]
+            assert g.attrs["seed_entropy"] == 11
+            assert tuple(g.attrs["seed_spawn_key"]) == t.seed_key
+            ss = np.random.SeedSequence(11, spawn_key=tuple(g.attrs["seed_spawn_key"]))
+            from pyflow.geometry import diameters
+            d0 = diameters(t.params.N, t.params.delta, np.random.default_rng(ss))
+            assert np.array_equal(d0, g["final/diameters"][()])
+    # adding a value to the scan keeps the seeds of the existing cells
+    more = parse_config(TINY.replace("[1e-4, 1e-2]", "[1e-4, 3e-3, 1e-2]"))
+    keys = {t.params.f_ext: t.seed_key for t in cfg.tasks() if t.realization == 1}
+    keys2 = {t.params.f_ext: t.seed_key for t in more.tasks() if t.realization == 1}
+    assert keys2[1e-4] == keys[1e-4] and keys2[1e-2] == keys[1e-2]
+
+
+def test_rerun_of_a_finished_file_changes_nothing(tiny_runs):
+    d, _, _ = tiny_runs
+    before = task_arrays(d / "one.h5")
+    r = run_cli(["tiny.toml", "-o", "one.h5"], np_=1, cwd=d)
+    assert r.returncode == 0, r.stderr
+    assert "6 already finished" in r.stderr
+    assert_same(before, task_arrays(d / "one.h5"))
+
+
+def test_summary_command(tiny_runs):
+    d, _, _ = tiny_runs
+    r = run_cli(["summary", "one.h5"], cwd=d)
+    assert r.returncode == 0, r.stderr
+    rows = summary_table(d / "one.h5")
+    assert [row["f_ext"] for row in rows] == [1e-4, 1e-2]
+    for row in rows:
+        assert row["finished"] == 3
+        n = row["flowing"] + row["undecided"] + row["arrested"]
+        assert row["flow_fraction"] == (row["flowing"] + row["undecided"]) / n
+    # every run at the larger drive flows and moves at nearly f_ext / zeta on average
+    assert rows[1]["flowing"] == 3 and 0.3e-2 < rows[1]["mean_velocity"] < 1.01e-2
+
+
+@pytest.mark.parametrize("edit,key", [
+    (("N = 80", "N = 80\nbogus = 1"), "[model] bogus"),
+    (("realizations = 3", "realizations = 'three'"), "[run] realizations"),
+    (("t_max = 400.0", "t_max = -4.0"), "[run] t_max"),
+    (("phi = 1.2", "phi = -1.2"), "[model] phi"),
+    (("energy_every = 5.0", "energy_every = 0.05"), "[run] energy_every"),
+    (("window = 50.0", "window = 50.0\nspeed = 3"), "[arrest] speed"),
+    (("seed = 11", "seed = 11\nmax_time = 5"), "[run] max_time"),
+])
+def test_bad_config_fails_cleanly_and_touches_nothing(tiny_runs, tmp_path, edit, key):
+    d, _, _ = tiny_runs
+    bad = tmp_path / "bad.toml"
+    bad.write_text(TINY.replace(*edit))
+    # a new output is not created
+    r = run_cli([str(bad), "-o", str(tmp_path / "new.h5")])
+    assert r.returncode == 2 and key in r.stderr, r.stderr
+    assert not (tmp_path / "new.h5").exists()
+    assert not store.parts_dir(tmp_path / "new.h5").exists()
+    # an existing file is left byte for byte as it was
+    target = tmp_path / "old.h5"
+    target.write_bytes((d / "one.h5").read_bytes())
+    stamp = target.stat().st_mtime_ns
+    r = run_cli([str(bad), "-o", str(target)], np_=2)
+    assert r.returncode == 2 and key in r.stderr
+    assert target.read_bytes() == (d / "one.h5").read_bytes()
+    assert target.stat().st_mtime_ns == stamp
+
+
+def test_different_config_on_existing_file_is_an_error(tiny_runs, tmp_path):
+    d, _, _ = tiny_runs
+    other = tmp_path / "other.toml"
+    other.write_text(TINY.replace("seed = 11", "seed = 12"))
+    target = tmp_path / "x.h5"
+    target.write_bytes((d / "one.h5").read_bytes())
+    r = run_cli([str(other), "-o", str(target)])
+    assert r.returncode == 2 and "different configuration" in r.stderr
+    assert target.read_bytes() == (d / "one.h5").read_bytes()
+    r = run_cli([str(other), "-o", str(target), "--force"])
+    assert r.returncode == 0, r.stderr
+    with h5py.File(target) as fh:
+        assert all(g.attrs["seed_entropy"] == 12 for g in fh["tasks"].values())
+
+
+# ---- interruption -------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def long_reference(tmp_path_factory):
+    d = tmp_path_factory.mktemp("long")
+    (d / "long.toml").write_text(LONG)
+    r = run_cli(["long.toml", "-o", "ref.h5"], np_=2, cwd=d)
+    assert r.returncode == 0, r.stderr
+    return d, task_arrays(d / "ref.h5")
+
+
+def _start_and_wait_for_checkpoint(d, out):
+    p = subprocess.Popen([MPIRUN, "-n", "2", sys.executable, "-m", "pyflow.ensemble",
+                          "long.toml", "-o", out], cwd=d, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, start_new_session=True)
+    parts = store.parts_dir(d / out)
+    t0 = time.time()
+    while time.time() - t0 < 120:
+        if parts.exists() and len(list(parts.glob("ckpt_*.h5"))) >= 1 and \
+                len(list(parts.glob("task_*.h5"))) >= 1:
+            return p
+        time.sleep(0.05)
+    p.kill()
+    raise AssertionError("no checkpoint appeared")
+
+
+def test_sigterm_checkpoints_and_resume_is_bit_identical(long_reference):
+    d, ref = long_reference
+    p = _start_and_wait_for_checkpoint(d, "term.h5")
+    os.killpg(p.pid, signal.SIGTERM)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode != 0
+    assert "Rerun the same command to resume" in err, err
+    with store.open_ensemble(d / "term.h5") as ens:       # opens, partial
+        n_done = len(ens.tasks)
+    assert 1 <= n_done < 6
+    r = run_cli(["long.toml", "-o", "term.h5"], np_=2, cwd=d)
+    assert r.returncode == 0, r.stderr
+    assert f"{n_done} already finished" in r.stderr
+    assert_same(ref, task_arrays(d / "term.h5"))
+
+
+def test_sigkill_loses_only_work_since_checkpoint(long_reference):
+    d, ref = long_reference
+    p = _start_and_wait_for_checkpoint(d, "kill.h5")
+    time.sleep(0.3)
+    os.killpg(p.pid, signal.SIGKILL)
+    p.communicate(timeout=60)
+    with store.open_ensemble(d / "kill.h5") as ens:       # the file still opens
+        finished = len(ens.tasks)
+        ckpts = len(ens.checkpoints)
+    assert finished >= 1 and ckpts >= 1
+    r = run_cli(["long.toml", "-o", "kill.h5"], np_=1, cwd=d)
+    assert r.returncode == 0, r.stderr
+    assert_same(ref, task_arrays(d / "kill.h5"))
+
+
+def test_unstable_task_is_recorded_and_others_go_on(tmp_path):
+    cfg = TINY.replace("f_ext = [1e-4, 1e-2]", "f_ext = 1e-2\ndt = [0.1, 0.5]\nK = 30.0")
+    (tmp_path / "u.toml").write_text(cfg)
+    r = run_cli(["u.toml", "-o", "u.h5"], np_=2, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    with store.open_ensemble(tmp_path / "u.h5") as ens:
+        st = {k: g.attrs["status"] for k, g in ens.tasks.items()}
+        assert all(st[f"c0000_r000{i}"] in ("flowing", "arrested", "undecided") for i in range(3))
+        for i in range(3):
+            g = ens.tasks[f"c0001_r000{i}"]
+            assert g.attrs["status"] == "unstable"
+            assert "NaN or infinite" in g.attrs["error"]
+            assert np.all(np.isfinite(g["final/positions"][()]))   # the last good state
+
+
+# ---- pieces -------------------------------------------------------------------------
+
+@pytest.mark.parametrize("k,n", [(0, 5), (3, 10), (10, 10), (37, 100)])
+def test_wilson_interval_matches_scipy(k, n):
+    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    lo, hi = wilson_interval(k, n)
+    assert lo == pytest.approx(ci.low, abs=1e-12) and hi == pytest.approx(ci.high, abs=1e-12)
+
+
+def test_arrest_rule_on_synthetic_traces():
+    rule = ArrestRule(window=100.0, energy_rtol=1e-9, disp_tol=1e-6)
+    m = 10                                     # samples per window
+    t = np.arange(120.0)
+    e = 5.0 + np.exp(-t / 3.0)                 # relaxes to a constant
+    disp = 1e-2 * np.exp(-t / 3.0)
+    k = first_arrest(e, disp, m, rule)
+    # brute force: the first k whose window k-m..k satisfies both conditions
+    want = next(i for i in range(m, 120) if np.ptp(e[i - m:i + 1]) <= 1e-9 * abs(
+        e[i - m:i + 1].mean()) and disp[i - m + 1:i + 1].sum() <= 1e-6)
+    assert k == want
+    # a crystal sliding at constant energy is not arrested
+    assert first_arrest(np.full(120, 5.0), np.full(120, 1e-3), m, rule) is None
+    # the incremental check finds the same index
+    assert first_arrest(e, disp, m, rule, start=want - 3) == want
+    assert final_status(np.full(20, 0.5e-3), m, 1e-3, 1.0, rule) == "flowing"
+    assert final_status(np.full(20, 1e-7), m, 1e-3, 1.0, rule) == "undecided"
+
+
+def test_default_config_parses():
+    cfg = parse_config(DEFAULT_CONFIG)
+    assert cfg.scan == {"f_ext": [1e-5, 1e-4, 1e-3]} and len(cfg.tasks()) == 12
+    with pytest.raises(ConfigError, match=r"\[run\] snapshot_times"):
+        parse_config(DEFAULT_CONFIG.replace("snapshot_times = []", "snapshot_times = [0.05]"))
