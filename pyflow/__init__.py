@@ -2,9 +2,23 @@
 
 Reproduces and extends the model of the seed study (see docs/model.md):
 Fortran kernels (linked cells, forces, Euler steps) under a Python API.
-"""
-from .params import Params
-from .simulation import Samples, Simulation, SimulationError
 
+The names below are imported on first use, so that the command-line entry points
+(python -m pyflow.ensemble, pyflow.bench) can pin BLAS threads before numpy loads.
+"""
 __version__ = "0.1.0"
 __all__ = ["Params", "Simulation", "Samples", "SimulationError", "__version__"]
+
+_LAZY = {"Params": "params", "Simulation": "simulation", "Samples": "simulation",
+         "SimulationError": "simulation"}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module 'pyflow' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_LAZY))

@@ -8,6 +8,8 @@ docs/benchmarks.md by hand, with the machine they were measured on.
 """
 from __future__ import annotations
 
+from . import _threads  # noqa: F401  (before numpy: one core per process)
+
 import argparse
 import json
 import platform
@@ -86,7 +88,7 @@ def ensemble_efficiency(tasks: int = 8, t_max: float = 20000.0, ranks: int = 2) 
     from pathlib import Path
     from .store import open_ensemble
     mpirun = str(Path(sys.executable).parent / "mpirun")
-    out = {}
+    out, compute = {}, {}
     with tempfile.TemporaryDirectory() as d:
         cfg = Path(d) / "eff.toml"
         cfg.write_text(_EFF_CONFIG.format(tasks=tasks, t_max=t_max, ckpt=t_max / 4))
@@ -96,13 +98,17 @@ def ensemble_efficiency(tasks: int = 8, t_max: float = 20000.0, ranks: int = 2) 
             subprocess.run([mpirun, "-n", str(p), sys.executable, "-m", "pyflow.ensemble",
                             str(cfg), "-o", str(h5)], check=True, capture_output=True)
             out[p] = time.perf_counter() - t0
-            if p == 1:
-                with open_ensemble(h5) as ens:
-                    compute = sum(float(g.attrs["wall_seconds"]) for g in ens.tasks.values())
-                    statuses = sorted({str(g.attrs["status"]) for g in ens.tasks.values()})
+            with open_ensemble(h5) as ens:
+                compute[p] = sum(float(g.attrs["wall_seconds"]) for g in ens.tasks.values())
+                statuses = sorted({str(g.attrs["status"]) for g in ens.tasks.values()})
     return {"tasks": tasks, "steps_per_task": int(t_max / 0.1), "T1": out[1],
             f"T{ranks}": out[ranks], "efficiency": out[1] / (ranks * out[ranks]),
-            "task_compute_s": compute, "overhead_per_task_s": (out[1] - compute) / tasks,
+            # the tasks' own compute time on P ranks against 1: < 1 when the cores
+            # slow each other down (shared caches, the host), whatever the driver does
+            "hardware_factor": compute[1] / compute[ranks],
+            # how well the driver keeps the ranks busy with the work they had
+            "scheduling_efficiency": compute[ranks] / (ranks * out[ranks]),
+            "task_compute_s": compute[1], "overhead_per_task_s": (out[1] - compute[1]) / tasks,
             "statuses": statuses}
 
 
@@ -126,6 +132,8 @@ def main(argv=None) -> int:
               f"phi = 1.2, f_ext = 1e-2; statuses {r['statuses']})")
         print(f"  1 rank: {r['T1']:.2f} s   2 ranks: {r['T2']:.2f} s   parallel efficiency "
               f"{100 * r['efficiency']:.1f}%")
+        print(f"  of which: task compute time 1 rank / 2 ranks {r['hardware_factor']:.3f}, "
+              f"scheduling efficiency {100 * r['scheduling_efficiency']:.1f}%")
         print(f"  driver overhead per task (1 rank, start-up included): "
               f"{r['overhead_per_task_s']:.3f} s of {r['T1'] / r['tasks']:.2f} s")
         return 0
@@ -136,13 +144,14 @@ def main(argv=None) -> int:
     print(f"kernels: {_buildinfo.FC}, buildtype {_buildinfo.BUILDTYPE}, "
           f"-march=native {_buildinfo.NATIVE}")
     print("case: phi = 1.2, delta = 0.15, f_ext = 1e-3, dt = 0.1, energy every 100 steps")
-    sizes = [(900, 20000), (3600, 5000)] if args.quick else \
-        [(900, 20000), (3600, 5000), (14400, 1500), (57600, 400)]
+    # short repeats, median and best: this VM's speed wanders by tens of percent
+    sizes = [(900, 4000), (3600, 1000)] if args.quick else \
+        [(900, 4000), (3600, 1000), (14400, 300), (57600, 100)]
     print(f"{'N':>7} {'us/step':>10} {'ns/particle-step':>17} {'best us/step':>13} "
           f"{'builds/1000':>12} {'pairs/N':>8}")
     rows = []
     for N, steps in sizes:
-        r = time_steps(N, steps, repeats=3, relax=4000)
+        r = time_steps(N, steps, repeats=5 if args.quick else 15, relax=4000)
         rows.append(r)
         print(f"{N:>7} {r['us_per_step']:>10.2f} {r['ns_per_particle_step']:>17.2f} "
               f"{r['best_us_per_step']:>13.2f} {r['builds_per_1000_steps']:>12.2f} "

@@ -13,6 +13,8 @@ the config, so the results are the same bits for any P and any scheduling order.
 """
 from __future__ import annotations
 
+from . import _threads  # noqa: F401  (before numpy: one core per process)
+
 import argparse
 import datetime as _dt
 import json
@@ -198,6 +200,7 @@ def _root(comm, MPI, cfg, out, finished, log_every) -> int:
             t = todo.popleft()
             comm.send((t.index, store.read_checkpoint(out, t)), dest=dest, tag=TAG_TASK)
             busy[dest] = t.index
+            prog.update(running=len(busy) + (own is not None))
         else:
             comm.send(None, dest=dest, tag=TAG_STOP if stopping else TAG_DONE)
             released.add(dest)

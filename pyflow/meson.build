@@ -1,6 +1,7 @@
 py.install_sources(
   [
     '__init__.py',
+    '_threads.py',
     'arrest.py',
     'bench.py',
     'config.py',

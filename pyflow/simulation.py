@@ -201,9 +201,10 @@ class Simulation:
         return int(self._ctr[4])
 
     def neighbour_pairs(self) -> np.ndarray:
-        """(M, 2) 0-based pairs (i < j) of the current Verlet half list."""
+        """(M, 2) 0-based pairs of the current Verlet half list, each as (min, max)."""
         m = self.n_pairs
-        return np.column_stack([self._pi[:m] - 1, self._pj[:m] - 1])
+        p = np.column_stack([self._pi[:m] - 1, self._pj[:m] - 1])
+        return np.sort(p, axis=1)
 
     # ---- checkpoints ---------------------------------------------------------------
     def get_state(self) -> dict[str, np.ndarray]:
