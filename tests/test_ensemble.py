@@ -259,7 +259,9 @@ def test_sigkill_loses_only_work_since_checkpoint(long_reference):
 
 
 def test_unstable_task_is_recorded_and_others_go_on(tmp_path):
-    cfg = TINY.replace("f_ext = [1e-4, 1e-2]", "f_ext = 1e-2\ndt = [0.1, 0.5]\nK = 30.0")
+    # eps = 1e4 with dt = 0.5: contact kicks of ~1e3 diameters throw disks past the
+    # walls, whose K dt = 5 then amplifies the bounce every step until it overflows
+    cfg = TINY.replace("f_ext = [1e-4, 1e-2]", "f_ext = 1e-2\neps = [1.0, 1e4]\ndt = 0.5")
     (tmp_path / "u.toml").write_text(cfg)
     r = run_cli(["u.toml", "-o", "u.h5"], np_=2, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
