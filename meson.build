@@ -51,6 +51,9 @@ buildinfo = configuration_data()
 buildinfo.set_quoted('FC', fc.get_id() + ' ' + fc.version())
 buildinfo.set_quoted('BUILDTYPE', get_option('buildtype'))
 buildinfo.set_quoted('NATIVE', get_option('native').to_string())
+buildinfo.set_quoted('OPTIMIZATION', get_option('optimization'))
+buildinfo.set_quoted('FFLAGS', ' '.join(get_option('fortran_args')
+                     + (get_option('native') ? ['-march=native'] : [])))
 configure_file(
   input: 'pyflow/_buildinfo.py.in',
   output: '_buildinfo.py',

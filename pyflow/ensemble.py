@@ -102,6 +102,7 @@ def provenance(MPI, size: int) -> dict:
     import h5py
     return {"package": "pyflow", "package_version": __version__, "git_commit": _git_commit(),
             "compiler": _buildinfo.FC, "buildtype": _buildinfo.BUILDTYPE,
+            "compiler_flags": f"-O{_buildinfo.OPTIMIZATION} {_buildinfo.FFLAGS}".strip(),
             "march_native": _buildinfo.NATIVE, "mpi_library": _mpi_library(MPI),
             "mpi_size": size, "host": platform.node(), "python": platform.python_version(),
             "numpy": np.__version__, "h5py": h5py.__version__, "started": _now(),

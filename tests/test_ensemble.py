@@ -227,20 +227,23 @@ def _start_and_wait_for_checkpoint(d, out):
     raise AssertionError("no checkpoint appeared")
 
 
-def test_sigterm_checkpoints_and_resume_is_bit_identical(long_reference):
+@pytest.mark.parametrize("sig,name", [(signal.SIGTERM, "SIGTERM"), (signal.SIGINT, "SIGINT")])
+def test_signal_checkpoints_and_resume_is_bit_identical(long_reference, sig, name):
     d, ref = long_reference
-    p = _start_and_wait_for_checkpoint(d, "term.h5")
-    os.killpg(p.pid, signal.SIGTERM)
-    out, err = p.communicate(timeout=120)
+    out = f"{name}.h5"
+    p = _start_and_wait_for_checkpoint(d, out)
+    os.killpg(p.pid, sig)
+    _, err = p.communicate(timeout=120)
     assert p.returncode != 0
-    assert "Rerun the same command to resume" in err, err
-    with store.open_ensemble(d / "term.h5") as ens:       # opens, partial
+    assert f"stopped by {name}" in err and "Rerun the same command to resume" in err, err
+    with store.open_ensemble(d / out) as ens:              # opens, partial
         n_done = len(ens.tasks)
+        assert ens.attrs["finished"] == ""
     assert 1 <= n_done < 6
-    r = run_cli(["long.toml", "-o", "term.h5"], np_=2, cwd=d)
+    r = run_cli(["long.toml", "-o", out], np_=2, cwd=d)
     assert r.returncode == 0, r.stderr
     assert f"{n_done} already finished" in r.stderr
-    assert_same(ref, task_arrays(d / "term.h5"))
+    assert_same(ref, task_arrays(d / out))
 
 
 def test_sigkill_loses_only_work_since_checkpoint(long_reference):
