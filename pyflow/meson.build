@@ -14,3 +14,16 @@ py.install_sources(
   ],
   subdir: 'pyflow',
 )
+py.install_sources(
+  [
+    'analysis/__init__.py',
+    'analysis/_geometry.py',
+    'analysis/d2min.py',
+    'analysis/displacement.py',
+    'analysis/flow.py',
+    'analysis/neighbors.py',
+    'analysis/rdf.py',
+    'analysis/steady.py',
+  ],
+  subdir: 'pyflow/analysis',
+)

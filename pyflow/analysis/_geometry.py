@@ -1,0 +1,52 @@
+"""Shared geometry of the analyses: minimum image in x only, neighbour pairs."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def as_positions(r, name="r") -> np.ndarray:
+    r = np.asarray(r, dtype=np.float64)
+    if r.ndim != 2 or r.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (N, 2), got {r.shape}")
+    if not np.all(np.isfinite(r)):
+        raise ValueError(f"{name} has non-finite values")
+    return r
+
+
+def as_box(box) -> tuple[float, float]:
+    L_x, L_y = (float(v) for v in box)
+    if not (L_x > 0 and L_y > 0):
+        raise ValueError(f"box must be (L_x, L_y) > 0, got {box!r}")
+    return L_x, L_y
+
+
+def min_image_x(d: np.ndarray, L_x: float) -> np.ndarray:
+    """Separations with the minimum image applied to the x column only (in place)."""
+    d[..., 0] -= L_x * np.round(d[..., 0] / L_x)
+    return d
+
+
+def pairs_within(r: np.ndarray, box, r_cut: float) -> np.ndarray:
+    """(M, 2) pairs i < j closer than r_cut (minimum image in x, none in y)."""
+    L_x, L_y = as_box(box)
+    if not r_cut > 0:
+        raise ValueError(f"r_cut = {r_cut!r}: allowed range r_cut > 0")
+    if 2 * r_cut >= L_x:
+        raise ValueError(f"r_cut = {r_cut!r} must be below L_x / 2 = {L_x / 2:g}")
+    pts = np.empty_like(r)
+    pts[:, 0] = np.mod(r[:, 0], L_x)
+    pts[pts[:, 0] >= L_x, 0] = 0.0
+    # y is not periodic: a period far larger than the channel makes the tree's
+    # periodic topology act in x only
+    y0 = r[:, 1].min() - r_cut
+    pts[:, 1] = r[:, 1] - y0
+    span = float(pts[:, 1].max()) + 4 * r_cut + 1.0
+    tree = cKDTree(pts, boxsize=[L_x, 2 * span])
+    return tree.query_pairs(r_cut, output_type="ndarray")
+
+
+def separations(r: np.ndarray, pairs: np.ndarray, L_x: float) -> np.ndarray:
+    """r_j - r_i for each pair (i, j), minimum image in x."""
+    d = r[pairs[:, 1]] - r[pairs[:, 0]]
+    return min_image_x(d, L_x)

@@ -1,0 +1,84 @@
+"""Displacements, non-affine displacements and the anisotropy A (paper, section
+"Anisotropy of plastic rearrangements")."""
+from __future__ import annotations
+
+import numpy as np
+
+from ._geometry import as_box, as_positions, min_image_x
+
+__all__ = ["displacements", "nonaffine", "anisotropy", "anisotropy_tensor", "mean_anisotropy"]
+
+
+def displacements(r0, r1, box, image0=None, image1=None) -> np.ndarray:
+    """(N, 2) displacements r1 - r0, minimum image in x only.
+
+    With the stored image counts (snapshots/image) the displacement is exact whatever
+    its size; without them it is correct while every |dx| < L_x / 2.
+    """
+    r0, r1 = as_positions(r0, "r0"), as_positions(r1, "r1")
+    if r0.shape != r1.shape:
+        raise ValueError(f"r0 and r1 differ in shape: {r0.shape} and {r1.shape}")
+    L_x, _ = as_box(box)
+    d = r1 - r0
+    if image0 is not None and image1 is not None:
+        d[:, 0] += (np.asarray(image1) - np.asarray(image0)) * L_x
+        return d
+    return min_image_x(d, L_x)
+
+
+def nonaffine(r0, r1, box, image0=None, image1=None) -> np.ndarray:
+    """Delta r_i^NA = Delta r_i - v-bar Delta t: the displacement minus the mean one."""
+    d = displacements(r0, r1, box, image0, image1)
+    return d - d.mean(axis=0)
+
+
+def anisotropy_tensor(dna: np.ndarray) -> np.ndarray:
+    """M = (1/N) sum_i dr_i^NA (dr_i^NA)^T; dna may carry leading axes (..., N, 2)."""
+    return np.einsum("...na,...nb->...ab", dna, dna) / dna.shape[-2]
+
+
+def _a_of_m(M: np.ndarray) -> np.ndarray:
+    # eigenvalues of a symmetric 2x2: (tr -+ sqrt((a - c)^2 + 4 b^2)) / 2, so
+    # A = (l_max - l_min) / (l_max + l_min) = sqrt((a - c)^2 + 4 b^2) / (a + c)
+    a, b, c = M[..., 0, 0], M[..., 0, 1], M[..., 1, 1]
+    tr = a + c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(tr > 0, np.hypot(a - c, 2 * b) / tr, np.nan)
+
+
+def anisotropy(r0, r1, box, image0=None, image1=None) -> float:
+    """A = (l_max - l_min) / (l_max + l_min) of the tensor M of the non-affine
+    displacements (NaN when nothing moved non-affinely)."""
+    return float(_a_of_m(anisotropy_tensor(nonaffine(r0, r1, box, image0, image1))))
+
+
+def mean_anisotropy(positions, box, lag: int, image=None, start: int = 0,
+                    stride: int = 1) -> tuple[float, float, np.ndarray]:
+    """A-bar over all snapshot pairs (k, k + lag), k = start, start + stride, ...
+
+    positions: (S, N, 2) snapshots at equal spacing; image: (S, N) image counts or
+    None. Returns (mean, standard error, the A values). Vectorised over the pairs.
+    """
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.ndim != 3 or pos.shape[2] != 2:
+        raise ValueError(f"positions must have shape (S, N, 2), got {pos.shape}")
+    if not (isinstance(lag, (int, np.integer)) and lag >= 1):
+        raise ValueError(f"lag = {lag!r}: allowed range integer >= 1 (in snapshots)")
+    k0 = np.arange(start, pos.shape[0] - lag, stride)
+    if k0.size == 0:
+        raise ValueError(f"lag = {lag} leaves no snapshot pair among {pos.shape[0]} "
+                         f"snapshots from {start}")
+    L_x, _ = as_box(box)
+    d = pos[k0 + lag] - pos[k0]
+    if image is not None:
+        img = np.asarray(image)
+        d[..., 0] += (img[k0 + lag] - img[k0]) * L_x
+    else:
+        min_image_x(d, L_x)
+    d -= d.mean(axis=1, keepdims=True)
+    A = _a_of_m(anisotropy_tensor(d))
+    A = A[np.isfinite(A)]
+    if A.size == 0:
+        return float("nan"), float("nan"), A
+    se = float(A.std(ddof=1) / np.sqrt(A.size)) if A.size > 1 else float("nan")
+    return float(A.mean()), se, A
