@@ -1,4 +1,4 @@
-"""Benchmarks: ``python -m pyflow.bench [--quick] [--memory N] [--ensemble]``.
+"""Benchmarks: ``python -m pyflow.bench [--quick] [--memory N] [--ensemble] [--analysis]``.
 
 Prints microseconds per step and nanoseconds per particle-step for the paper's case
 (N = 900, phi = 1.2, delta = 0.15, f_ext = 1e-3, energy sampled every 100 steps) and
@@ -112,6 +112,46 @@ def ensemble_efficiency(tasks: int = 8, t_max: float = 20000.0, ranks: int = 2) 
             "statuses": statuses}
 
 
+def analysis_speed(sizes=(900, 3600, 14400, 57600), repeats: int = 7) -> list[dict]:
+    """Best wall time of D2min and neighbour change on two states of a run (lag 300)
+    for each N, and of A-bar over 1000 snapshot pairs at N = 900."""
+    from . import analysis
+    rows = []
+    for N in sizes:
+        sim = Simulation(Params(N=N), seed=1)
+        sim.run(4000)
+        r0 = sim.positions
+        sim.run(3000)
+        r1 = sim.positions
+        p = sim.params
+        c, g = analysis.rdf(r0, sim.box, r_max=3.0, bin_width=0.02, w=p.w,
+                            sigma_obs=p.sigma_obs)
+        rmin = analysis.first_minimum(c, g)
+
+        def best(fn):
+            ts = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                fn()
+                ts.append(time.perf_counter() - t0)
+            return 1e3 * min(ts)
+        rows.append({"N": N, "r_min": rmin,
+                     "d2min_ms": best(lambda: analysis.d2min(r0, r1, sim.box, rmin)),
+                     "neighbor_change_ms": best(lambda: analysis.neighbor_change(
+                         r0, r1, sim.box, rmin, 0.2))})
+    sim = Simulation(Params(N=900), seed=2)
+    sim.run(4000)
+    snaps = []
+    for _ in range(1001):
+        sim.run(10)
+        snaps.append(sim.unwrapped_positions)
+    snaps = np.array(snaps)
+    t0 = time.perf_counter()
+    m, se, A = analysis.mean_anisotropy(snaps, sim.box, lag=1)
+    rows.append({"abar_pairs": len(A), "abar_s": time.perf_counter() - t0, "abar": m})
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pyflow.bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -121,10 +161,22 @@ def main(argv=None) -> int:
     ap.add_argument("--ensemble", action="store_true",
                     help="measure the MPI driver instead: efficiency of 8 equal tasks on 2 "
                          "ranks and the overhead per task")
+    ap.add_argument("--analysis", action="store_true",
+                    help="measure the analysis instead: D2min, neighbour change, A-bar")
     ap.add_argument("--_child", nargs=2, type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args._child:
         _peak_memory_child(*args._child)
+        return 0
+    if args.analysis:
+        rows = analysis_speed()
+        print(f"{'N':>7} {'r_min':>6} {'D2min ms':>9} {'neighbour change ms':>20}")
+        for r in rows[:-1]:
+            print(f"{r['N']:>7} {r['r_min']:>6.3f} {r['d2min_ms']:>9.2f} "
+                  f"{r['neighbor_change_ms']:>20.2f}")
+        r = rows[-1]
+        print(f"A-bar over {r['abar_pairs']} snapshot pairs (N = 900): {r['abar_s']:.3f} s "
+              f"(A-bar = {r['abar']:.3f})")
         return 0
     if args.ensemble:
         r = ensemble_efficiency()

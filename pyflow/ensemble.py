@@ -32,6 +32,7 @@ import numpy as np
 
 from . import __version__, _buildinfo, store
 from .config import ConfigError, EnsembleConfig, load_config
+from .analysis.flow import wilson_interval
 from .task import Stopped, TaskRun
 
 __all__ = ["main", "run_ensemble", "summary_table", "wilson_interval"]
@@ -299,6 +300,21 @@ def _worker(comm, MPI, cfg) -> int:
         comm.send(None, dest=0, tag=TAG_READY)
 
 
+def _guard(comm, size, fn, *args):
+    """Run a rank's part; an unexpected exception aborts the whole MPI job instead of
+    leaving the other ranks waiting forever (the file stays consistent: see store)."""
+    try:
+        return fn(*args)
+    except Exception:
+        import traceback
+        traceback.print_exc()
+        if size > 1:
+            print(f"pyflow.ensemble: rank {comm.Get_rank()} failed: aborting all ranks; "
+                  "rerun the same command to resume", file=sys.stderr, flush=True)
+            comm.Abort(1)
+        raise
+
+
 def run_ensemble(config: str | None, out: str, force: bool = False,
                  log_every: float = 60.0, quiet: bool = False) -> int:
     comm, MPI = _comm()
@@ -323,34 +339,26 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
             print(f"pyflow.ensemble: error: {err}", file=sys.stderr)
         return EXIT_CONFIG
     if rank != 0:
-        return _worker(comm, MPI, cfg)
+        return _guard(comm, size, _worker, comm, MPI, cfg)
     if not quiet:
         n = len(cfg.tasks())
         print(f"pyflow.ensemble: {len(cfg.cells)} parameter cell(s) x {cfg.realizations} "
               f"realization(s) = {n} tasks on {size} rank(s), {len(finished)} already "
               f"finished; output {out}", file=sys.stderr, flush=True)
-    code = _root(comm, MPI, cfg, out, finished, log_every)
+    code = _guard(comm, size, _root, comm, MPI, cfg, out, finished, log_every)
     if code == 0 and not quiet:
         rows = summary_table(out)
         print(format_table(rows))
-        png = plot_flow_fraction(rows, out.with_name(out.stem + "_flow_fraction.png"))
-        if png:
+        from .plot import PlotError, render
+        try:
+            png = render("flow-fraction", out, out.with_name(out.stem + "_flow_fraction.png"))
             print(f"flow-fraction plot: {png}")
+        except PlotError as exc:
+            print(f"no flow-fraction plot: {exc}")
     return code
 
 
 # ---- summary ------------------------------------------------------------------------
-
-def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
-    """95% Wilson score interval of a binomial proportion k/n."""
-    if n == 0:
-        return (float("nan"), float("nan"))
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (max(0.0, mid - half), min(1.0, mid + half))
-
 
 def summary_table(path) -> list[dict]:
     """One row per parameter cell of an ensemble file (see the module docstring)."""
@@ -409,45 +417,6 @@ def format_table(rows: list[dict]) -> str:
     lines = ["  ".join(col[i].rjust(w) for col, w in zip(cols, widths))
              for i in range(len(rows) + 1)]
     return "\n".join(lines)
-
-
-def plot_flow_fraction(rows: list[dict], png: Path) -> Path | None:
-    """Flow fraction versus f_ext (log axis) per value of the other scanned keys."""
-    if not rows or "f_ext" not in rows[0]:
-        return None
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    groups: dict[tuple, list[dict]] = {}
-    other = [k for k in rows[0] if k not in ("f_ext",) and k in _scan_keys(rows)]
-    for r in rows:
-        groups.setdefault(tuple(r[k] for k in other), []).append(r)
-    fig, ax = plt.subplots(figsize=(5, 3.6), dpi=150)
-    for key, rs in groups.items():
-        rs = sorted(rs, key=lambda r: r["f_ext"])
-        f = np.array([r["f_ext"] for r in rs])
-        y = np.array([r["flow_fraction"] for r in rs])
-        err = np.array([[r["flow_fraction"] - r["ff_low"] for r in rs],
-                        [r["ff_high"] - r["flow_fraction"] for r in rs]])
-        label = ", ".join(f"{k} = {v:g}" for k, v in zip(other, key)) or None
-        ax.errorbar(f, y, yerr=err, marker="o", capsize=3, label=label)
-    ax.set_xscale("log")
-    ax.set_ylim(-0.05, 1.05)
-    ax.set_xlabel(r"$f^{\rm ext}$  [$\epsilon/\bar\sigma$]")
-    ax.set_ylabel("flow fraction (95% Wilson)")
-    if len(groups) > 1 or other:
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(png)
-    plt.close(fig)
-    return png
-
-
-def _scan_keys(rows):
-    skip = {"realizations", "finished", "flowing", "arrested", "undecided", "unstable",
-            "failed", "flow_fraction", "ff_low", "ff_high", "mean_arrest_time",
-            "mean_drag", "mean_velocity", "cell"}
-    return [k for k in rows[0] if k not in skip]
 
 
 # ---- command line -------------------------------------------------------------------

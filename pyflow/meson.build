@@ -8,6 +8,8 @@ py.install_sources(
     'ensemble.py',
     'geometry.py',
     'params.py',
+    'plot.py',
+    'export.py',
     'simulation.py',
     'store.py',
     'task.py',

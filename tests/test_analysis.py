@@ -23,7 +23,7 @@ def brute_d2min(r0, r1, box, r_cut):
         d0 = r0 - r0[i]
         d0[:, 0] -= L_x * np.round(d0[:, 0] / L_x)
         nb = np.flatnonzero((np.hypot(*d0.T) < r_cut) & (np.arange(n) != i))
-        if len(nb) < 2:
+        if len(nb) < 3:
             continue
         u = r1 - r0
         u[:, 0] -= L_x * np.round(u[:, 0] / L_x)
@@ -41,10 +41,8 @@ def test_d2min_matches_brute_force():
     got = analysis.d2min(r0, r1, BOX, 2.0)
     want = brute_d2min(r0, r1, BOX, 2.0)
     assert np.array_equal(np.isnan(got), np.isnan(want))
-    # (a particle with exactly two neighbours is fitted exactly: D2min = 0 to rounding)
-    np.testing.assert_allclose(got[~np.isnan(got)], want[~np.isnan(want)], rtol=1e-9,
-                               atol=1e-20)
-    assert np.nanmedian(got) > 1e-4
+    np.testing.assert_allclose(got[~np.isnan(got)], want[~np.isnan(want)], rtol=1e-9)
+    assert np.nanmin(got) > 0
 
 
 @pytest.mark.parametrize("F", [[[1.0, 0.3], [0.0, 1.0]],       # simple shear
@@ -189,13 +187,24 @@ def test_first_minimum_of_a_known_curve():
 
 
 def test_steady_window_of_a_relaxing_trace():
-    t = np.arange(0, 10000.0, 10.0)
+    tau = 300.0
+    t = np.arange(0, 20000.0, 10.0)
     rng = np.random.default_rng(13)
-    e = 4.0 + 100 * np.exp(-t / 300.0) + 0.01 * rng.standard_normal(len(t))
+    e = 4.0 + 100 * np.exp(-t / tau) + 0.01 * rng.standard_normal(len(t))
     w = analysis.steady_window(t, e)
-    # analytic: 100 exp(-t/300) = 2 s with s ~ 0.01 -> t = 300 ln(5000)
-    assert w["t_start"] == pytest.approx(300 * math.log(100 / (2 * 0.01)), rel=0.05)
+    # the transient is cut where it is no longer above the noise: between the times
+    # at which the excess 100 exp(-t/tau) equals 10 and 0.1 noise amplitudes
+    assert tau * np.log(100 / 0.1) < w["t_start"] < tau * np.log(100 / 0.001)
+    rest = e[w["index"]:]
+    assert abs(rest.mean() - 4.0) < 3 * 0.01 / np.sqrt(len(rest)) + 1e-4
     assert w["stationary"]
+    # brute force of the MSER criterion over the first half
+    n = len(e)
+    mser = [np.sum((e[d:] - e[d:].mean()) ** 2) / (n - d) ** 2 for d in range(n // 2 + 1)]
+    assert w["index"] == int(np.argmin(mser))
+    # a trace that keeps drifting is not stationary
+    assert not analysis.steady_window(t, 4.0 - t * 1e-4 + 0.001 * rng.standard_normal(n))[
+        "stationary"]
 
 
 def test_critical_force_crossing_and_interval():

@@ -5,8 +5,9 @@ Langer 1998):
 
 with d_ij = r_j - r_i, N_i the n_i particles within r_cut of i at time t, and
 I + E* = X Y^-1 the best local affine map, X = sum d_ij(t+dt) d_ij(t)^T,
-Y = sum d_ij(t) d_ij(t)^T.  Undefined (NaN) where n_i < 2 or Y is singular
-(collinear neighbours).
+Y = sum d_ij(t) d_ij(t)^T.  Undefined (NaN) where n_i < 3 (two neighbours fit the
+four entries of the map exactly, so D2min would be 0 whatever happened) or Y is
+singular (collinear neighbours).
 """
 from __future__ import annotations
 
@@ -44,7 +45,7 @@ def d2min(r0, r1, box, r_cut: float, image0=None, image1=None) -> np.ndarray:
     count = np.bincount(ends, minlength=n)
     det = Y[:, 0, 0] * Y[:, 1, 1] - Y[:, 0, 1] * Y[:, 1, 0]
     scale = Y[:, 0, 0] + Y[:, 1, 1]
-    ok = (count >= 2) & (det > 1e-12 * scale * scale)
+    ok = (count >= 3) & (det > 1e-12 * scale * scale)
     Yinv = np.zeros_like(Y)
     safe = np.where(ok, det, 1.0)
     Yinv[:, 0, 0] = Y[:, 1, 1] / safe

@@ -1,0 +1,477 @@
+"""The paper's figures from an ensemble file:
+``python -m pyflow.plot FIGURE STORE.h5 [options] -o OUT.png|pdf``
+(``python -m pyflow.plot --list`` names them).
+
+Particles are drawn as disks of their real diameters, with the walls and the obstacle
+to scale; lengths are in mean diameters (sigma-bar) and times in t0 = zeta sigma^2/eps.
+A store that lacks what a figure needs raises PlotError naming what is missing.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import analysis, store
+
+__all__ = ["FIGURES", "PlotError", "render", "main"]
+
+L_UNIT = r"[$\bar\sigma$]"
+T_UNIT = r"[$t_0$]"
+
+
+class PlotError(ValueError):
+    """The store lacks what the figure needs (the message says what)."""
+
+
+@dataclass
+class Options:
+    task: str | None = None
+    t0: float | None = None
+    lag: float | None = None
+    scale: float = 1.0
+    r_cut: float | None = None
+    dr: float = 0.2
+    lags: tuple[float, ...] | None = None
+    title: str | None = None
+
+
+# ---- data access -------------------------------------------------------------------
+
+def _params(g) -> dict:
+    return json.loads(store._str(g.attrs["params"]))
+
+
+def _pick_task(ens, opt: Options, need_snapshots: int = 0):
+    if opt.task is not None:
+        if opt.task not in ens.tasks:
+            raise PlotError(f"task {opt.task!r} is not in {ens.path} (it has "
+                            f"{len(ens.tasks)} tasks, e.g. {sorted(ens.tasks)[:3]})")
+        g = ens.tasks[opt.task]
+        if len(g["snapshots/t"]) < need_snapshots:
+            raise PlotError(f"task {opt.task} has {len(g['snapshots/t'])} snapshots; this "
+                            f"figure needs {need_snapshots} (set [run] snapshot_times or "
+                            "snapshot_every)")
+        return opt.task, g
+    if not ens.tasks:
+        raise PlotError(f"{ens.path} holds no finished task")
+    for name in sorted(ens.tasks):
+        g = ens.tasks[name]
+        if len(g["snapshots/t"]) >= need_snapshots:
+            return name, g
+    raise PlotError(f"no task in {ens.path} has {need_snapshots} snapshots, which this "
+                    "figure needs (set [run] snapshot_times or snapshot_every)")
+
+
+def _default_start(g, t, lag) -> int:
+    """The first snapshot inside the energy's steady window whose partner exists."""
+    tr = g["traces"]
+    if len(tr["t"]) >= 8:
+        w = analysis.steady_window(tr["t"][()], tr["e_pair"][()] + tr["e_wall"][()] +
+                                   tr["e_obs"][()])
+        for k in np.flatnonzero(t >= w["t_start"]):
+            if lag is None and k + 1 < len(t):
+                return int(k)
+            if lag is not None and np.any(np.isclose(t, t[k] + lag, rtol=0, atol=1e-9)):
+                return int(k)
+    return 0
+
+
+def _snapshot_pair(g, name, opt: Options):
+    t = g["snapshots/t"][()]
+    k0 = _default_start(g, t, opt.lag) if opt.t0 is None else _index_of(t, opt.t0, name,
+                                                                         "--t0")
+    if opt.lag is None:
+        k1 = k0 + 1
+    else:
+        k1 = _index_of(t, t[k0] + opt.lag, name, "--t0 + --lag")
+    if k1 >= len(t):
+        raise PlotError(f"task {name}: no snapshot after t = {t[k0]:g} (snapshots at "
+                        f"{t[0]:g} ... {t[-1]:g})")
+    pos, img = g["snapshots/positions"], g["snapshots/image"]
+    return (pos[k0], pos[k1], img[k0], img[k1], float(t[k0]), float(t[k1]))
+
+
+def _index_of(t, value, name, what):
+    k = np.flatnonzero(np.isclose(t, value, rtol=0, atol=1e-9 * max(1.0, abs(value))))
+    if k.size == 0:
+        raise PlotError(f"task {name}: no snapshot at {what} = {value:g}; snapshots at "
+                        f"{', '.join(f'{x:g}' for x in t[:6])}{' ...' if len(t) > 6 else ''}")
+    return int(k[0])
+
+
+def _r_min(r0, box, p, opt):
+    if opt.r_cut is not None:
+        return opt.r_cut
+    c, gr = analysis.rdf(r0, box, r_max=min(3.0, box[1] / 2 - p["w"] - 0.5),
+                         bin_width=0.02, w=p["w"], sigma_obs=p["sigma_obs"])
+    return analysis.first_minimum(c, gr)
+
+
+# ---- drawing helpers ---------------------------------------------------------------
+
+def _channel(ax, box, p):
+    from matplotlib.patches import Circle, Rectangle
+    L_x, L_y = box
+    for y0 in (0.0, L_y - p["w"]):
+        ax.add_patch(Rectangle((0, y0), L_x, p["w"], color="0.6", zorder=0, lw=0))
+    if p["sigma_obs"] > 0:
+        ax.add_patch(Circle((L_x / 2, L_y / 2), p["sigma_obs"] / 2, color="0.45", zorder=0))
+    ax.set_xlim(0, L_x)
+    ax.set_ylim(0, L_y)
+    ax.set_aspect("equal")
+    ax.set_xlabel(f"x {L_UNIT}")
+    ax.set_ylabel(f"y {L_UNIT}")
+
+
+def _disks(ax, pos, d, box, values=None, colors=None, cmap="viridis", **kw):
+    """Disks at their real diameters; copies across the periodic seam."""
+    from matplotlib.collections import EllipseCollection
+    L_x = box[0]
+    x = np.mod(pos[:, 0], L_x)
+    xy = [np.column_stack([x, pos[:, 1]])]
+    idx = [np.arange(len(x))]
+    for shift, sel in ((L_x, x < d), (-L_x, x > L_x - d)):
+        xy.append(np.column_stack([x[sel] + shift, pos[sel, 1]]))
+        idx.append(np.flatnonzero(sel))
+    xy, idx = np.concatenate(xy), np.concatenate(idx)
+    coll = EllipseCollection(d[idx], d[idx], np.zeros(len(idx)), units="xy", offsets=xy,
+                             offset_transform=ax.transData, linewidths=0.2,
+                             edgecolors="k", **kw)
+    if values is not None:
+        coll.set_array(np.asarray(values)[idx])
+        coll.set_cmap(cmap)
+    elif colors is not None:
+        coll.set_facecolors(np.asarray(colors, dtype=object)[idx].tolist())
+    ax.add_collection(coll)
+    return coll
+
+
+def _fig(wide=True):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(9, 3.6) if wide else (5, 3.8), dpi=150)
+    return fig, ax
+
+
+# ---- figures -----------------------------------------------------------------------
+
+def fig_displacement(ens, opt):
+    """Displacement arrows over a lag (one task, two snapshots)."""
+    name, g = _pick_task(ens, opt, 2)
+    p, box, d = _params(g), tuple(g["final/box"][()]), g["final/diameters"][()]
+    r0, r1, i0, i1, t0, t1 = _snapshot_pair(g, name, opt)
+    u = analysis.displacements(r0, r1, box, i0, i1)
+    fig, ax = _fig()
+    _channel(ax, box, p)
+    _disks(ax, r0, d, box, colors=["#dde6f0"] * len(d))
+    x = np.mod(r0[:, 0], box[0])
+    ax.quiver(x, r0[:, 1], u[:, 0] * opt.scale, u[:, 1] * opt.scale, angles="xy",
+              scale_units="xy", scale=1, width=0.0015, color="k")
+    ax.set_title(opt.title or rf"$\Delta\mathbf{{r}}$, $\Delta t$ = {t1 - t0:g} $t_0$ "
+                 f"(t = {t0:g}; arrows x {opt.scale:g}), {name}", fontsize=9)
+    return fig
+
+
+def fig_d2min(ens, opt):
+    """D2min colour map with a colour bar."""
+    name, g = _pick_task(ens, opt, 2)
+    p, box, d = _params(g), tuple(g["final/box"][()]), g["final/diameters"][()]
+    r0, r1, i0, i1, t0, t1 = _snapshot_pair(g, name, opt)
+    rc = _r_min(r0, box, p, opt)
+    D = analysis.d2min(r0, r1, box, rc, i0, i1)
+    fig, ax = _fig()
+    _channel(ax, box, p)
+    coll = _disks(ax, r0, d, box, values=np.log10(np.maximum(D, 1e-12)), cmap="magma")
+    cb = fig.colorbar(coll, ax=ax, fraction=0.03, pad=0.01)
+    cb.set_label(r"$\log_{10} D^2_{\rm min}$ [$\bar\sigma^2$]")
+    ax.set_title(opt.title or rf"$D^2_{{\rm min}}$, $\Delta t$ = {t1 - t0:g} $t_0$, "
+                 f"$r_{{\\rm cut}}$ = {rc:.3g}, {name}", fontsize=9)
+    return fig
+
+
+def fig_neighbor_change(ens, opt):
+    """Neighbour-change map: red changed, blue not."""
+    name, g = _pick_task(ens, opt, 2)
+    p, box, d = _params(g), tuple(g["final/box"][()]), g["final/diameters"][()]
+    r0, r1, i0, i1, t0, t1 = _snapshot_pair(g, name, opt)
+    rm = _r_min(r0, box, p, opt)
+    _, _, changed = analysis.neighbor_change(r0, r1, box, rm, opt.dr)
+    fig, ax = _fig()
+    _channel(ax, box, p)
+    _disks(ax, r0, d, box, colors=np.where(changed, "#d62728", "#1f77b4"))
+    ax.set_title(opt.title or f"neighbour change (red), $\\Delta t$ = {t1 - t0:g} $t_0$, "
+                 f"$r_{{\\rm min}}$ = {rm:.3g}, $\\delta r$ = {opt.dr:g}, {name}", fontsize=9)
+    return fig
+
+
+def fig_nonaffine(ens, opt):
+    """Scatter of the non-affine displacements with the ellipse of M."""
+    from matplotlib.patches import Ellipse
+    name, g = _pick_task(ens, opt, 2)
+    box = tuple(g["final/box"][()])
+    r0, r1, i0, i1, t0, t1 = _snapshot_pair(g, name, opt)
+    na = analysis.nonaffine(r0, r1, box, i0, i1)
+    M = analysis.anisotropy_tensor(na)
+    lam, vec = np.linalg.eigh(M)
+    A = (lam[1] - lam[0]) / (lam[1] + lam[0]) if lam.sum() > 0 else float("nan")
+    fig, ax = _fig(wide=False)
+    ax.scatter(na[:, 0], na[:, 1], s=3, alpha=0.6)
+    ang = math.degrees(math.atan2(vec[1, 1], vec[0, 1]))
+    for k in (1, 2):   # 1 and 2 standard deviations along the principal axes
+        ax.add_patch(Ellipse((0, 0), 2 * k * math.sqrt(lam[1]), 2 * k * math.sqrt(lam[0]),
+                             angle=ang, fill=False, color="C3", lw=1.2))
+    lim = 1.05 * float(np.max(np.abs(na))) or 1.0
+    ax.set_xlim(-lim, lim)
+    ax.set_ylim(-lim, lim)
+    ax.set_aspect("equal")
+    ax.set_xlabel(rf"$\Delta x^{{\rm NA}}$ {L_UNIT}")
+    ax.set_ylabel(rf"$\Delta y^{{\rm NA}}$ {L_UNIT}")
+    ax.set_title(opt.title or rf"$\Delta t$ = {t1 - t0:g} $t_0$, A = {A:.3f}, {name}",
+                 fontsize=9)
+    return fig
+
+
+def anisotropy_table(ens, lags) -> dict:
+    """{delta: {lag: (A-bar, standard error, number of pairs)}} from the snapshots in
+    each task's steady window, pooled over realizations."""
+    out: dict = {}
+    for name in sorted(ens.tasks):
+        g = ens.tasks[name]
+        t = g["snapshots/t"][()]
+        if len(t) < 2:
+            continue
+        p = _params(g)
+        tr = g["traces"]
+        w = analysis.steady_window(tr["t"][()], tr["e_pair"][()] + tr["e_wall"][()] +
+                                   tr["e_obs"][()])
+        keep = np.flatnonzero(t >= w["t_start"])
+        if len(keep) < 2:
+            continue
+        spacing = float(np.median(np.diff(t)))
+        pos = g["snapshots/positions"][keep[0]:]
+        img = g["snapshots/image"][keep[0]:]
+        box = tuple(g["final/box"][()])
+        for lag in lags:
+            m = int(round(lag / spacing))
+            if m < 1 or m >= len(pos) or not math.isclose(m * spacing, lag, rel_tol=1e-6):
+                continue
+            _, _, A = analysis.mean_anisotropy(pos, box, m, image=img)
+            out.setdefault(p["delta"], {}).setdefault(lag, []).append(A)
+    table = {}
+    for delta, per in out.items():
+        table[delta] = {}
+        for lag, arrs in per.items():
+            A = np.concatenate(arrs)
+            se = A.std(ddof=1) / math.sqrt(len(A)) if len(A) > 1 else float("nan")
+            table[delta][lag] = (float(A.mean()), float(se), int(len(A)))
+    return table
+
+
+def fig_anisotropy(ens, opt):
+    """A-bar against delta for several lags (an anisotropy ensemble)."""
+    snaps = [n for n, g in ens.tasks.items() if len(g["snapshots/t"]) >= 2]
+    if not snaps:
+        raise PlotError(f"no task in {ens.path} has snapshots; A-bar needs snapshot series "
+                        "(set [run] snapshot_every)")
+    t = ens.tasks[snaps[0]]["snapshots/t"][()]
+    spacing = float(np.median(np.diff(t)))
+    lags = opt.lags or tuple(spacing * m for m in (1, 4, 16) if m < len(t))
+    table = anisotropy_table(ens, lags)
+    if not table:
+        raise PlotError(f"no snapshot pair at lags {lags} inside the steady windows of "
+                        f"{ens.path}")
+    fig, ax = _fig(wide=False)
+    deltas = sorted(table)
+    for lag in lags:
+        pts = [(dl, *table[dl][lag][:2]) for dl in deltas if lag in table[dl]]
+        if pts:
+            x, y, e = np.array(pts).T
+            ax.errorbar(x, y, yerr=e, marker="o", capsize=3, label=rf"$\Delta t$ = {lag:g}")
+    ax.set_xlabel(r"polydispersity $\delta$")
+    ax.set_ylabel(r"$\overline{A}$")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=8)
+    ax.set_title(opt.title or r"anisotropy of non-affine displacements", fontsize=9)
+    return fig
+
+
+def _cells(ens):
+    """{(phi, f_ext): [task groups]} over finished tasks."""
+    cells: dict = {}
+    for g in ens.tasks.values():
+        p = _params(g)
+        cells.setdefault((p["phi"], p["f_ext"]), []).append(g)
+    return cells
+
+
+def fig_flow_fraction(ens, opt):
+    """Flow fraction against f_ext (log axis) per phi, Wilson intervals, f_c."""
+    cells = _cells(ens)
+    if not cells:
+        raise PlotError(f"{ens.path} holds no finished task")
+    fig, ax = _fig(wide=False)
+    for phi in sorted({k[0] for k in cells}):
+        fs = sorted(f for (ph, f) in cells if ph == phi)
+        if any(f <= 0 for f in fs):
+            raise PlotError(f"phi = {phi}: the flow-fraction figure needs f_ext > 0 "
+                            "(log axis)")
+        k, n = [], []
+        for f in fs:
+            st = [store._str(g.attrs["status"]) for g in cells[(phi, f)]]
+            k.append(sum(s in ("flowing", "undecided") for s in st))
+            n.append(sum(s in ("flowing", "undecided", "arrested") for s in st))
+        f, frac, lo, hi = analysis.flow_curve(fs, k, n)
+        fc = analysis.critical_force(fs, k, n)
+        lab = rf"$\phi$ = {phi:g}"
+        if math.isfinite(fc["f_c"]):
+            lab += rf", $f_c \approx$ {fc['f_c']:.2g}"
+        ax.errorbar(f, frac, yerr=[frac - lo, hi - frac], marker="o", capsize=3, label=lab)
+    ax.set_xscale("log")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_xlabel(r"$f^{\rm ext}$ [$\epsilon/\bar\sigma$]")
+    ax.set_ylabel("flow fraction (95% Wilson)")
+    ax.legend(fontsize=8)
+    ax.set_title(opt.title or "fraction of flowing runs", fontsize=9)
+    return fig
+
+
+def fig_energy(ens, opt):
+    """Energy trace with the detected steady-state window and the arrest time."""
+    name, g = _pick_task(ens, opt, 0)
+    tr = g["traces"]
+    t = tr["t"][()]
+    if len(t) < 8:
+        raise PlotError(f"task {name} has {len(t)} energy samples; the energy figure needs "
+                        "at least 8")
+    n = _params(g)["N"]
+    e = (tr["e_pair"][()] + tr["e_wall"][()] + tr["e_obs"][()]) / n
+    fig, ax = _fig(wide=False)
+    ax.plot(t, e, lw=0.8)
+    w = analysis.steady_window(t, e)
+    ax.axvspan(w["t_start"], w["t_end"], color="C2", alpha=0.15, label="steady window")
+    st = store._str(g.attrs["status"])
+    if st == "arrested":
+        ax.axvline(float(g.attrs["arrest_time"]), color="C3", ls="--", label="arrest time")
+    if np.all(e > 0):
+        ax.set_yscale("log")
+    ax.set_xlabel(f"t {T_UNIT}")
+    ax.set_ylabel(r"$E/N$ [$\epsilon$]")
+    ax.legend(fontsize=8)
+    ax.set_title(opt.title or f"{name}: {st}", fontsize=9)
+    return fig
+
+
+def fig_drag(ens, opt):
+    """Mean drag on the obstacle against f_ext per phi (second half of each run)."""
+    cells = _cells(ens)
+    if not cells:
+        raise PlotError(f"{ens.path} holds no finished task")
+    fig, ax = _fig(wide=False)
+    ns = set()
+    for phi in sorted({k[0] for k in cells}):
+        rows = []
+        for f in sorted(f for (ph, f) in cells if ph == phi):
+            vals = []
+            for g in cells[(phi, f)]:
+                dx = g["traces/drag_x"][()]
+                if len(dx):
+                    vals.append(dx[len(dx) // 2:].mean())
+                    ns.add(_params(g)["N"])
+            if vals:
+                v = np.array(vals)
+                rows.append((f, v.mean(), v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else 0))
+        if rows:
+            f, m, e = np.array(rows).T
+            ax.errorbar(f, m, yerr=e, marker="o", capsize=3, label=rf"$\phi$ = {phi:g}")
+    if not ns:
+        raise PlotError(f"no task in {ens.path} has drag samples")
+    fr = np.array(sorted({k[1] for k in cells}))
+    for n in sorted(ns):
+        ax.plot(fr, n * fr, "k:", lw=0.8, label=rf"$N f^{{\rm ext}}$ (N = {n})")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(r"$f^{\rm ext}$ [$\epsilon/\bar\sigma$]")
+    ax.set_ylabel(r"drag $F_x$ [$\epsilon/\bar\sigma$]")
+    ax.legend(fontsize=8)
+    ax.set_title(opt.title or "force of the particles on the obstacle", fontsize=9)
+    return fig
+
+
+FIGURES = {
+    "displacement": fig_displacement,
+    "d2min": fig_d2min,
+    "neighbor-change": fig_neighbor_change,
+    "nonaffine": fig_nonaffine,
+    "anisotropy": fig_anisotropy,
+    "flow-fraction": fig_flow_fraction,
+    "energy": fig_energy,
+    "drag": fig_drag,
+}
+
+
+def render(figure: str, store_path, out, **options) -> Path:
+    """Draw `figure` from the ensemble file into `out` (.png or .pdf)."""
+    if figure not in FIGURES:
+        raise PlotError(f"unknown figure {figure!r}: one of {', '.join(FIGURES)}")
+    out = Path(out)
+    if out.suffix.lower() not in (".png", ".pdf"):
+        raise PlotError(f"-o {out}: the output must end in .png or .pdf")
+    opt = Options(**options)
+    try:
+        ens = store.open_ensemble(store_path)
+    except (OSError, store.StoreError) as exc:
+        raise PlotError(f"cannot read {store_path}: {exc}") from None
+    import matplotlib.pyplot as plt
+    with ens:
+        fig = FIGURES[figure](ens, opt)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m pyflow.plot", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("figure", nargs="?", help="figure name (--list)")
+    ap.add_argument("store", nargs="?", help="ensemble file OUT.h5")
+    ap.add_argument("-o", "--output", help="OUT.png or OUT.pdf")
+    ap.add_argument("--list", action="store_true", help="name the figures")
+    ap.add_argument("--task", help="task id, e.g. c0000_r0003 (default: the first that fits)")
+    ap.add_argument("--t0", type=float, help="start snapshot time (default: the first in "
+                    "the steady window of the energy)")
+    ap.add_argument("--lag", type=float, help="lag in t0 (default: the next snapshot)")
+    ap.add_argument("--scale", type=float, default=1.0, help="arrow scale factor")
+    ap.add_argument("--r-cut", type=float, dest="r_cut",
+                    help="neighbour cutoff of D2min / r_min of neighbour change (default: "
+                         "first minimum of g(r))")
+    ap.add_argument("--dr", type=float, default=0.2, help="neighbour-change margin")
+    ap.add_argument("--lags", type=float, nargs="+", help="lags of the anisotropy figure")
+    ap.add_argument("--title")
+    a = ap.parse_args(argv)
+    if a.list:
+        for k, fn in FIGURES.items():
+            print(f"{k:16s} {fn.__doc__.strip().splitlines()[0]}")
+        return 0
+    if not (a.figure and a.store and a.output):
+        ap.error("FIGURE STORE.h5 -o OUT.png|pdf are required (or --list)")
+    try:
+        out = render(a.figure, a.store, a.output, task=a.task, t0=a.t0, lag=a.lag,
+                     scale=a.scale, r_cut=a.r_cut, dr=a.dr,
+                     lags=tuple(a.lags) if a.lags else None, title=a.title)
+    except PlotError as exc:
+        print(f"pyflow.plot: error: {exc}", file=sys.stderr)
+        return 2
+    print(out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

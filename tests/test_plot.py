@@ -1,0 +1,99 @@
+"""Figures and export from a tiny ensemble file (issue 4)."""
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from pyflow import plot, store
+from pyflow.export import export_task
+
+CFG = """
+[model]
+N = 80
+phi = [1.0, 1.2]
+sigma_obs = 3.0
+f_ext = [1e-3, 1e-2]
+[run]
+realizations = 2
+t_max = 600.0
+seed = 3
+energy_every = 5.0
+snapshot_every = 50.0
+checkpoint_every = 300.0
+[arrest]
+window = 100.0
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    d = tmp_path_factory.mktemp("plot")
+    (d / "c.toml").write_text(CFG)
+    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "c.toml", "-o", "s.h5"],
+                       cwd=d, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    # the same tasks without snapshots, for the missing-data errors
+    (d / "n.toml").write_text(CFG.replace("snapshot_every = 50.0", "snapshot_times = []"))
+    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "n.toml", "-o", "n.h5"],
+                       cwd=d, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return d
+
+
+@pytest.mark.parametrize("figure", list(plot.FIGURES))
+@pytest.mark.parametrize("ext,lo,hi", [(".png", 15_000, 3_000_000), (".pdf", 8_000, 3_000_000)])
+def test_every_figure_renders(tiny, figure, ext, lo, hi):
+    out = tiny / f"{figure}{ext}"
+    plot.render(figure, tiny / "s.h5", out, lag=100.0 if figure != "anisotropy" else None)
+    size = out.stat().st_size
+    assert lo < size < hi, (figure, size)
+    head = out.read_bytes()[:8]
+    assert head.startswith(b"\x89PNG") if ext == ".png" else head.startswith(b"%PDF")
+
+
+@pytest.mark.parametrize("figure", ["displacement", "d2min", "neighbor-change", "nonaffine",
+                                    "anisotropy"])
+def test_missing_snapshots_named(tiny, figure):
+    with pytest.raises(plot.PlotError, match="snapshot"):
+        plot.render(figure, tiny / "n.h5", tiny / "x.png")
+
+
+def test_bad_requests_are_clear(tiny):
+    with pytest.raises(plot.PlotError, match="unknown figure 'd3min'"):
+        plot.render("d3min", tiny / "s.h5", tiny / "x.png")
+    with pytest.raises(plot.PlotError, match="task 'c9999_r0000' is not in"):
+        plot.render("energy", tiny / "s.h5", tiny / "x.png", task="c9999_r0000")
+    with pytest.raises(plot.PlotError, match="no snapshot at --t0 = 7"):
+        plot.render("d2min", tiny / "s.h5", tiny / "x.png", t0=7.0)
+    with pytest.raises(plot.PlotError, match=r"\.png or \.pdf"):
+        plot.render("energy", tiny / "s.h5", tiny / "x.jpg")
+    r = subprocess.run([sys.executable, "-m", "pyflow.plot", "--list"], capture_output=True,
+                       text=True)
+    assert r.returncode == 0 and all(k in r.stdout for k in plot.FIGURES)
+    r = subprocess.run([sys.executable, "-m", "pyflow.plot", "d2min", str(tiny / "n.h5"), "-o",
+                        str(tiny / "y.png")], capture_output=True, text=True)
+    assert r.returncode == 2 and "snapshot" in r.stderr
+
+
+def test_extended_xyz_export_round_trip(tiny):
+    out = tiny / "t.xyz"
+    n = export_task(tiny / "s.h5", "c0001_r0001", out)
+    lines = out.read_text().splitlines()
+    with h5py.File(tiny / "s.h5") as fh:
+        g = fh["tasks/c0001_r0001"]
+        pos, img, t = g["snapshots/positions"][()], g["snapshots/image"][()], g["snapshots/t"][()]
+        d, box = g["final/diameters"][()], g["final/box"][()]
+    assert n == len(t)
+    N = pos.shape[1]
+    assert len(lines) == n * (N + 2)
+    assert lines[0] == str(N)
+    assert f'Lattice="{float(box[0])!r} 0.0 0.0 0.0 {float(box[1])!r}' in lines[1]
+    assert 'pbc="T F F"' in lines[1]
+    assert "radius:R:1" in lines[1] and f"Time={float(t[0])!r}" in lines[1]
+    last = np.array([ln.split()[1:] for ln in lines[-N:]], dtype=float)
+    np.testing.assert_array_equal(last[:, 0:2], pos[-1])      # wrapped x, y: exact
+    np.testing.assert_array_equal(last[:, 3], 0.5 * d)        # radius
+    np.testing.assert_array_equal(last[:, 4], d)
+    np.testing.assert_array_equal(last[:, 5], img[-1])
