@@ -105,6 +105,27 @@ def _index_of(t, value, name, what):
     return int(k[0])
 
 
+@dataclass
+class _Scene:
+    name: str
+    p: dict
+    box: tuple
+    d: np.ndarray
+    r0: np.ndarray
+    r1: np.ndarray
+    i0: np.ndarray
+    i1: np.ndarray
+    t0: float
+    t1: float
+
+
+def _scene(ens, opt) -> _Scene:
+    """The task, its parameters and the snapshot pair a particle figure shows."""
+    name, g = _pick_task(ens, opt, 2)
+    return _Scene(name, _params(g), tuple(g["final/box"][()]), g["final/diameters"][()],
+                  *_snapshot_pair(g, name, opt))
+
+
 def _r_min(r0, box, p, opt):
     if opt.r_cut is not None:
         return opt.r_cut
@@ -164,9 +185,9 @@ def _fig(wide=True):
 
 def fig_displacement(ens, opt):
     """Displacement arrows over a lag (one task, two snapshots)."""
-    name, g = _pick_task(ens, opt, 2)
-    p, box, d = _params(g), tuple(g["final/box"][()]), g["final/diameters"][()]
-    r0, r1, i0, i1, t0, t1 = _snapshot_pair(g, name, opt)
+    sc = _scene(ens, opt)
+    name, p, box, d, r0, r1, i0, i1, t0, t1 = (sc.name, sc.p, sc.box, sc.d, sc.r0, sc.r1,
+                                               sc.i0, sc.i1, sc.t0, sc.t1)
     u = analysis.displacements(r0, r1, box, i0, i1)
     fig, ax = _fig()
     _channel(ax, box, p)
@@ -181,9 +202,9 @@ def fig_displacement(ens, opt):
 
 def fig_d2min(ens, opt):
     """D2min colour map with a colour bar."""
-    name, g = _pick_task(ens, opt, 2)
-    p, box, d = _params(g), tuple(g["final/box"][()]), g["final/diameters"][()]
-    r0, r1, i0, i1, t0, t1 = _snapshot_pair(g, name, opt)
+    sc = _scene(ens, opt)
+    name, p, box, d, r0, r1, i0, i1, t0, t1 = (sc.name, sc.p, sc.box, sc.d, sc.r0, sc.r1,
+                                               sc.i0, sc.i1, sc.t0, sc.t1)
     rc = _r_min(r0, box, p, opt)
     D = analysis.d2min(r0, r1, box, rc, i0, i1)
     fig, ax = _fig()
@@ -198,9 +219,9 @@ def fig_d2min(ens, opt):
 
 def fig_neighbor_change(ens, opt):
     """Neighbour-change map: red changed, blue not."""
-    name, g = _pick_task(ens, opt, 2)
-    p, box, d = _params(g), tuple(g["final/box"][()]), g["final/diameters"][()]
-    r0, r1, i0, i1, t0, t1 = _snapshot_pair(g, name, opt)
+    sc = _scene(ens, opt)
+    name, p, box, d, r0, r1, i0, i1, t0, t1 = (sc.name, sc.p, sc.box, sc.d, sc.r0, sc.r1,
+                                               sc.i0, sc.i1, sc.t0, sc.t1)
     rm = _r_min(r0, box, p, opt)
     _, _, changed = analysis.neighbor_change(r0, r1, box, rm, opt.dr)
     fig, ax = _fig()
@@ -214,9 +235,9 @@ def fig_neighbor_change(ens, opt):
 def fig_nonaffine(ens, opt):
     """Scatter of the non-affine displacements with the ellipse of M."""
     from matplotlib.patches import Ellipse
-    name, g = _pick_task(ens, opt, 2)
-    box = tuple(g["final/box"][()])
-    r0, r1, i0, i1, t0, t1 = _snapshot_pair(g, name, opt)
+    sc = _scene(ens, opt)
+    name, box, r0, r1, i0, i1, t0, t1 = (sc.name, sc.box, sc.r0, sc.r1, sc.i0, sc.i1,
+                                         sc.t0, sc.t1)
     na = analysis.nonaffine(r0, r1, box, i0, i1)
     M = analysis.anisotropy_tensor(na)
     lam, vec = np.linalg.eigh(M)
