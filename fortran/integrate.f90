@@ -1,6 +1,7 @@
-! Explicit Euler integration of the overdamped dynamics (paper, Eq. overdamped_dynamics):
-!   r_i(t + dt) = r_i(t) + (dt / zeta) f_i(t)
-! many steps per call, with the Verlet list rebuilt inside the loop whenever the
+! Integration of the overdamped dynamics (paper, Eq. overdamped_dynamics) by explicit
+! Euler, the paper's method,
+!   r_i(t + dt) = r_i(t) + (dt / zeta) f_i(t),
+! or by Heun's second-order method (for the accuracy study), many steps per call, with the Verlet list rebuilt inside the loop whenever the
 ! largest displacement since the last build exceeds skin/2, and the requested
 ! measurements taken every sample_every steps.
 !
@@ -18,7 +19,7 @@ module pyflow_integrate
   use pyflow_forces, only: compute_forces, nmeas
   implicit none
   private
-  public :: run_euler, nsq
+  public :: run_steps, nsq
 
   ! samples(:, k) layout: 1 step, 2 largest displacement since the previous sample,
   ! 3..14 the measurements of pyflow_forces (meas(1:12)).
@@ -29,16 +30,31 @@ contains
   ! status: 0 done; 1 list capacity too small (npairs = size needed; the state is
   ! consistent, grow the list and call again for the remaining steps); 2 non-finite
   ! position (bad = particle); 3 box too short for the list cutoff; 4 coincident
-  ! particles; 5 particle at the obstacle centre; 6 sample capacity too small.
+  ! particles; 5 particle at the obstacle centre; 6 sample capacity too small;
+  ! 7 (unused: a predictor that leaves a fresh list enlarges the skin instead);
+  ! 8 a particle beyond a wall's outer face by more than mon(1); 9 a particle deeper
+  ! than mon(2) inside the obstacle; 10 the energy rose by more than mon(3) per particle
+  ! between two samples.  For 8-10 bad = particle (0 for 10), and the sampled state
+  ! is the state at the step ctr(1).
+  ! method: 1 explicit Euler, 2 Heun (explicit trapezoid, second order):
+  !   r* = r + dt f(r)/zeta,  r(t+dt) = r + dt (f(r) + f(r*)) / (2 zeta).
+  ! mon(1:3): the monitor tolerances (<= 0 switches one off); est(1): the energy of the
+  ! previous sample (NaN: none); est(2): the skin in force when a Heun predictor
+  ! outran a fresh list (0: the nominal skin), both kept by the caller between calls.
+  ! (In the transient from a Poisson start one predictor step can move a disk farther
+  ! than skin/2; the list is then rebuilt with a skin 2.5 times that move, and the next
+  ! ordinary rebuild returns to the nominal skin.)
   ! steps_done counts the steps taken in this call.
-  subroutine run_euler(n, x, img, xref, xs, d, lx, ly, w, sigma_obs, kw, alpha, eps, &
-                       f_ext, zeta, dt, skin, mode, walls, obstacle, maxpairs, pi, pj, &
-                       shx, ivs, ctr, nsteps, sample_every, nsmp, f, samples, nsampled, &
-                       steps_done, npairs, status, bad)
-    integer, intent(in) :: n, maxpairs, mode, walls, obstacle, nsmp
+  subroutine run_steps(n, x, img, xref, xs, d, lx, ly, w, sigma_obs, kw, alpha, eps, &
+                       f_ext, zeta, dt, skin, mode, walls, obstacle, method, mon, est, &
+                       maxpairs, pi, pj, shx, ivs, ctr, nsteps, sample_every, nsmp, f, &
+                       samples, nsampled, steps_done, npairs, status, bad)
+    integer, intent(in) :: n, maxpairs, mode, walls, obstacle, method, nsmp
     real(8), intent(inout) :: x(n, 2), xref(n, 2), xs(n, 2)
     integer, intent(inout) :: img(n)
     real(8), intent(in) :: d(n), lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, zeta, dt, skin
+    real(8), intent(in) :: mon(3)
+    real(8), intent(inout) :: est(2)
     integer, intent(inout) :: pi(maxpairs), pj(maxpairs)
     real(8), intent(inout) :: shx(maxpairs), ivs(maxpairs)
     integer(8), intent(inout) :: ctr(5)
@@ -47,9 +63,10 @@ contains
     real(8), intent(out) :: samples(14, nsmp)   ! 14 = nsq (f2py needs a literal)
     integer, intent(out) :: nsampled, npairs, status, bad
     integer(8), intent(out) :: steps_done
-    real(8) :: meas(nmeas), dtz, half2, dmax2, d2, ddx, ddy, x1, x2, ux
+    real(8) :: meas(nmeas), dtz, half2, dmax2, d2, ddx, ddy, x1, x2, ux, sk
     integer :: i, np
-    real(8), allocatable :: work(:, :)
+    logical :: fresh, enlarge
+    real(8), allocatable :: work(:, :), xp(:, :), fp(:, :)
 
     status = 0
     bad = 0
@@ -59,20 +76,32 @@ contains
     npairs = np
     samples = 0d0
     allocate (work(maxpairs, 2))
+    if (method == 2) allocate (xp(n, 2), fp(n, 2))
     dtz = dt / zeta
-    half2 = (0.5d0 * skin)**2
+    sk = skin
+    if (est(2) > 0d0) sk = est(2)
+    half2 = (0.5d0 * sk)**2
+    fresh = .false.
+    enlarge = .false.
 
     do
       if (ctr(3) /= 0) then
+        if (.not. enlarge .and. est(2) > 0d0) then   ! back to the nominal skin
+          est(2) = 0d0
+          sk = skin
+          half2 = (0.5d0 * sk)**2
+        end if
+        enlarge = .false.
         call wrap_x(n, x, img, lx)
         xref = x
-        call build_list(n, xref, d, lx, ly, skin, maxpairs, pi, pj, shx, ivs, &
+        call build_list(n, xref, d, lx, ly, sk, maxpairs, pi, pj, shx, ivs, &
                         npairs, status, bad)
         if (status /= 0) return
         np = npairs
         ctr(5) = np
         ctr(3) = 0
         ctr(4) = ctr(4) + 1
+        fresh = .true.
       end if
 
       if (sample_every > 0) then
@@ -84,6 +113,8 @@ contains
           call compute_forces(n, x, maxpairs, np, pi, pj, shx, ivs, lx, ly, w, &
                               sigma_obs, kw, alpha, eps, f_ext, mode, walls, &
                               obstacle, 1, work, f, meas, status, bad)
+          if (status /= 0) return
+          call monitor(n, x, lx, ly, sigma_obs, walls, obstacle, mon, meas, est, status, bad)
           if (status /= 0) return
           dmax2 = 0d0
           do i = 1, n
@@ -107,6 +138,40 @@ contains
                           kw, alpha, eps, f_ext, mode, walls, obstacle, 0, work, f, meas, &
                           status, bad)
       if (status /= 0) return
+      if (method == 2) then
+        ! predictor; its forces need the list valid at r*, so a predictor that leaves
+        ! the skin triggers a rebuild first (and is an error right after one)
+        dmax2 = 0d0
+        do i = 1, n
+          xp(i, 1) = x(i, 1) + dtz * f(i, 1)
+          xp(i, 2) = x(i, 2) + dtz * f(i, 2)
+          d2 = (xp(i, 1) - xref(i, 1))**2 + (xp(i, 2) - xref(i, 2))**2
+          if (d2 > dmax2) dmax2 = d2
+          if (.not. (d2 <= huge(1d0))) bad = i
+        end do
+        if (bad /= 0) then
+          status = 2
+          return
+        end if
+        if (dmax2 > half2) then
+          if (fresh) then
+            est(2) = max(skin, 2.5d0 * sqrt(dmax2))
+            sk = est(2)
+            half2 = (0.5d0 * sk)**2
+            enlarge = .true.
+          end if
+          ctr(3) = 1
+          cycle
+        end if
+        call compute_forces(n, xp, maxpairs, np, pi, pj, shx, ivs, lx, ly, w, sigma_obs, &
+                            kw, alpha, eps, f_ext, mode, walls, obstacle, 0, work, fp, &
+                            meas, status, bad)
+        if (status /= 0) return
+        do i = 1, n
+          f(i, 1) = 0.5d0 * (f(i, 1) + fp(i, 1))
+          f(i, 2) = 0.5d0 * (f(i, 2) + fp(i, 2))
+        end do
+      end if
       dmax2 = 0d0
       do i = 1, n
         x1 = x(i, 1) + dtz * f(i, 1)
@@ -121,12 +186,56 @@ contains
       end do
       ctr(1) = ctr(1) + 1
       steps_done = steps_done + 1
+      fresh = .false.
       if (bad /= 0) then
         status = 2
         return
       end if
       if (dmax2 > half2) ctr(3) = 1
     end do
-  end subroutine run_euler
+  end subroutine run_steps
+
+  ! The run-time monitors, at sampled states (status 8, 9, 10 of run_steps).
+  subroutine monitor(n, x, lx, ly, sigma_obs, walls, obstacle, mon, meas, est, status, bad)
+    integer, intent(in) :: n, walls, obstacle
+    real(8), intent(in) :: x(n, 2), lx, ly, sigma_obs, mon(3), meas(nmeas)
+    real(8), intent(inout) :: est(1)
+    integer, intent(inout) :: status, bad
+    integer :: i
+    real(8) :: dx, dy, r2, lim, e
+    if (walls /= 0 .and. mon(1) > 0d0) then
+      do i = 1, n
+        if (x(i, 2) < -mon(1) .or. x(i, 2) > ly + mon(1)) then
+          status = 8
+          bad = i
+          return
+        end if
+      end do
+    end if
+    if (obstacle /= 0 .and. mon(2) > 0d0 .and. mon(2) < 0.5d0 * sigma_obs) then
+      lim = (0.5d0 * sigma_obs - mon(2))**2
+      do i = 1, n
+        dy = x(i, 2) - 0.5d0 * ly
+        dx = x(i, 1) - 0.5d0 * lx
+        if (dx > 0.5d0 * lx) dx = dx - lx
+        if (dx < -0.5d0 * lx) dx = dx + lx
+        r2 = dx * dx + dy * dy
+        if (r2 < lim) then
+          status = 9
+          bad = i
+          return
+        end if
+      end do
+    end if
+    e = meas(1) + meas(2) + meas(3)
+    if (mon(3) > 0d0 .and. est(1) == est(1)) then     ! est(1) is NaN before the first sample
+      if ((e - est(1)) / n > mon(3)) then
+        status = 10
+        bad = 0
+        return
+      end if
+    end if
+    est(1) = e
+  end subroutine monitor
 
 end module pyflow_integrate

@@ -5,7 +5,9 @@
 [run]     realizations, t_max, seed, energy_every, snapshot_times | snapshot_every,
           checkpoint_every, skin (all times in t0 units; each must be a whole number
           of steps dt, for every dt of the scan).
+          method ('euler' | 'heun'), stability ('error' | 'warn' | 'off').
 [arrest]  window, energy_rtol, disp_tol, flow_vfrac (see pyflow/arrest.py).
+[monitor] wall_tol, obstacle_tol, energy_jump (run-time monitors, pyflow/simulation.py).
 
 Unknown keys, wrong types and invalid values raise ConfigError naming the key; the
 check runs before anything is written.
@@ -61,9 +63,11 @@ flow_vfrac = 0.05
 _RUN_KEYS = {
     "realizations": int, "t_max": float, "seed": int, "energy_every": float,
     "snapshot_times": list, "snapshot_every": float, "checkpoint_every": float,
-    "skin": float,
+    "skin": float, "method": str, "stability": str,
 }
-_RUN_DEFAULTS = {"snapshot_times": None, "snapshot_every": None, "skin": 0.3}
+_RUN_DEFAULTS = {"snapshot_times": None, "snapshot_every": None, "skin": 0.3,
+                 "method": "euler", "stability": "error"}
+_MONITOR_KEYS = {"wall_tol": float, "obstacle_tol": float, "energy_jump": float}
 _ARREST_KEYS = {"window": float, "energy_rtol": float, "disp_tol": float, "flow_vfrac": float}
 
 
@@ -100,6 +104,9 @@ class EnsembleConfig:
     skin: float
     arrest: ArrestRule
     cells: tuple[Params, ...] = field(repr=False)
+    method: str = "euler"
+    stability: str = "error"
+    monitor: dict = field(default_factory=dict)
 
     def tasks(self) -> list[Task]:
         out = []
@@ -132,6 +139,10 @@ def _typed(table: str, key: str, value, kind):
         if not math.isfinite(value):
             raise ConfigError(f"{where} = {value!r}: expected a finite number")
         return float(value)
+    if kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} = {value!r}: expected a string")
+        return value
     if kind is list:
         if not isinstance(value, list):
             raise ConfigError(f"{where} = {value!r}: expected a list of numbers")
@@ -152,9 +163,10 @@ def parse_config(text: str) -> EnsembleConfig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config is not valid TOML: {exc}") from None
-    unknown = sorted(set(data) - {"model", "run", "arrest"})
+    unknown = sorted(set(data) - {"model", "run", "arrest", "monitor"})
     if unknown:
-        raise ConfigError(f"unknown table(s) {unknown}: allowed [model], [run], [arrest]")
+        raise ConfigError(f"unknown table(s) {unknown}: allowed [model], [run], [arrest], "
+                          "[monitor]")
     for t in ("model", "run"):
         if not isinstance(data.get(t), dict):
             raise ConfigError(f"the config needs a [{t}] table")
@@ -220,6 +232,31 @@ def parse_config(text: str) -> EnsembleConfig:
         raise ConfigError("[run] snapshot_times must be increasing without repeats")
     for key in ("t_max", "energy_every", "checkpoint_every"):
         _multiple_of_dt(key, r[key], cells)
+    if r["method"] not in ("euler", "heun"):
+        raise ConfigError(f"[run] method = {r['method']!r}: allowed 'euler', 'heun'")
+    if r["stability"] not in ("error", "warn", "off"):
+        raise ConfigError(f"[run] stability = {r['stability']!r}: allowed 'error', 'warn', "
+                          "'off'")
+    if r["stability"] == "error":
+        for p in cells:
+            bound = 2 * p.zeta / p.K if p.K > 0 else math.inf
+            if p.dt >= bound:
+                raise ConfigError(
+                    f"[model] dt = {p.dt!r} is at or above the stability bound of the "
+                    f"harmonic walls and obstacle 2 zeta / K = {bound:.4g} (K = {p.K!r}); a "
+                    f"safe value is {0.5 * bound:.3g} ([run] stability = 'off' to run anyway)")
+
+    mon = data.get("monitor", {})
+    if not isinstance(mon, dict):
+        raise ConfigError("[monitor] must be a table")
+    for key, value in mon.items():
+        if key not in _MONITOR_KEYS:
+            raise ConfigError(f"[monitor] {key}: unknown key; allowed keys are "
+                              f"{sorted(_MONITOR_KEYS)}")
+        v = _typed("monitor", key, value, float)
+        if v < 0:
+            raise ConfigError(f"[monitor] {key} = {v!r}: allowed range >= 0 (0: off)")
+        mon[key] = v
 
     # [arrest]
     a = data.get("arrest", {})
@@ -245,7 +282,8 @@ def parse_config(text: str) -> EnsembleConfig:
     return EnsembleConfig(text=text, scan=scan, fixed=fixed, realizations=r["realizations"],
                           t_max=r["t_max"], seed=r["seed"], energy_every=r["energy_every"],
                           snapshot_times=tuple(snaps), checkpoint_every=r["checkpoint_every"],
-                          skin=r["skin"], arrest=rule, cells=tuple(cells))
+                          skin=r["skin"], arrest=rule, cells=tuple(cells),
+                          method=r["method"], stability=r["stability"], monitor=dict(mon))
 
 
 def load_config(path: str | None) -> EnsembleConfig:

@@ -117,7 +117,8 @@ def canonical(cfg: EnsembleConfig) -> str:
                        "seed": cfg.seed, "energy_every": cfg.energy_every,
                        "snapshot_times": list(cfg.snapshot_times),
                        "checkpoint_every": cfg.checkpoint_every, "skin": cfg.skin,
-                       "arrest": vars(cfg.arrest)}, sort_keys=True)
+                       "arrest": vars(cfg.arrest), "method": cfg.method,
+                       "stability": cfg.stability, "monitor": cfg.monitor}, sort_keys=True)
 
 
 # ---- progress -----------------------------------------------------------------------

@@ -11,6 +11,7 @@ py.install_sources(
     'plot.py',
     'export.py',
     'simulation.py',
+    'stability.py',
     'store.py',
     'task.py',
   ],

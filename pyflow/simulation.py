@@ -8,6 +8,7 @@ and turns the kernels' status codes into clear errors.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +16,7 @@ import numpy as np
 from . import _kernels
 from .geometry import accessible_area, channel_box, diameters, poisson_positions
 from .params import Params
+from .stability import stability_bound
 
 __all__ = ["Simulation", "Samples", "SimulationError", "SAMPLE_COLUMNS"]
 
@@ -83,7 +85,17 @@ _STATUS = {
     5: ("obstacle_centre", "a particle sits at the obstacle centre (force direction "
                            "undefined)"),
     6: ("samples", "internal: sample buffer too small"),
+    8: ("wall", "a particle is beyond a wall's outer face by more than wall_tol (the wall "
+                "could not hold it: K too small for the drive, or an unstable dt)"),
+    9: ("obstacle", "a particle is deeper than obstacle_tol inside the obstacle (K too small "
+                    "for f_ext, or an unstable dt)"),
+    10: ("energy_jump", "the potential energy rose by more than energy_jump per particle "
+                        "between two samples (an instability)"),
 }
+
+#: run-time monitor defaults (mean diameters; eps per particle); 0 switches one off
+MONITOR_DEFAULTS = {"wall_tol": 0.25, "obstacle_tol": 1.0, "energy_jump": 1.0}
+METHODS = {"euler": 1, "heun": 2}
 
 
 class Simulation:
@@ -96,15 +108,36 @@ class Simulation:
         diameters and then the Poisson initial positions.
     skin : Verlet-list skin (numerical only: the trajectory is the same physics for
         any skin; the default is the fastest measured for the paper's case).
+    method : 'euler' (the paper's) or 'heun' (second order, two force evaluations).
+    stability : 'error' (default) refuses a dt above the wall/obstacle bound 2 zeta/K
+        and warns above the contact estimate; 'warn' only warns; 'off' checks nothing.
+        See pyflow/stability.py.
+    monitor : overrides of MONITOR_DEFAULTS (wall_tol, obstacle_tol, energy_jump),
+        checked at every sampled state; 0 switches one off.
     """
 
-    def __init__(self, params: Params, seed=0, skin: float = 0.3):
+    def __init__(self, params: Params, seed=0, skin: float = 0.3, method: str = "euler",
+                 stability: str = "error", monitor: dict | None = None):
         if not isinstance(params, Params):
             raise TypeError(f"params must be a pyflow.Params, got {type(params).__name__}")
         if not (isinstance(skin, (int, float)) and math.isfinite(skin) and skin > 0):
             raise ValueError(f"skin = {skin!r} is invalid: allowed range skin > 0")
+        if method not in METHODS:
+            raise ValueError(f"method = {method!r}: allowed {sorted(METHODS)}")
+        if stability not in ("error", "warn", "off"):
+            raise ValueError(f"stability = {stability!r}: allowed 'error', 'warn', 'off'")
+        mon = {**MONITOR_DEFAULTS, **(monitor or {})}
+        for k, v in mon.items():
+            if k not in MONITOR_DEFAULTS:
+                raise ValueError(f"monitor key {k!r}: allowed {sorted(MONITOR_DEFAULTS)}")
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"monitor {k} = {v!r}: allowed range >= 0 (0: off)")
         self.params = params
         self.skin = float(skin)
+        self.method = method
+        self.monitor = mon
+        self._mon = np.array([mon["wall_tol"], mon["obstacle_tol"], mon["energy_jump"]])
+        self._est = np.array([np.nan, 0.0])   # previous sampled energy, Heun skin
         rng = np.random.default_rng(seed)
         self._d = diameters(params.N, params.delta, rng)
         self._box = channel_box(params, self._d)
@@ -116,6 +149,10 @@ class Simulation:
                 f">= 2 (sigma_max + skin) = {need:.4g}; raise N or gamma, or lower skin")
         self._walls = 1 if params.K > 0.0 else 0
         self._obstacle = 1 if (params.sigma_obs > 0.0 and params.K > 0.0) else 0
+        self.stability = stability_bound(params, self._d, bool(self._walls),
+                                         bool(self._obstacle))
+        if stability != "off":
+            self._check_dt(stability)
         n = params.N
         # kernel state, Fortran-ordered (N, 2): column 0 all x, column 1 all y
         self._x = np.asfortranarray(poisson_positions(params, self._box, rng))
@@ -127,6 +164,22 @@ class Simulation:
         self._ctr = np.array([0, -1, 1, 0, 0], dtype=np.int64)
         self._grow(4 * n)
         self._ensure_list()
+
+    def _check_dt(self, mode: str) -> None:
+        p, b = self.params, self.stability
+        if p.dt >= b["dt_wall"]:
+            msg = (f"dt = {p.dt!r} is at or above the stability bound of the harmonic walls "
+                   f"and obstacle, 2 zeta / K = {b['dt_wall']:.4g} (K = {p.K!r}); a safe "
+                   f"value is dt = {0.5 * b['dt_wall']:.3g}")
+            if mode == "error":
+                raise ValueError(msg)
+            warnings.warn(msg, RuntimeWarning, stacklevel=3)
+        if p.dt >= b["dt_contact"]:
+            warnings.warn(
+                f"dt = {p.dt!r} is above the estimated contact stability bound "
+                f"{b['dt_contact']:.4g} (overlap {b['u_max']:.2f}, smallest contact "
+                f"{0.5 * (self._d.min() + 1):.3f}, see pyflow/stability.py); a safe value "
+                f"is dt = {0.5 * b['dt_contact']:.3g}", RuntimeWarning, stacklevel=3)
 
     # ---- state -------------------------------------------------------------------
     @property
@@ -215,7 +268,8 @@ class Simulation:
         bits as one never interrupted.
         """
         return {"x": np.array(self._x), "img": self._img.copy(), "xref": np.array(self._xref),
-                "xs": np.array(self._xs), "ctr": self._ctr.copy(), "diameters": self._d.copy()}
+                "xs": np.array(self._xs), "ctr": self._ctr.copy(), "est": self._est.copy(),
+                "diameters": self._d.copy()}
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
         """Restore a state from get_state (same Params, same skin)."""
@@ -229,14 +283,16 @@ class Simulation:
             getattr(self, "_" + name)[:] = np.asarray(state[name], dtype=np.float64)
         self._img[:] = np.asarray(state["img"], dtype=np.int32)
         self._ctr[:] = np.asarray(state["ctr"], dtype=np.int64)
+        self._est[:] = np.asarray(state.get("est", [np.nan, 0.0]), dtype=np.float64)
         if self._ctr[2] == 0:               # the list in force was built from xref
             self._build_from_xref()
 
     def _build_from_xref(self) -> None:
         L_x, L_y = self._box
         while True:
+            skin = self._est[1] if self._est[1] > 0 else self.skin   # as the kernel built it
             npairs, status, bad = _C.build_list(
-                xb=self._xref, d=self._d, lx=L_x, ly=L_y, skin=self.skin, pi=self._pi,
+                xb=self._xref, d=self._d, lx=L_x, ly=L_y, skin=skin, pi=self._pi,
                 pj=self._pj, shx=self._shx, ivs=self._ivs)
             if status == 1:
                 self._grow(int(npairs))
@@ -274,11 +330,12 @@ class Simulation:
         L_x, L_y, w, sigma_obs, K, alpha, eps, f_ext = self._kernel_args()
         rows, left = [], int(nsteps)
         while True:
-            samples, nsampled, done, npairs, status, bad = _K.run_euler(
+            samples, nsampled, done, npairs, status, bad = _K.run_steps(
                 x=self._x, img=self._img, xref=self._xref, xs=self._xs, d=self._d,
                 lx=L_x, ly=L_y, w=w, sigma_obs=sigma_obs, kw=K, alpha=alpha, eps=eps,
                 f_ext=f_ext, zeta=p.zeta, dt=p.dt, skin=self.skin, mode=p.mode,
-                walls=self._walls, obstacle=self._obstacle, pi=self._pi, pj=self._pj,
+                walls=self._walls, obstacle=self._obstacle, method=METHODS[self.method],
+                mon=self._mon, est=self._est, pi=self._pi, pj=self._pj,
                 shx=self._shx, ivs=self._ivs, ctr=self._ctr, nsteps=left,
                 sample_every=sample_every, nsmp=nsmp, f=self._f)
             if nsampled:

@@ -7,6 +7,7 @@ produces the same bits as one never interrupted.
 """
 from __future__ import annotations
 
+import math
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -56,8 +57,14 @@ class TaskRun:
 
     def __post_init__(self):
         p = self.task.params
-        self.sim = Simulation(p, seed=self.task.seed_sequence(), skin=self.cfg.skin)
         self.traces = {k: np.zeros(0) for k in TRACE_KEYS}
+        try:
+            self.sim = Simulation(p, seed=self.task.seed_sequence(), skin=self.cfg.skin,
+                                  method=self.cfg.method, stability=self.cfg.stability,
+                                  monitor=self.cfg.monitor)
+        except ValueError as exc:      # e.g. this seed's diameters: recorded, never fatal
+            self.sim, self.status, self.error = None, "failed", str(exc)
+            return
         self._good = self.sim.get_state()
         self._k = self.cfg.steps(p, self.cfg.energy_every)
         self._m = self.cfg.steps(p, self.cfg.arrest.window) // self._k
@@ -69,7 +76,7 @@ class TaskRun:
     # ---- state -------------------------------------------------------------------
     @property
     def step(self) -> int:
-        return self.sim.step
+        return self.sim.step if self.sim is not None else 0
 
     @property
     def done(self) -> bool:
@@ -167,6 +174,16 @@ class TaskRun:
 
     def result(self) -> dict:
         """The finished record, as plain arrays and scalars (see docs/store.md)."""
+        n = self.task.params.N
+        if self.sim is None:                       # failed before the first step
+            return {"task_id": self.task.task_id, "status": self.status, "error": self.error,
+                    "arrest_time": math.nan, "detect_time": math.nan, "t_end": 0.0,
+                    "steps": 0, "n_builds": 0, "wall_seconds": self.wall_seconds,
+                    "traces": dict(self.traces),
+                    "snapshots": {"t": np.zeros(0), "positions": np.zeros((0, n, 2)),
+                                  "image": np.zeros((0, n), np.int32)},
+                    "final": {"positions": np.zeros((0, 2)), "image": np.zeros(0, np.int32),
+                              "diameters": np.zeros(0), "box": np.zeros(2)}}
         st = self.sim.get_state()
         return {
             "task_id": self.task.task_id, "status": self.status, "error": self.error,

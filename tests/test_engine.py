@@ -298,7 +298,7 @@ def test_f2py_passes_float64_and_int32_exactly():
     # x - 7 L_x computed in float64 is exact here; float32 would lose 2^-40
     assert x[0, 0] == (1.0 + 2.0**-40 + 21.0) - 7 * (3.0 + 2.0**-45)
     assert img[0] == 7
-    for name in ("run_euler",):
+    for name in ("run_steps",):
         doc = getattr(_kernels.pyflow_integrate, name).__doc__
         assert "array('f')" not in doc and "array('d')" in doc
 
@@ -338,15 +338,98 @@ def test_negative_diameter_is_a_clear_error():
         pyflow.Simulation(pyflow.Params(delta=0.5), seed=0)
 
 
-def test_checkpoint_state_continues_bit_for_bit():
+@pytest.mark.parametrize("method,at", [("euler", 137), ("heun", 1)])
+def test_checkpoint_state_continues_bit_for_bit(method, at):
     p = small(f_ext=2e-2, delta=0.2)
-    a = pyflow.Simulation(p, seed=31)
-    a.run(137)
+    skin = 0.3 if method == "euler" else 0.05
+    a = pyflow.Simulation(p, seed=31, method=method, skin=skin)
+    a.run(at)                  # heun at step 1: the list was built with an enlarged skin
     state = a.get_state()
-    b = pyflow.Simulation(p, seed=999)          # another start, then the restored state
+    if method == "heun":
+        assert state["est"][1] > a.skin
+    b = pyflow.Simulation(p, seed=999, method=method, skin=skin)   # another start
     b.set_state(state)
     sa = a.run(400, sample_every=10)
     sb = b.run(400, sample_every=10)
     assert np.array_equal(a.unwrapped_positions, b.unwrapped_positions)
     assert np.array_equal(sa.energy, sb.energy) and np.array_equal(sa.max_disp, sb.max_disp)
     assert a.n_builds == b.n_builds
+
+
+# ---- integrators, stability bound, monitors (issue 5) -------------------------------
+
+def heun_reference(pos, sigma, box, p, nsteps):
+    for _ in range(nsteps):
+        f1, _ = forces_energy(pos, sigma, box, p)
+        pp = pos + p.dt / p.zeta * f1
+        f2, _ = forces_energy(pp, sigma, box, p)
+        pos = pos + 0.5 * p.dt / p.zeta * (f1 + f2)
+    return pos
+
+
+def test_heun_trajectory_equals_all_pairs_heun_and_converges_at_second_order():
+    p = small(f_ext=1e-2, delta=0.2, N=150, dt=0.05)
+    sim = pyflow.Simulation(p, seed=6, skin=0.15, method="heun")
+    start = sim.unwrapped_positions
+    sim.run(200)
+    ref = heun_reference(start, sim.diameters, sim.box, p, 200)
+    np.testing.assert_allclose(sim.unwrapped_positions, ref, rtol=0, atol=1e-10)
+    # the error after t = 2 against a fine Heun run falls ~4x per halving of dt for
+    # Heun and ~2x for Euler
+    def final(method, dt):
+        q = p.replace(dt=dt)
+        s = pyflow.Simulation(q, seed=6, skin=0.15, method=method)
+        s.positions = start
+        s.run(int(round(2.0 / dt)))
+        return s.unwrapped_positions
+    fine = final("heun", 0.0025)
+    e = {m: [np.abs(final(m, dt) - fine).max() for dt in (0.04, 0.02, 0.01)]
+         for m in ("euler", "heun")}
+    for m, order in (("euler", 1), ("heun", 2)):
+        ratios = np.array(e[m][:-1]) / np.array(e[m][1:])
+        assert np.all(np.abs(np.log2(ratios) - order) < 0.35), (m, ratios)
+
+
+def test_dt_above_the_wall_bound_is_refused_with_a_safe_value():
+    p = small(dt=0.25)                              # K dt / zeta = 2.5 > 2
+    with pytest.raises(ValueError, match=r"dt = 0.25 is at or above the stability bound.*"
+                                         r"2 zeta / K = 0.2.*safe value is dt = 0.1"):
+        pyflow.Simulation(p, seed=0)
+    with pytest.warns(RuntimeWarning, match="dt = 0.25"):
+        pyflow.Simulation(p, seed=0, stability="warn")
+    b = pyflow.Simulation(small(), seed=0).stability
+    assert b["dt_wall"] == pytest.approx(0.2) and b["dt_contact"] > 0.1
+
+
+def test_monitor_obstacle_depth_and_wall():
+    p = small(f_ext=0.0, sigma_obs=3.0, delta=0.0)
+    sim = pyflow.Simulation(p, seed=2)
+    L_x, L_y = sim.box
+    pos = sim.positions
+    pos[7] = (L_x / 2 + 0.2, L_y / 2)               # 1.3 deep in a radius-1.5 obstacle
+    sim.positions = pos
+    with pytest.raises(pyflow.SimulationError, match=r"step 0: .*deeper than obstacle_tol.*"
+                                                     r"\(particle 7\)") as exc:
+        sim.run(10, sample_every=5)
+    assert exc.value.cause == "obstacle" and exc.value.particle == 7 and exc.value.step == 0
+    sim2 = pyflow.Simulation(p, seed=2, monitor={"obstacle_tol": 0})
+    sim2.positions = pos
+    sim2.run(10, sample_every=5)                    # switched off: pushed out, fine
+    pos[7] = (3.0, -0.6)                            # past the bottom wall's outer face
+    sim3 = pyflow.Simulation(p, seed=2)
+    sim3.positions = pos
+    with pytest.raises(pyflow.SimulationError, match="beyond a wall") as exc:
+        sim3.run(10, sample_every=5)
+    assert exc.value.particle == 7
+
+
+def test_monitor_energy_jump():
+    p = small(f_ext=0.0)
+    sim = pyflow.Simulation(p, seed=3, monitor={"energy_jump": 0.05})
+    sim.run(300, sample_every=100)
+    pos = sim.positions
+    pos[:40] = pos[40:80] + 0.05                    # pile 40 disks onto others
+    sim.positions = pos
+    with pytest.raises(pyflow.SimulationError, match="energy rose by more than") as exc:
+        sim.run(100, sample_every=100)
+    assert exc.value.cause == "energy_jump"

@@ -265,6 +265,11 @@ def test_unstable_task_is_recorded_and_others_go_on(tmp_path):
     # eps = 1e4 with dt = 0.5: contact kicks of ~1e3 diameters throw disks past the
     # walls, whose K dt = 5 then amplifies the bounce every step until it overflows
     cfg = TINY.replace("f_ext = [1e-4, 1e-2]", "f_ext = 1e-2\neps = [1.0, 1e4]\ndt = 0.5")
+    cfg = cfg.replace("seed = 11", "seed = 11\nstability = 'off'")
+    (tmp_path / "refused.toml").write_text(cfg.replace("stability = 'off'", ""))
+    r = run_cli(["refused.toml", "-o", "r.h5"], cwd=tmp_path)
+    assert r.returncode == 2 and "[model] dt = 0.5 is at or above the stability bound" in \
+        r.stderr and "safe value is 0.1" in r.stderr
     (tmp_path / "u.toml").write_text(cfg)
     r = run_cli(["u.toml", "-o", "u.h5"], np_=2, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
@@ -274,7 +279,10 @@ def test_unstable_task_is_recorded_and_others_go_on(tmp_path):
         for i in range(3):
             g = ens.tasks[f"c0001_r000{i}"]
             assert g.attrs["status"] == "unstable"
-            assert "NaN or infinite" in g.attrs["error"]
+            err = g.attrs["error"]
+            # caught by a monitor (wall, obstacle, energy jump) or as NaN, with the step
+            assert err.startswith("step ") and ("beyond a wall" in err or "NaN" in err or
+                                                "obstacle" in err or "energy rose" in err)
             assert np.all(np.isfinite(g["final/positions"][()]))   # the last good state
 
 
