@@ -240,6 +240,12 @@ def parse_config(text: str) -> EnsembleConfig:
     if r["stability"] == "error":
         for p in cells:
             bound = 2 * p.zeta / p.K if p.K > 0 else math.inf
+            if abs(p.f_ext) * p.dt / p.zeta > 0.5:
+                raise ConfigError(
+                    f"[model] dt = {p.dt!r}, f_ext = {p.f_ext!r}: a free disk moves "
+                    f"{abs(p.f_ext) * p.dt / p.zeta:.3g} mean diameters per step (more than "
+                    f"0.5: contacts are not resolved); a safe value is dt = "
+                    f"{0.1 * p.zeta / abs(p.f_ext):.3g} ([run] stability = 'off' to run anyway)")
             if p.dt >= bound:
                 raise ConfigError(
                     f"[model] dt = {p.dt!r} is at or above the stability bound of the "

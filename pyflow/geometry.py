@@ -34,6 +34,11 @@ def diameters(N: int, delta: float, rng: np.random.Generator) -> np.ndarray:
     # remove the last-bit drift of the affine map so the mean is 1 to rounding
     sigma += 1.0 - sigma.mean()
     smin = float(sigma.min())
+    if 0.0 < smin < 0.1:
+        import warnings
+        warnings.warn(f"delta = {delta!r}: the smallest diameter is {smin:.3g} (less than a "
+                      "tenth of the mean): its contacts are stiff (v'' ~ 1/s^2), see the "
+                      "stability estimate", RuntimeWarning, stacklevel=3)
     if smin <= 0.0:
         raise ValueError(
             f"delta = {delta!r} gives {int(np.sum(sigma <= 0))} non-positive diameter(s) "

@@ -2,6 +2,7 @@ py.install_sources(
   [
     '__init__.py',
     '_threads.py',
+    'accuracy.py',
     'arrest.py',
     'bench.py',
     'config.py',

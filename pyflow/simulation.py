@@ -96,6 +96,8 @@ _STATUS = {
 #: run-time monitor defaults (mean diameters; eps per particle); 0 switches one off
 MONITOR_DEFAULTS = {"wall_tol": 0.25, "obstacle_tol": 1.0, "energy_jump": 1.0}
 METHODS = {"euler": 1, "heun": 2}
+#: largest drive step f_ext dt / zeta (mean diameters) a run accepts under stability="error"
+DRIVE_STEP_MAX = 0.5
 
 
 class Simulation:
@@ -174,6 +176,20 @@ class Simulation:
             if mode == "error":
                 raise ValueError(msg)
             warnings.warn(msg, RuntimeWarning, stacklevel=3)
+        step = abs(p.f_ext) * p.dt / p.zeta
+        if step > DRIVE_STEP_MAX:
+            msg = (f"dt = {p.dt!r} with f_ext = {p.f_ext!r}: a free disk moves "
+                   f"f_ext dt / zeta = {step:.3g} mean diameters per step, more than "
+                   f"{DRIVE_STEP_MAX}: contacts and the obstacle are not resolved (disks can "
+                   f"step through the obstacle); a safe value is dt = "
+                   f"{0.1 * p.zeta / abs(p.f_ext):.3g}")
+            if mode == "error":
+                raise ValueError(msg)
+            warnings.warn(msg, RuntimeWarning, stacklevel=3)
+        elif step > 0.1:
+            warnings.warn(f"dt = {p.dt!r} with f_ext = {p.f_ext!r}: a free disk moves "
+                          f"{step:.3g} mean diameters per step; errors of order dt are large "
+                          "(docs/accuracy.md)", RuntimeWarning, stacklevel=3)
         if p.dt >= b["dt_contact"]:
             warnings.warn(
                 f"dt = {p.dt!r} is above the estimated contact stability bound "

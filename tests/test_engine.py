@@ -433,3 +433,23 @@ def test_monitor_energy_jump():
     with pytest.raises(pyflow.SimulationError, match="energy rose by more than") as exc:
         sim.run(100, sample_every=100)
     assert exc.value.cause == "energy_jump"
+
+
+def test_stability_matrix_has_no_silent_nan_and_clear_errors():
+    from pyflow.stability import stability_matrix
+    rows = {r["cell"]: r for r in stability_matrix(quick=True)}
+    assert all(r["outcome"] in ("ok", "refused", "stopped") for r in rows.values())
+    assert rows["delta = 0.5"]["outcome"] == "refused" and "delta = 0.5" in \
+        rows["delta = 0.5"]["detail"]
+    assert rows["f_ext = 10"]["outcome"] == "refused" and "f_ext = 10" in \
+        rows["f_ext = 10"]["detail"]
+    assert rows["dt = 1.1 x wall bound (2 zeta/K)"]["outcome"] == "refused"
+    assert rows["dt = 0.9 x wall bound (2 zeta/K)"]["outcome"] == "ok"
+    assert rows["N = 2"]["outcome"] == "refused" and "sigma_obs" in rows["N = 2"]["detail"]
+    assert rows["N = 1, sigma_obs = 0, delta = 0"]["outcome"] == "ok"
+    assert rows["K = 1e-3"]["outcome"] == "stopped" and "beyond a wall" in \
+        rows["K = 1e-3"]["detail"]
+    assert rows["start: disks deep in the obstacle"]["outcome"] == "stopped"
+    for label in ("phi = 0.3", "phi = 1.6", "f_ext = 0", "sigma_obs = 0", "N = 20000",
+                  "K = 1e4, dt = 1e-4"):
+        assert rows[label]["outcome"] == "ok", (label, rows[label])
