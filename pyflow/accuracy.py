@@ -78,8 +78,9 @@ def _order(dts, errs) -> float:
     return float(np.polyfit(x[ok], y[ok], 1)[0])
 
 
-def accuracy_table(scene: str, dts, t_relax: float, t_avg: float, N: int = 900) -> list[dict]:
-    p = Params(N=N, **SCENES[scene])
+def accuracy_table(scene: str, dts, t_relax: float, t_avg: float, N: int = 900,
+                   sigma_obs: float = 10.0) -> list[dict]:
+    p = Params(N=N, sigma_obs=sigma_obs, **SCENES[scene])
     base = _steady_state(p, t_relax)
     start = base.unwrapped_positions
     runs = [_run(p, start, m, dt, t_avg) for m in ("euler", "heun") for dt in dts]
@@ -100,7 +101,7 @@ def accuracy_table(scene: str, dts, t_relax: float, t_avg: float, N: int = 900) 
 
 
 def verdict_table(dts, methods, realizations: int, f_values, t_max: float,
-                  N: int = 900) -> list[dict]:
+                  N: int = 900, sigma_obs: float = 10.0) -> list[dict]:
     """Arrest verdicts per (f_ext, method, dt) and their agreement with the finest."""
     rule = ArrestRule()
     rows = []
@@ -108,7 +109,7 @@ def verdict_table(dts, methods, realizations: int, f_values, t_max: float,
         verdicts = {}
         for m in methods:
             for dt in dts:
-                p = Params(N=N, phi=1.2, f_ext=f, dt=dt)
+                p = Params(N=N, phi=1.2, f_ext=f, dt=dt, sigma_obs=sigma_obs)
                 vs, cost = [], 0.0
                 for r in range(realizations):
                     sim = Simulation(p, seed=np.random.SeedSequence(77, spawn_key=(r,)),
@@ -219,7 +220,7 @@ def run_study(args) -> tuple[list, dict, list]:
     t_avg = 80.0 if args.quick else 400.0
     runs, orders = [], {}
     for scene in SCENES:
-        rs = accuracy_table(scene, dts, t_relax, t_avg, N=args.N)
+        rs = accuracy_table(scene, dts, t_relax, t_avg, N=args.N, sigma_obs=args.sigma_obs)
         runs += rs
         orders[scene] = {}
         for m in ("euler", "heun"):
@@ -228,10 +229,11 @@ def run_study(args) -> tuple[list, dict, list]:
                    and r["dt"] <= 0.1]
             orders[scene][m] = _order(*zip(*pts)) if len(pts) >= 2 else float("nan")
     if args.quick:
-        verdicts = verdict_table((0.1, 0.05), ("euler",), 2, (5e-4,), 3000.0, N=args.N)
+        verdicts = verdict_table((0.1, 0.05), ("euler",), 2, (5e-4,), 3000.0, N=args.N,
+                                 sigma_obs=args.sigma_obs)
     else:
         verdicts = verdict_table((0.1, 0.05, 0.025), ("euler", "heun"), args.realizations,
-                                 (1e-4, 5e-4), 30000.0, N=args.N)
+                                 (1e-4, 5e-4), 30000.0, N=args.N, sigma_obs=args.sigma_obs)
     return runs, orders, verdicts
 
 
@@ -241,6 +243,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="a CI-sized study (< 2 minutes)")
     ap.add_argument("-o", "--output", default="accuracy", help="OUT: writes OUT.md, OUT.png")
     ap.add_argument("--N", type=int, default=900)
+    ap.add_argument("--sigma-obs", type=float, default=10.0, dest="sigma_obs")
     ap.add_argument("--realizations", type=int, default=4,
                     help="realizations per verdict cell (full study)")
     args = ap.parse_args(argv)

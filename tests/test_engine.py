@@ -453,3 +453,16 @@ def test_stability_matrix_has_no_silent_nan_and_clear_errors():
     for label in ("phi = 0.3", "phi = 1.6", "f_ext = 0", "sigma_obs = 0", "N = 20000",
                   "K = 1e4, dt = 1e-4"):
         assert rows[label]["outcome"] == "ok", (label, rows[label])
+
+
+def test_accuracy_quick_study_shows_first_and_second_order(tmp_path):
+    import argparse
+    from pyflow.accuracy import run_study
+    runs, orders, verdicts = run_study(argparse.Namespace(quick=True, N=300, sigma_obs=6.0,
+                                                         realizations=1))
+    for scene in orders:
+        assert abs(orders[scene]["euler"] - 1.0) < 0.25, orders
+        assert 1.6 < orders[scene]["heun"] < 2.8, orders
+    ok = [r for r in runs if r["status"] == "ok" and r["dt"] == 0.1]
+    assert all(r["cost"] > 0 for r in ok)
+    assert {v["agreement"] for v in verdicts} <= {0.0, 0.5, 1.0}
