@@ -18,29 +18,42 @@ module pyflow_cells
 
 contains
 
-  ! Wrap x into [0, lx) and count the periods crossed in img (unwrapped x = x + img lx).
-  subroutine wrap_x(n, x, img, lx)
-    integer, intent(in) :: n
+  ! Wrap x into [0, lx) (and y into [0, ly) when pery /= 0), counting the periods
+  ! crossed in img (unwrapped x = x + img(:,1) lx, y = y + img(:,2) ly).
+  subroutine wrap_x(n, x, img, lx, ly, pery)
+    integer, intent(in) :: n, pery
     real(8), intent(inout) :: x(n, 2)
-    integer, intent(inout) :: img(n)
-    real(8), intent(in) :: lx
-    integer :: i, m
-    do i = 1, n
-      if (x(i, 1) >= 0d0 .and. x(i, 1) < lx) cycle
-      m = floor(x(i, 1) / lx)
-      x(i, 1) = x(i, 1) - m * lx
-      ! floor/multiply can land on the boundary by rounding: fix it exactly
-      if (x(i, 1) >= lx) then
-        x(i, 1) = x(i, 1) - lx
-        m = m + 1
-      end if
-      if (x(i, 1) < 0d0) then
-        x(i, 1) = x(i, 1) + lx
-        m = m - 1
-      end if
-      img(i) = img(i) + m
+    integer, intent(inout) :: img(n, 2)
+    real(8), intent(in) :: lx, ly
+    integer :: i, a
+    real(8) :: per(2)
+    per = [lx, ly]
+    do a = 1, merge(2, 1, pery /= 0)
+      do i = 1, n
+        call wrap1(x(i, a), img(i, a), per(a))
+      end do
     end do
   end subroutine wrap_x
+
+  pure subroutine wrap1(v, k, per)
+    real(8), intent(inout) :: v
+    integer, intent(inout) :: k
+    real(8), intent(in) :: per
+    integer :: m
+    if (v >= 0d0 .and. v < per) return
+    m = floor(v / per)
+    v = v - m * per
+    ! floor/multiply can land on the boundary by rounding: fix it exactly
+    if (v >= per) then
+      v = v - per
+      m = m + 1
+    end if
+    if (v < 0d0) then
+      v = v + per
+      m = m - 1
+    end if
+    k = k + m
+  end subroutine wrap1
 
   ! Build the half list from positions xb (x already in [0, lx)).
   ! Particles are counting-sorted by cell so each cell's members are contiguous; each
@@ -52,16 +65,16 @@ contains
   ! status: 0 ok; 1 list capacity maxpairs too small (npairs returns the size
   ! needed, nothing is truncated silently); 2 non-finite position (bad = particle);
   ! 3 box too short in x for the minimum image (lx < 2 (sigma_max + skin)).
-  subroutine build_list(n, xb, d, lx, ly, skin, maxpairs, pi, pj, shx, ivs, &
+  subroutine build_list(n, xb, d, lx, ly, skin, pery, maxpairs, pi, pj, shx, shy, ivs, &
                         npairs, status, bad)
-    integer, intent(in) :: n, maxpairs
+    integer, intent(in) :: n, maxpairs, pery
     real(8), intent(in) :: xb(n, 2), d(n), lx, ly, skin
     integer, intent(inout) :: pi(maxpairs), pj(maxpairs)
-    real(8), intent(inout) :: shx(maxpairs), ivs(maxpairs)
+    real(8), intent(inout) :: shx(maxpairs), shy(maxpairs), ivs(maxpairs)
     integer, intent(out) :: npairs, status, bad
     integer, parameter :: sx(5) = [0, 0, 1, 1, 1], sy(5) = [0, 1, -1, 0, 1]
     integer :: ncx, ncy, nc, i, j, k, cx, cy, jx, jy, c, s, k0, k1
-    real(8) :: rc, wx, wy, dmax, xi, yi, di, dx, dy, cut, shift
+    real(8) :: rc, wx, wy, dmax, xi, yi, di, dx, dy, cut, shift, shiftv
     integer, allocatable :: icell(:), cstart(:), perm(:), rank(:)
     real(8), allocatable :: cxs(:), cys(:), cds(:)
 
@@ -78,12 +91,13 @@ contains
     end do
     dmax = maxval(d)
     rc = dmax + skin                       ! largest pair cutoff of this sample
-    if (lx < 2d0 * rc) then
+    if (lx < 2d0 * rc .or. (pery /= 0 .and. ly < 2d0 * rc)) then
       status = 3
       return
     end if
     ncx = max(2, int(lx / rc))             ! >= 2 and lx >= 2 rc: one image at most
     ncy = max(1, int(ly / rc))
+    if (pery /= 0) ncy = max(2, ncy)     ! periodic y: the same argument as in x
     nc = ncx * ncy
     wx = lx / ncx
     wy = ly / ncy
@@ -127,6 +141,16 @@ contains
       cy = (icell(i) - 1) / ncx
       do s = 1, 5
         jy = cy + sy(s)
+        shiftv = 0d0
+        if (pery /= 0) then
+          if (jy < 0) then
+            jy = jy + ncy
+            shiftv = ly
+          else if (jy >= ncy) then
+            jy = jy - ncy
+            shiftv = -ly
+          end if
+        end if
         if (jy < 0 .or. jy >= ncy) cycle
         jx = cx + sx(s)
         shift = 0d0
@@ -143,7 +167,7 @@ contains
         if (s == 1) k0 = rank(i) + 1       ! own cell: only the members after i
         do k = k0, k1
           dx = xi - cxs(k) + shift
-          dy = yi - cys(k)
+          dy = yi - cys(k) + shiftv
           cut = 0.5d0 * (di + cds(k)) + skin
           if (dx * dx + dy * dy < cut * cut) then
             npairs = npairs + 1
@@ -151,6 +175,7 @@ contains
               pi(npairs) = i
               pj(npairs) = perm(k)
               shx(npairs) = shift
+              shy(npairs) = shiftv
               ivs(npairs) = 2d0 / (di + cds(k))
             end if
           end if

@@ -21,15 +21,16 @@ contains
 
   ! Total forces f (and, with measure /= 0, the measurements meas).
   ! mode: 1 Hertz (alpha = 5/2), 2 harmonic (alpha = 2), 0 general alpha > 1.
-  ! walls, obstacle: 0 leaves that term out (a scene without it).
+  ! walls, obstacle: 0 leaves that term out (a scene without it); pery /= 0: periodic
+  ! in y as well (the bulk box; shy holds the pairs' y offsets).
   ! work(npmax, 2): scratch for the pair forces.
   ! status: 0 ok; 4 two particles at the same point (measure only; bad = the first);
   ! 5 a particle exactly at the obstacle centre (bad = particle).
-  subroutine compute_forces(n, x, npmax, npairs, pi, pj, shx, ivs, lx, ly, w, sigma_obs, &
-                            kw, alpha, eps, f_ext, mode, walls, obstacle, measure, &
-                            work, f, meas, status, bad)
-    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, measure
-    real(8), intent(in) :: x(n, 2), shx(npmax), ivs(npmax)
+  subroutine compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
+                            sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
+                            measure, work, f, meas, status, bad)
+    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, measure
+    real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
     real(8), intent(inout) :: work(npmax, 2)
@@ -71,6 +72,13 @@ contains
       rad = 0.5d0 * sigma_obs
       do i = 1, n
         dy = x(i, 2) - cy
+        if (pery /= 0) then                 ! nearest image in y too
+          if (dy > cy) then
+            dy = dy - ly
+          else if (dy < -cy) then
+            dy = dy + ly
+          end if
+        end if
         if (abs(dy) >= rad) cycle
         dx = x(i, 1) - cx                  ! x is only locally unwrapped: nearest image
         if (dx > cx) then
@@ -111,7 +119,7 @@ contains
         i = pi(k)
         j = pj(k)
         dx = x(i, 1) - x(j, 1) + shx(k)
-        dy = x(i, 2) - x(j, 2)
+        dy = x(i, 2) - x(j, 2) + shy(k)
         is2 = ivs(k) * ivs(k)
         rho = sqrt((dx * dx + dy * dy) * is2)
         u = max(0d0, 1d0 - rho)
@@ -124,7 +132,7 @@ contains
         i = pi(k)
         j = pj(k)
         dx = x(i, 1) - x(j, 1) + shx(k)
-        dy = x(i, 2) - x(j, 2)
+        dy = x(i, 2) - x(j, 2) + shy(k)
         is2 = ivs(k) * ivs(k)
         rho = sqrt((dx * dx + dy * dy) * is2)
         u = max(0d0, 1d0 - rho)
@@ -137,7 +145,7 @@ contains
         i = pi(k)
         j = pj(k)
         dx = x(i, 1) - x(j, 1) + shx(k)
-        dy = x(i, 2) - x(j, 2)
+        dy = x(i, 2) - x(j, 2) + shy(k)
         is2 = ivs(k) * ivs(k)
         rho = sqrt((dx * dx + dy * dy) * is2)
         u = max(0d0, 1d0 - rho)
@@ -171,7 +179,7 @@ contains
     end if
 
     if (measure /= 0) then
-      call pair_measure(n, x, npmax, npairs, pi, pj, shx, ivs, alpha, eps, mode, &
+      call pair_measure(n, x, npmax, npairs, pi, pj, shx, shy, ivs, alpha, eps, mode, &
                         work, meas, status, bad)
       fm2 = 0d0
       do i = 1, n
@@ -188,10 +196,11 @@ contains
   end subroutine compute_forces
 
   ! Pair energy, virial and contact count from the pair forces in work (meas 1, 9-12).
-  subroutine pair_measure(n, x, npmax, npairs, pi, pj, shx, ivs, alpha, eps, mode, &
+  subroutine pair_measure(n, x, npmax, npairs, pi, pj, shx, shy, ivs, alpha, eps, mode, &
                           work, meas, status, bad)
     integer, intent(in) :: n, npmax, npairs, mode
-    real(8), intent(in) :: x(n, 2), shx(npmax), ivs(npmax), alpha, eps, work(npmax, 2)
+    real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax), alpha, eps
+    real(8), intent(in) :: work(npmax, 2)
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(8), intent(inout) :: meas(12)
     integer, intent(inout) :: status, bad
@@ -202,7 +211,7 @@ contains
       i = pi(k)
       j = pj(k)
       dx = x(i, 1) - x(j, 1) + shx(k)
-      dy = x(i, 2) - x(j, 2)
+      dy = x(i, 2) - x(j, 2) + shy(k)
       r2 = dx * dx + dy * dy
       if (r2 * ivs(k)**2 >= 1d0) cycle
       if (r2 == 0d0 .and. status == 0) then
@@ -231,19 +240,19 @@ contains
   end subroutine pair_measure
 
   ! Forces and measurements of one state, for callers outside the step loop.
-  subroutine measure_state(n, x, npmax, npairs, pi, pj, shx, ivs, lx, ly, w, sigma_obs, &
-                           kw, alpha, eps, f_ext, mode, walls, obstacle, f, meas, &
-                           status, bad)
-    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle
-    real(8), intent(in) :: x(n, 2), shx(npmax), ivs(npmax)
+  subroutine measure_state(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
+                           sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
+                           f, meas, status, bad)
+    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery
+    real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
     real(8), intent(out) :: f(n, 2), meas(12)
     integer, intent(out) :: status, bad
     real(8), allocatable :: work(:, :)
     allocate (work(max(1, npairs), 2))
-    call compute_forces(n, x, max(1, npairs), npairs, pi, pj, shx, ivs, lx, ly, w, &
-                        sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, 1, &
+    call compute_forces(n, x, max(1, npairs), npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
+                        sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 1, &
                         work, f, meas, status, bad)
   end subroutine measure_state
 

@@ -7,7 +7,8 @@
 !
 ! All state lives in the caller's arrays (nothing is kept between calls):
 !   x(n,2)     positions, x only locally unwrapped (wrapped into [0, lx) at each build)
-!   img(n)     periods crossed: the unwrapped x is x + img lx
+!   img(n,2)   periods crossed: the unwrapped x is x + img(:,1) lx (y: img(:,2) ly,
+!              in the y-periodic bulk box only)
 !   xref(n,2)  positions at the last build (the list is a function of xref alone)
 !   xs(n,2)    unwrapped positions at the last sample
 !   ctr(5)     1 step count, 2 step of the last sample (-1: none), 3 build needed (0/1),
@@ -46,24 +47,24 @@ contains
   ! ordinary rebuild returns to the nominal skin.)
   ! steps_done counts the steps taken in this call.
   subroutine run_steps(n, x, img, xref, xs, d, lx, ly, w, sigma_obs, kw, alpha, eps, &
-                       f_ext, zeta, dt, skin, mode, walls, obstacle, method, mon, est, &
-                       maxpairs, pi, pj, shx, ivs, ctr, nsteps, sample_every, nsmp, f, &
-                       samples, nsampled, steps_done, npairs, status, bad)
-    integer, intent(in) :: n, maxpairs, mode, walls, obstacle, method, nsmp
+                       f_ext, zeta, dt, skin, mode, walls, obstacle, pery, method, mon, &
+                       est, maxpairs, pi, pj, shx, shy, ivs, ctr, nsteps, sample_every, &
+                       nsmp, f, samples, nsampled, steps_done, npairs, status, bad)
+    integer, intent(in) :: n, maxpairs, mode, walls, obstacle, pery, method, nsmp
     real(8), intent(inout) :: x(n, 2), xref(n, 2), xs(n, 2)
-    integer, intent(inout) :: img(n)
+    integer, intent(inout) :: img(n, 2)
     real(8), intent(in) :: d(n), lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, zeta, dt, skin
     real(8), intent(in) :: mon(3)
     real(8), intent(inout) :: est(2)
     integer, intent(inout) :: pi(maxpairs), pj(maxpairs)
-    real(8), intent(inout) :: shx(maxpairs), ivs(maxpairs)
+    real(8), intent(inout) :: shx(maxpairs), shy(maxpairs), ivs(maxpairs)
     integer(8), intent(inout) :: ctr(5)
     integer(8), intent(in) :: nsteps, sample_every
     real(8), intent(inout) :: f(n, 2)
     real(8), intent(out) :: samples(14, nsmp)   ! 14 = nsq (f2py needs a literal)
     integer, intent(out) :: nsampled, npairs, status, bad
     integer(8), intent(out) :: steps_done
-    real(8) :: meas(nmeas), dtz, half2, dmax2, d2, ddx, ddy, x1, x2, ux, sk
+    real(8) :: meas(nmeas), dtz, half2, dmax2, d2, ddx, ddy, x1, x2, ux, uy, sk
     integer :: i, np
     logical :: fresh, enlarge
     real(8), allocatable :: work(:, :), xp(:, :), fp(:, :)
@@ -92,9 +93,9 @@ contains
           half2 = (0.5d0 * sk)**2
         end if
         enlarge = .false.
-        call wrap_x(n, x, img, lx)
+        call wrap_x(n, x, img, lx, ly, pery)
         xref = x
-        call build_list(n, xref, d, lx, ly, sk, maxpairs, pi, pj, shx, ivs, &
+        call build_list(n, xref, d, lx, ly, sk, pery, maxpairs, pi, pj, shx, shy, ivs, &
                         npairs, status, bad)
         if (status /= 0) return
         np = npairs
@@ -110,19 +111,21 @@ contains
             status = 6
             return
           end if
-          call compute_forces(n, x, maxpairs, np, pi, pj, shx, ivs, lx, ly, w, &
+          call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
                               sigma_obs, kw, alpha, eps, f_ext, mode, walls, &
-                              obstacle, 1, work, f, meas, status, bad)
+                              obstacle, pery, 1, work, f, meas, status, bad)
           if (status /= 0) return
-          call monitor(n, x, lx, ly, sigma_obs, walls, obstacle, mon, meas, est, status, bad)
+          call monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
+                       status, bad)
           if (status /= 0) return
           dmax2 = 0d0
           do i = 1, n
-            ux = x(i, 1) + img(i) * lx
-            d2 = (ux - xs(i, 1))**2 + (x(i, 2) - xs(i, 2))**2
+            ux = x(i, 1) + img(i, 1) * lx
+            uy = x(i, 2) + img(i, 2) * ly
+            d2 = (ux - xs(i, 1))**2 + (uy - xs(i, 2))**2
             if (d2 > dmax2) dmax2 = d2
             xs(i, 1) = ux
-            xs(i, 2) = x(i, 2)
+            xs(i, 2) = uy
           end do
           nsampled = nsampled + 1
           samples(1, nsampled) = real(ctr(1), 8)
@@ -134,9 +137,9 @@ contains
 
       if (steps_done >= nsteps) exit
 
-      call compute_forces(n, x, maxpairs, np, pi, pj, shx, ivs, lx, ly, w, sigma_obs, &
-                          kw, alpha, eps, f_ext, mode, walls, obstacle, 0, work, f, meas, &
-                          status, bad)
+      call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, sigma_obs, &
+                          kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 0, work, f, &
+                          meas, status, bad)
       if (status /= 0) return
       if (method == 2) then
         ! predictor; its forces need the list valid at r*, so a predictor that leaves
@@ -163,9 +166,9 @@ contains
           ctr(3) = 1
           cycle
         end if
-        call compute_forces(n, xp, maxpairs, np, pi, pj, shx, ivs, lx, ly, w, sigma_obs, &
-                            kw, alpha, eps, f_ext, mode, walls, obstacle, 0, work, fp, &
-                            meas, status, bad)
+        call compute_forces(n, xp, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
+                            sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
+                            0, work, fp, meas, status, bad)
         if (status /= 0) return
         do i = 1, n
           f(i, 1) = 0.5d0 * (f(i, 1) + fp(i, 1))
@@ -196,8 +199,9 @@ contains
   end subroutine run_steps
 
   ! The run-time monitors, at sampled states (status 8, 9, 10 of run_steps).
-  subroutine monitor(n, x, lx, ly, sigma_obs, walls, obstacle, mon, meas, est, status, bad)
-    integer, intent(in) :: n, walls, obstacle
+  subroutine monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
+                     status, bad)
+    integer, intent(in) :: n, walls, obstacle, pery
     real(8), intent(in) :: x(n, 2), lx, ly, sigma_obs, mon(3), meas(nmeas)
     real(8), intent(inout) :: est(1)
     integer, intent(inout) :: status, bad
@@ -216,6 +220,8 @@ contains
       lim = (0.5d0 * sigma_obs - mon(2))**2
       do i = 1, n
         dy = x(i, 2) - 0.5d0 * ly
+        if (pery /= 0 .and. dy > 0.5d0 * ly) dy = dy - ly
+        if (pery /= 0 .and. dy < -0.5d0 * ly) dy = dy + ly
         dx = x(i, 1) - 0.5d0 * lx
         if (dx > 0.5d0 * lx) dx = dx - lx
         if (dx < -0.5d0 * lx) dx = dx + lx

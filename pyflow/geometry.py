@@ -48,8 +48,10 @@ def diameters(N: int, delta: float, rng: np.random.Generator) -> np.ndarray:
 
 
 def accessible_area(p: Params, L_x: float, L_y: float) -> float:
-    """Area open to particle centres: the channel minus the walls and the obstacle."""
-    return L_x * (L_y - 2.0 * p.w) - math.pi * (p.sigma_obs / 2.0) ** 2
+    """Area open to particle centres: the channel minus the walls and the obstacle
+    (the bulk box: all of it but the obstacle)."""
+    w = p.w if p.walls else 0.0
+    return L_x * (L_y - 2.0 * w) - math.pi * (p.sigma_obs / 2.0) ** 2
 
 
 def channel_box(p: Params, sigma: np.ndarray) -> tuple[float, float]:
@@ -60,9 +62,10 @@ def channel_box(p: Params, sigma: np.ndarray) -> tuple[float, float]:
     """
     a_disks = math.pi / 4.0 * float(np.sum(sigma * sigma))
     c = a_disks / p.phi + math.pi * p.sigma_obs**2 / 4.0
-    L_y = p.w + math.sqrt(p.w**2 + c / p.gamma)
+    w = p.w if p.walls else 0.0
+    L_y = w + math.sqrt(w**2 + c / p.gamma)
     L_x = p.gamma * L_y
-    free_y = L_y - 2.0 * p.w
+    free_y = L_y - 2.0 * w
     if p.sigma_obs > 0.0 and not (p.sigma_obs < free_y and p.sigma_obs < L_x):
         raise ValueError(
             f"sigma_obs = {p.sigma_obs!r} does not fit the channel: with N = {p.N}, "
@@ -78,11 +81,12 @@ def poisson_positions(p: Params, box: tuple[float, float],
     [0, L_x), y in [w, L_y - w], outside the obstacle disk (rejection sampling)."""
     L_x, L_y = box
     cx, cy, rad2 = L_x / 2.0, L_y / 2.0, (p.sigma_obs / 2.0) ** 2
+    w = p.w if p.walls else 0.0
     out = np.empty((p.N, 2))
     filled = 0
     while filled < p.N:
         m = max(16, int(1.3 * (p.N - filled)))
-        xy = np.column_stack([rng.uniform(0.0, L_x, m), rng.uniform(p.w, L_y - p.w, m)])
+        xy = np.column_stack([rng.uniform(0.0, L_x, m), rng.uniform(w, L_y - w, m)])
         keep = xy[((xy[:, 0] - cx) ** 2 + (xy[:, 1] - cy) ** 2) >= rad2]
         take = min(len(keep), p.N - filled)
         out[filled:filled + take] = keep[:take]

@@ -4,7 +4,8 @@ Symbols follow the paper ("Simulation methods"): N disks of mean diameter 1 and
 polydispersity delta (Eq. 1) at packing fraction phi (Eq. for phi, accessible area),
 channel L_x = gamma L_y, walls of thickness w and stiffness K, obstacle of diameter
 sigma_obs, pair potential (eps/alpha)(1 - r/s_ij)^alpha, drive f_ext, damping zeta,
-Euler step dt.
+Euler step dt.  walls = False replaces the channel by a bulk box periodic in y (a scene
+beyond the paper: no walls, w unused).
 """
 from __future__ import annotations
 
@@ -29,6 +30,7 @@ _RULES = {
     "dt": (lambda v: v > 0, "dt > 0"),
     "zeta": (lambda v: v > 0, "zeta > 0"),
     "eps": (lambda v: v > 0, "eps > 0"),
+    "walls": (lambda v: True, "True (the channel) or False (a bulk box periodic in y)"),
 }
 
 
@@ -53,11 +55,16 @@ class Params:
     dt: float = 0.1
     zeta: float = 1.0
     eps: float = 1.0
+    walls: bool = True
 
     def __post_init__(self) -> None:
         for fld in fields(self):
             name, value = fld.name, getattr(self, fld.name)
             test, allowed = _RULES[name]
+            if name == "walls":
+                if not isinstance(value, bool):
+                    raise ValueError(f"walls = {value!r} is invalid: allowed range {allowed}")
+                continue
             if name == "N":
                 if isinstance(value, bool) or not isinstance(value, int):
                     if isinstance(value, float) and value.is_integer():

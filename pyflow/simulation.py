@@ -143,13 +143,15 @@ class Simulation:
         rng = np.random.default_rng(seed)
         self._d = diameters(params.N, params.delta, rng)
         self._box = channel_box(params, self._d)
-        L_x = self._box[0]
+        L_x, L_y = self._box
         need = 2.0 * (float(self._d.max()) + self.skin)
-        if L_x < need:
+        if L_x < need or (not params.walls and L_y < need):
             raise ValueError(
-                f"the box is too short for the minimum image: L_x = {L_x:.4g} but needs "
-                f">= 2 (sigma_max + skin) = {need:.4g}; raise N or gamma, or lower skin")
-        self._walls = 1 if params.K > 0.0 else 0
+                f"the box is too small for the minimum image: L_x = {L_x:.4g}, L_y = "
+                f"{L_y:.4g} but a periodic side needs >= 2 (sigma_max + skin) = {need:.4g}; "
+                "raise N, or lower skin")
+        self._pery = 0 if params.walls else 1
+        self._walls = 1 if (params.K > 0.0 and params.walls) else 0
         self._obstacle = 1 if (params.sigma_obs > 0.0 and params.K > 0.0) else 0
         self.stability = stability_bound(params, self._d, bool(self._walls),
                                          bool(self._obstacle))
@@ -158,7 +160,7 @@ class Simulation:
         n = params.N
         # kernel state, Fortran-ordered (N, 2): column 0 all x, column 1 all y
         self._x = np.asfortranarray(poisson_positions(params, self._box, rng))
-        self._img = np.zeros(n, dtype=np.int32)
+        self._img = np.zeros((n, 2), dtype=np.int32, order="F")   # periods in x, y
         self._xref = np.zeros((n, 2), order="F")
         self._xs = self._x.copy(order="F")
         self._f = np.zeros((n, 2), order="F")
@@ -217,12 +219,14 @@ class Simulation:
 
     @property
     def positions(self) -> np.ndarray:
-        """(N, 2) float64 copy, x wrapped into [0, L_x)."""
+        """(N, 2) float64 copy, x wrapped into [0, L_x) (and y into [0, L_y) in the
+        bulk box)."""
         pos = np.array(self._x, order="C")
-        L_x = self._box[0]
-        x = np.mod(pos[:, 0], L_x)
-        x[x >= L_x] = 0.0           # mod can round up to L_x itself
-        pos[:, 0] = x
+        for a in range(2 if self._pery else 1):
+            L = self._box[a]
+            v = np.mod(pos[:, a], L)
+            v[v >= L] = 0.0         # mod can round up to L itself
+            pos[:, a] = v
         return pos
 
     @positions.setter
@@ -235,10 +239,10 @@ class Simulation:
             raise ValueError(f"positions must be finite: particle {bad} is {pos[bad]}")
         self._x[:] = pos
         self._img[:] = 0
-        self._img += np.floor(self._x[:, 0] / self._box[0]).astype(np.int32)
-        self._x[:, 0] -= self._img * self._box[0]
-        self._xs[:] = self._x
-        self._xs[:, 0] += self._img * self._box[0]
+        for a in range(2 if self._pery else 1):
+            self._img[:, a] = np.floor(self._x[:, a] / self._box[a]).astype(np.int32)
+            self._x[:, a] -= self._img[:, a] * self._box[a]
+        self._xs[:] = self.unwrapped_positions
         self._ctr[2] = 1                      # positions changed: rebuild the list
         self._ctr[1] = -1
         self._ensure_list()
@@ -248,7 +252,8 @@ class Simulation:
         """(N, 2) positions with x unwrapped across the periodic seam since the start
         (or since positions were last set): for displacements over long lags."""
         pos = np.array(self._x, order="C")
-        pos[:, 0] += self._img * self._box[0]
+        pos[:, 0] += self._img[:, 0] * self._box[0]
+        pos[:, 1] += self._img[:, 1] * self._box[1]
         return pos
 
     @property
@@ -297,7 +302,11 @@ class Simulation:
         self._box = channel_box(self.params, self._d)
         for name in ("x", "xref", "xs"):
             getattr(self, "_" + name)[:] = np.asarray(state[name], dtype=np.float64)
-        self._img[:] = np.asarray(state["img"], dtype=np.int32)
+        img = np.asarray(state["img"], dtype=np.int32)
+        if img.ndim == 1:                      # x periods only
+            self._img[:, 0], self._img[:, 1] = img, 0
+        else:
+            self._img[:] = img
         self._ctr[:] = np.asarray(state["ctr"], dtype=np.int64)
         self._est[:] = np.asarray(state.get("est", [np.nan, 0.0]), dtype=np.float64)
         if self._ctr[2] == 0:               # the list in force was built from xref
@@ -308,8 +317,8 @@ class Simulation:
         while True:
             skin = self._est[1] if self._est[1] > 0 else self.skin   # as the kernel built it
             npairs, status, bad = _C.build_list(
-                xb=self._xref, d=self._d, lx=L_x, ly=L_y, skin=skin, pi=self._pi,
-                pj=self._pj, shx=self._shx, ivs=self._ivs)
+                xb=self._xref, d=self._d, lx=L_x, ly=L_y, skin=skin, pery=self._pery,
+                pi=self._pi, pj=self._pj, shx=self._shx, shy=self._shy, ivs=self._ivs)
             if status == 1:
                 self._grow(int(npairs))
                 continue
@@ -335,6 +344,7 @@ class Simulation:
         self._pi = np.zeros(cap, dtype=np.int32)
         self._pj = np.zeros(cap, dtype=np.int32)
         self._shx = np.zeros(cap)
+        self._shy = np.zeros(cap)
         self._ivs = np.zeros(cap)
 
     def _ensure_list(self) -> None:
@@ -350,9 +360,10 @@ class Simulation:
                 x=self._x, img=self._img, xref=self._xref, xs=self._xs, d=self._d,
                 lx=L_x, ly=L_y, w=w, sigma_obs=sigma_obs, kw=K, alpha=alpha, eps=eps,
                 f_ext=f_ext, zeta=p.zeta, dt=p.dt, skin=self.skin, mode=p.mode,
-                walls=self._walls, obstacle=self._obstacle, method=METHODS[self.method],
-                mon=self._mon, est=self._est, pi=self._pi, pj=self._pj,
-                shx=self._shx, ivs=self._ivs, ctr=self._ctr, nsteps=left,
+                walls=self._walls, obstacle=self._obstacle, pery=self._pery,
+                method=METHODS[self.method], mon=self._mon, est=self._est, pi=self._pi,
+                pj=self._pj, shx=self._shx, shy=self._shy, ivs=self._ivs, ctr=self._ctr,
+                nsteps=left,
                 sample_every=sample_every, nsmp=nsmp, f=self._f)
             if nsampled:
                 rows.append(samples[:, :nsampled].copy())
@@ -370,9 +381,9 @@ class Simulation:
         self._ensure_list()
         f, meas, status, bad = _F.measure_state(
             x=self._x, npairs=self.n_pairs, pi=self._pi, pj=self._pj, shx=self._shx,
-            ivs=self._ivs, lx=L_x, ly=L_y, w=w, sigma_obs=sigma_obs, kw=K, alpha=alpha,
-            eps=eps, f_ext=f_ext, mode=self.params.mode, walls=self._walls,
-            obstacle=self._obstacle)
+            shy=self._shy, ivs=self._ivs, lx=L_x, ly=L_y, w=w, sigma_obs=sigma_obs, kw=K,
+            alpha=alpha, eps=eps, f_ext=f_ext, mode=self.params.mode, walls=self._walls,
+            obstacle=self._obstacle, pery=self._pery)
         if status != 0:
             self._raise(int(status), int(bad))
         return f, meas

@@ -143,7 +143,7 @@ class TaskRun:
         st = self.sim.get_state()
         self.snap_t.append(self.sim.time)
         self.snap_pos.append(self.sim.positions)
-        self.snap_img.append(st["img"].copy())
+        self.snap_img.append(st["img"][:, 0].copy())       # periods crossed in x
 
     def energy(self) -> np.ndarray:
         tr = self.traces
@@ -196,6 +196,6 @@ class TaskRun:
                               -1, self.task.params.N, 2),
                           "image": np.asarray(self.snap_img, dtype=np.int32).reshape(
                               -1, self.task.params.N)},
-            "final": {"positions": self.sim.positions, "image": st["img"],
+            "final": {"positions": self.sim.positions, "image": st["img"][:, 0].copy(),
                       "diameters": self.sim.diameters, "box": np.asarray(self.sim.box)},
         }

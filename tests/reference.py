@@ -6,9 +6,12 @@ with the minimum image in x only, walls and obstacle as in "Simulation methods".
 import numpy as np
 
 
-def pair_separations(pos, L_x):
+def pair_separations(pos, L_x, L_y=None):
+    """Minimum image in x, and in y too when L_y is given (the bulk box)."""
     d = pos[:, None, :] - pos[None, :, :]
     d[..., 0] -= L_x * np.round(d[..., 0] / L_x)
+    if L_y is not None:
+        d[..., 1] -= L_y * np.round(d[..., 1] / L_y)
     return d
 
 
@@ -18,7 +21,7 @@ def forces_energy(pos, sigma, box, p):
     N = len(pos)
     f = np.zeros((N, 2))
     f[:, 0] = p.f_ext
-    d = pair_separations(pos, L_x)
+    d = pair_separations(pos, L_x, None if p.walls else L_y)
     r = np.sqrt(np.sum(d * d, axis=-1))
     s = 0.5 * (sigma[:, None] + sigma[None, :])
     iu = np.triu_indices(N, 1)
@@ -32,7 +35,7 @@ def forces_energy(pos, sigma, box, p):
     np.add.at(f, ii, fij)
     np.add.at(f, jj, -fij)
     e_wall = 0.0
-    if p.K > 0:
+    if p.K > 0 and p.walls:
         y = pos[:, 1]
         lo = y < p.w
         hi = y > L_y - p.w
@@ -44,6 +47,8 @@ def forces_energy(pos, sigma, box, p):
         c = np.array([L_x / 2, L_y / 2])
         dc = pos - c
         dc[:, 0] -= L_x * np.round(dc[:, 0] / L_x)
+        if not p.walls:
+            dc[:, 1] -= L_y * np.round(dc[:, 1] / L_y)
         rc = np.sqrt(np.sum(dc * dc, axis=1))
         R = p.sigma_obs / 2
         inside = rc < R
@@ -52,9 +57,9 @@ def forces_energy(pos, sigma, box, p):
     return f, (e_pair, e_wall, e_obs)
 
 
-def list_pairs(pos, sigma, L_x, skin):
-    """All pairs i < j within s_ij + skin (minimum image in x)."""
-    d = pair_separations(pos, L_x)
+def list_pairs(pos, sigma, L_x, skin, L_y=None):
+    """All pairs i < j within s_ij + skin (minimum image in x, and y if L_y given)."""
+    d = pair_separations(pos, L_x, L_y)
     r = np.sqrt(np.sum(d * d, axis=-1))
     s = 0.5 * (sigma[:, None] + sigma[None, :])
     i, j = np.nonzero(np.triu(r < s + skin, 1))

@@ -293,11 +293,11 @@ def test_f2py_passes_float64_and_int32_exactly():
     float32 cannot hold must come back exact."""
     k = _kernels.pyflow_cells
     x = np.asfortranarray([[1.0 + 2.0**-40 + 7.0 * 3.0, 0.5]])
-    img = np.zeros(1, np.int32)
-    k.wrap_x(x, img, 3.0 + 2.0**-45)
+    img = np.zeros((1, 2), np.int32, order="F")
+    k.wrap_x(x, img, 3.0 + 2.0**-45, 1.0, 0)
     # x - 7 L_x computed in float64 is exact here; float32 would lose 2^-40
     assert x[0, 0] == (1.0 + 2.0**-40 + 21.0) - 7 * (3.0 + 2.0**-45)
-    assert img[0] == 7
+    assert img[0, 0] == 7 and img[0, 1] == 0
     for name in ("run_steps",):
         doc = getattr(_kernels.pyflow_integrate, name).__doc__
         assert "array('f')" not in doc and "array('d')" in doc
@@ -466,3 +466,66 @@ def test_accuracy_quick_study_shows_first_and_second_order(tmp_path):
     ok = [r for r in runs if r["status"] == "ok" and r["dt"] == 0.1]
     assert all(r["cost"] > 0 for r in ok)
     assert {v["agreement"] for v in verdicts} <= {0.0, 0.5, 1.0}
+
+
+# ---- the bulk box periodic in y (a scene, issue 5) ----------------------------------
+
+def bulk(**kw):
+    return pyflow.Params(**{"N": 200, "phi": 1.2, "sigma_obs": 3.0, "walls": False,
+                            "f_ext": 1e-2, "delta": 0.2, **kw})
+
+
+def test_bulk_box_geometry_and_wrapping():
+    p = bulk(sigma_obs=0.0)
+    sim = pyflow.Simulation(p, seed=1)
+    L_x, L_y = sim.box
+    assert L_x * L_y == pytest.approx(np.sum(np.pi * sim.diameters**2 / 4) / p.phi, rel=1e-13)
+    pos = sim.positions
+    pos[:5, 1] = [-0.2, L_y + 0.1, 3 * L_y + 0.5, 0.0, -2 * L_y]
+    sim.positions = pos
+    y = sim.positions[:, 1]
+    assert np.all((y >= 0) & (y < L_y))
+    np.testing.assert_allclose(sim.unwrapped_positions[:5, 1], pos[:5, 1], atol=1e-12)
+
+
+def test_bulk_box_list_forces_and_gradient():
+    p = bulk()
+    sim = pyflow.Simulation(p, seed=2)
+    rng = np.random.default_rng(0)
+    pos = sim.positions
+    k = rng.choice(p.N, 40, replace=False)          # crowd both seams
+    pos[k[:20], 1] = rng.uniform(-0.6, 0.6, 20) % sim.box[1]
+    pos[k[20:], 0] = rng.uniform(-0.6, 0.6, 20) % sim.box[0]
+    sim.positions = pos
+    got = set(map(tuple, sim.neighbour_pairs().tolist()))
+    want = list_pairs(sim.positions, sim.diameters, sim.box[0], sim.skin, sim.box[1])
+    assert got == want
+    L_y = sim.box[1]
+    assert any(abs(sim.positions[i, 1] - sim.positions[j, 1]) > L_y / 2 for i, j in got)
+    f_ref, e_ref = forces_energy(sim.positions, sim.diameters, sim.box, p)
+    np.testing.assert_allclose(sim.forces(), f_ref, rtol=1e-11, atol=1e-13)
+    parts = sim.energy_parts()
+    assert parts["wall"] == 0 and parts["pair"] == pytest.approx(e_ref[0], rel=1e-12)
+    # finite differences on a few particles near the y seam
+    q0 = sim.positions
+    h = 1e-6
+    for i in k[:6]:
+        for a in range(2):
+            e = []
+            for sg in (1, -1):
+                q = q0.copy()
+                q[i, a] += sg * h
+                sim.positions = q
+                e.append(sim.energy())
+            fd = -(e[0] - e[1]) / (2 * h)
+            assert fd == pytest.approx(f_ref[i, a] - (p.f_ext if a == 0 else 0), abs=1e-7)
+
+
+def test_bulk_box_trajectory_equals_all_pairs_euler():
+    p = bulk(dt=0.05, f_ext=3e-2)
+    sim = pyflow.Simulation(p, seed=3, skin=0.15)
+    start = sim.unwrapped_positions
+    sim.run(300)
+    ref = euler_reference(start, sim.diameters, sim.box, p, 300)
+    np.testing.assert_allclose(sim.unwrapped_positions, ref, rtol=0, atol=1e-10)
+    assert sim.n_builds > 1

@@ -262,11 +262,11 @@ def test_sigkill_loses_only_work_since_checkpoint(long_reference):
 
 
 def test_unstable_task_is_recorded_and_others_go_on(tmp_path):
-    # eps = 1e4 with dt = 0.5: contact kicks of ~1e3 diameters throw disks past the
-    # walls, whose K dt = 5 then amplifies the bounce every step until it overflows
-    cfg = TINY.replace("f_ext = [1e-4, 1e-2]", "f_ext = 1e-2\neps = [1.0, 1e4]\ndt = 0.5")
-    cfg = cfg.replace("seed = 11", "seed = 11\nstability = 'off'")
-    (tmp_path / "refused.toml").write_text(cfg.replace("stability = 'off'", ""))
+    # eps = 1e4: contact kicks of ~1e2 diameters per step throw disks past the walls
+    cfg = TINY.replace("f_ext = [1e-4, 1e-2]", "f_ext = 1e-2\neps = [1.0, 1e4]")
+    # a dt above the walls' bound is refused before anything runs
+    (tmp_path / "refused.toml").write_text(cfg.replace("eps = [1.0, 1e4]",
+                                                       "eps = [1.0, 1e4]\ndt = 0.5"))
     r = run_cli(["refused.toml", "-o", "r.h5"], cwd=tmp_path)
     assert r.returncode == 2 and "[model] dt = 0.5 is at or above the stability bound" in \
         r.stderr and "safe value is 0.1" in r.stderr
