@@ -1,4 +1,5 @@
-"""Benchmarks: ``python -m pyflow.bench [--quick] [--memory N] [--ensemble] [--analysis]``.
+"""Benchmarks: ``python -m pyflow.bench [--quick] [--memory N] [--ensemble] [--analysis]
+[--scenes]``.
 
 Prints microseconds per step and nanoseconds per particle-step for the paper's case
 (N = 900, phi = 1.2, delta = 0.15, f_ext = 1e-3, energy sampled every 100 steps) and
@@ -152,6 +153,76 @@ def analysis_speed(sizes=(900, 3600, 14400, 57600), repeats: int = 7) -> list[di
     return rows
 
 
+def scene_costs(steps: int = 4000, repeats: int = 7) -> list[dict]:
+    """Cost per step of each scene and option against the full model, one process,
+    the same N = 900 and phi = 1.2, interleaved repeats (best and median)."""
+    variants = [
+        ("full model: walls + obstacle, Hertz, measured every 100 steps", {}, 100, "euler"),
+        ("channel without obstacle (sigma_obs = 0)", {"sigma_obs": 0.0}, 100, "euler"),
+        ("bulk box periodic in y, no obstacle", {"walls": False, "sigma_obs": 0.0}, 100,
+         "euler"),
+        ("harmonic contacts (alpha = 2)", {"alpha": 2.0}, 100, "euler"),
+        ("general alpha = 3 (pow path)", {"alpha": 3.0}, 100, "euler"),
+        ("no measurements (trajectory only)", {}, 0, "euler"),
+        ("measured every 1000 steps", {}, 1000, "euler"),
+        ("measured every 10 steps", {}, 10, "euler"),
+        ("measured every step", {}, 1, "euler"),
+        ("Heun integrator (two force evaluations)", {}, 100, "heun"),
+    ]
+    sims = []
+    for label, over, k, method in variants:
+        sim = Simulation(Params(**over), seed=1, method=method)
+        sim.run(4000)
+        sims.append((label, sim, k))
+    times = {label: [] for label, _, _ in sims}
+    for _ in range(repeats):
+        for label, sim, k in sims:
+            t0 = time.perf_counter()
+            sim.run(steps, sample_every=k)
+            times[label].append(1e6 * (time.perf_counter() - t0) / steps)
+    base = float(np.median(times[sims[0][0]]))
+    return [{"scene": label, "median_us": float(np.median(times[label])),
+             "best_us": float(np.min(times[label])),
+             "relative": float(np.median(times[label])) / base} for label, _, _ in sims]
+
+
+def snapshot_cost(t_max: float = 2000.0) -> list[dict]:
+    """Wall time of one ensemble task (TaskRun) with and without snapshots every 10 t0,
+    through the store's writer, per unit time."""
+    import tempfile
+    from pathlib import Path
+    from .config import parse_config
+    from .store import create, write_task
+    from .task import TaskRun
+    rows = []
+    for label, snap in (("energy trace only", "snapshot_times = []"),
+                        ("snapshots every 10 t0", "snapshot_every = 10.0")):
+        cfg = parse_config(f"""
+[model]
+f_ext = 1e-2
+[run]
+realizations = 1
+t_max = {t_max}
+seed = 1
+energy_every = 10.0
+{snap}
+checkpoint_every = {t_max}
+""")
+        task = cfg.tasks()[0]
+        with tempfile.TemporaryDirectory() as d:
+            out = Path(d) / "s.h5"
+            create(out, cfg.text, {})
+            t0 = time.perf_counter()
+            run = TaskRun(cfg, task)
+            run.run_to_end()
+            write_task(out, task, run.result())
+            dt = time.perf_counter() - t0
+            size = sum(f.stat().st_size for f in Path(d).rglob("*.h5"))
+        rows.append({"scene": label, "seconds": dt, "ms_per_t0": 1e3 * dt / t_max,
+                     "MB": size / 1e6})
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pyflow.bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -163,10 +234,23 @@ def main(argv=None) -> int:
                          "ranks and the overhead per task")
     ap.add_argument("--analysis", action="store_true",
                     help="measure the analysis instead: D2min, neighbour change, A-bar")
+    ap.add_argument("--scenes", action="store_true",
+                    help="cost of each scene and option against the full model")
     ap.add_argument("--_child", nargs=2, type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args._child:
         _peak_memory_child(*args._child)
+        return 0
+    if args.scenes:
+        print("N = 900, phi = 1.2, delta = 0.15, f_ext = 1e-3, dt = 0.1, 7 interleaved "
+              "repeats of 4000 steps")
+        print(f"{'scene / option':64s} {'median us/step':>15} {'best':>8} {'vs full':>8}")
+        for r in scene_costs():
+            print(f"{r['scene']:64s} {r['median_us']:>15.2f} {r['best_us']:>8.2f} "
+                  f"{r['relative']:>8.2f}")
+        for r in snapshot_cost():
+            print(f"task to t = 2000 at f_ext = 1e-2, {r['scene']:24s}: {r['seconds']:.2f} s "
+                  f"({r['ms_per_t0']:.3f} ms per t0), file {r['MB']:.2f} MB")
         return 0
     if args.analysis:
         rows = analysis_speed()
