@@ -36,6 +36,7 @@ SCENES = {
 }
 FULL_DTS = (0.4, 0.2, 0.1, 0.05, 0.025, 0.0125, 0.00625)
 QUICK_DTS = (0.2, 0.1, 0.05, 0.025)
+KEEP = "## Recommendation"   # a section of OUT.md that a rerun keeps
 SAMPLE = 0.8            # sampling interval: a whole number of steps of every dt above
 T_SHORT = 3.2           # position error after this time
 
@@ -151,6 +152,7 @@ def _plot(runs, png: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
     scenes = sorted({r["scene"] for r in runs})
     fig, axes = plt.subplots(len(scenes), 4, figsize=(13, 3.2 * len(scenes)), dpi=130,
                              squeeze=False)
@@ -169,6 +171,7 @@ def _plot(runs, png: Path) -> None:
                     for ci, ei, di in zip(c, e, dts):
                         ax.annotate(f"{di:g}", (ci, ei), fontsize=6, alpha=0.7)
             ax.set_xlabel("cost [ms per t0]")
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             ax.set_title(f"{scene}: {lab}", fontsize=8)
             ax.legend(fontsize=7)
     fig.tight_layout()
@@ -177,8 +180,15 @@ def _plot(runs, png: Path) -> None:
 
 
 def _md(runs, orders, verdicts, args, elapsed) -> str:
-    lines = [f"Made by `python -m pyflow.accuracy{' --quick' if args.quick else ''} -o "
-             f"{args.output}` in {elapsed / 60:.1f} min.", ""]
+    lines = ["# Speed against accuracy: integrator and dt", "",
+             f"Made by `python -m pyflow.accuracy{' --quick' if args.quick else ''} -o "
+             f"{args.output}` in {elapsed / 60:.1f} min (one core). Each scene starts from "
+             "one steady-state configuration and runs the same physical time with each "
+             "(integrator, dt); the reference is the finest Heun run. Position errors are "
+             f"at t = {T_SHORT} (before chaos decorrelates the runs); the averages skip the "
+             "first tenth of the run. Costs include sampling every 0.8 t0. dt >= 2 zeta/K "
+             "(0.2 here) is refused by default and was run with the checks off. The plot "
+             "(error against cost, dt labelled) is the PNG of the same name.", ""]
     for scene in sorted({r["scene"] for r in runs}):
         p = SCENES[scene]
         lines += [f"### Scene {scene}: phi = {p['phi']}, f_ext = {p['f_ext']}, N = {args.N}",
@@ -252,6 +262,9 @@ def main(argv=None) -> int:
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     md = _md(runs, orders, verdicts, args, time.perf_counter() - t0)
+    old = out.with_suffix(".md")
+    if old.exists() and KEEP in old.read_text():        # keep the hand-written part
+        md += "\n" + old.read_text()[old.read_text().index(KEEP):]
     out.with_suffix(".md").write_text(md)
     _plot(runs, out.with_suffix(".png"))
     print(md)

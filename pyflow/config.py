@@ -187,10 +187,6 @@ def parse_config(text: str) -> EnsembleConfig:
         else:
             fixed[key] = value
     cells = []
-    if model.get("walls", True) is not True:
-        raise ConfigError("[model] walls = false (the bulk box periodic in y) runs in the "
-                          "Simulation API; the ensemble store and the analysis treat y as "
-                          "non-periodic, so ensembles of it are not supported yet")
     for combo in itertools.product(*scan.values()):
         values = {**fixed, **dict(zip(scan, combo))}
         try:

@@ -117,20 +117,40 @@ class _Scene:
     i1: np.ndarray
     t0: float
     t1: float
+    periodic_y: bool = False
+    iy0: np.ndarray | None = None
+    iy1: np.ndarray | None = None
+
+    @property
+    def geo(self) -> dict:
+        """Keywords for the analysis: the bulk box is periodic in y."""
+        if not self.periodic_y:
+            return {}
+        return {"periodic_y": True, "image0_y": self.iy0, "image1_y": self.iy1}
 
 
 def _scene(ens, opt) -> _Scene:
     """The task, its parameters and the snapshot pair a particle figure shows."""
     name, g = _pick_task(ens, opt, 2)
-    return _Scene(name, _params(g), tuple(g["final/box"][()]), g["final/diameters"][()],
-                  *_snapshot_pair(g, name, opt))
+    p = _params(g)
+    sc = _Scene(name, p, tuple(g["final/box"][()]), g["final/diameters"][()],
+                *_snapshot_pair(g, name, opt))
+    if not p.get("walls", True):
+        t = g["snapshots/t"][()]
+        iy = g["snapshots/image_y"]
+        sc.periodic_y = True
+        sc.iy0 = iy[_index_of(t, sc.t0, name, "t0")]
+        sc.iy1 = iy[_index_of(t, sc.t1, name, "t1")]
+    return sc
 
 
 def _r_min(r0, box, p, opt):
     if opt.r_cut is not None:
         return opt.r_cut
-    c, gr = analysis.rdf(r0, box, r_max=min(3.0, box[1] / 2 - p["w"] - 0.5),
-                         bin_width=0.02, w=p["w"], sigma_obs=p["sigma_obs"])
+    bulk = not p.get("walls", True)
+    c, gr = analysis.rdf(r0, box, r_max=min(3.0, box[1] / 2 - (0 if bulk else p["w"]) - 0.5),
+                         bin_width=0.02, w=p["w"], sigma_obs=p["sigma_obs"],
+                         periodic_y=bulk)
     return analysis.first_minimum(c, gr)
 
 
@@ -139,7 +159,7 @@ def _r_min(r0, box, p, opt):
 def _channel(ax, box, p):
     from matplotlib.patches import Circle, Rectangle
     L_x, L_y = box
-    for y0 in (0.0, L_y - p["w"]):
+    for y0 in ((0.0, L_y - p["w"]) if p.get("walls", True) else ()):
         ax.add_patch(Rectangle((0, y0), L_x, p["w"], color="0.6", zorder=0, lw=0))
     if p["sigma_obs"] > 0:
         ax.add_patch(Circle((L_x / 2, L_y / 2), p["sigma_obs"] / 2, color="0.45", zorder=0))
@@ -188,7 +208,7 @@ def fig_displacement(ens, opt):
     sc = _scene(ens, opt)
     name, p, box, d, r0, r1, i0, i1, t0, t1 = (sc.name, sc.p, sc.box, sc.d, sc.r0, sc.r1,
                                                sc.i0, sc.i1, sc.t0, sc.t1)
-    u = analysis.displacements(r0, r1, box, i0, i1)
+    u = analysis.displacements(r0, r1, box, i0, i1, **sc.geo)
     fig, ax = _fig()
     _channel(ax, box, p)
     _disks(ax, r0, d, box, colors=["#dde6f0"] * len(d))
@@ -206,7 +226,7 @@ def fig_d2min(ens, opt):
     name, p, box, d, r0, r1, i0, i1, t0, t1 = (sc.name, sc.p, sc.box, sc.d, sc.r0, sc.r1,
                                                sc.i0, sc.i1, sc.t0, sc.t1)
     rc = _r_min(r0, box, p, opt)
-    D = analysis.d2min(r0, r1, box, rc, i0, i1)
+    D = analysis.d2min(r0, r1, box, rc, i0, i1, **sc.geo)
     fig, ax = _fig()
     _channel(ax, box, p)
     coll = _disks(ax, r0, d, box, values=np.log10(np.maximum(D, 1e-12)), cmap="magma")
@@ -223,7 +243,8 @@ def fig_neighbor_change(ens, opt):
     name, p, box, d, r0, r1, i0, i1, t0, t1 = (sc.name, sc.p, sc.box, sc.d, sc.r0, sc.r1,
                                                sc.i0, sc.i1, sc.t0, sc.t1)
     rm = _r_min(r0, box, p, opt)
-    _, _, changed = analysis.neighbor_change(r0, r1, box, rm, opt.dr)
+    _, _, changed = analysis.neighbor_change(r0, r1, box, rm, opt.dr,
+                                             periodic_y=sc.periodic_y)
     fig, ax = _fig()
     _channel(ax, box, p)
     _disks(ax, r0, d, box, colors=np.where(changed, "#d62728", "#1f77b4"))
@@ -238,7 +259,7 @@ def fig_nonaffine(ens, opt):
     sc = _scene(ens, opt)
     name, box, r0, r1, i0, i1, t0, t1 = (sc.name, sc.box, sc.r0, sc.r1, sc.i0, sc.i1,
                                          sc.t0, sc.t1)
-    na = analysis.nonaffine(r0, r1, box, i0, i1)
+    na = analysis.nonaffine(r0, r1, box, i0, i1, **sc.geo)
     M = analysis.anisotropy_tensor(na)
     lam, vec = np.linalg.eigh(M)
     A = (lam[1] - lam[0]) / (lam[1] + lam[0]) if lam.sum() > 0 else float("nan")
@@ -283,7 +304,10 @@ def anisotropy_table(ens, lags) -> dict:
             m = int(round(lag / spacing))
             if m < 1 or m >= len(pos) or not math.isclose(m * spacing, lag, rel_tol=1e-6):
                 continue
-            _, _, A = analysis.mean_anisotropy(pos, box, m, image=img)
+            bulk = not p.get("walls", True)
+            _, _, A = analysis.mean_anisotropy(
+                pos, box, m, image=img, periodic_y=bulk,
+                image_y=g["snapshots/image_y"][keep[0]:] if bulk else None)
             out.setdefault(p["delta"], {}).setdefault(lag, []).append(A)
     table = {}
     for delta, per in out.items():

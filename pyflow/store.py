@@ -6,8 +6,8 @@ Layout (schema "pyflow.ensemble", version 1; docs/store.md):
       config                  the TOML text of the run (string dataset)
       tasks/<task_id>/        attrs: status, error, seed, params, arrest time, ...
         traces/<name>         per-sample traces (t, energy parts, drag, velocity, ...)
-        snapshots/t, positions, image
-        final/positions, image, diameters, box
+        snapshots/t, positions, image, image_y
+        final/positions, image, image_y, diameters, box
     OUT.h5.parts/             while a run is in flight (or after a hard kill):
       task_<id>.h5            finished tasks not yet merged into OUT.h5
       ckpt_<id>.h5            the last checkpoint of each unfinished task
@@ -137,6 +137,8 @@ def write_checkpoint(path: Path, task, ck: dict) -> None:
         fh.create_dataset("snap_t", data=np.asarray(ck["snap_t"], dtype=np.float64))
         fh.create_dataset("snap_pos", data=np.asarray(ck["snap_pos"], np.float64).reshape(-1, n, 2))
         fh.create_dataset("snap_img", data=np.asarray(ck["snap_img"], np.int32).reshape(-1, n))
+        fh.create_dataset("snap_img_y",
+                          data=np.asarray(ck["snap_img_y"], np.int32).reshape(-1, n))
         fh.attrs["checked"] = ck["checked"]
         fh.attrs["wall_seconds"] = ck["wall_seconds"]
         fh.attrs["params"] = json.dumps(task.params.to_dict(), sort_keys=True)
@@ -152,7 +154,8 @@ def read_checkpoint(path: Path, task) -> dict | None:
         return {"state": {k: v[()] for k, v in fh["state"].items()},
                 "traces": {k: v[()] for k, v in fh["traces"].items()},
                 "snap_t": list(fh["snap_t"][()]), "snap_pos": list(fh["snap_pos"][()]),
-                "snap_img": list(fh["snap_img"][()]), "checked": int(fh.attrs["checked"]),
+                "snap_img": list(fh["snap_img"][()]), "snap_img_y": list(fh["snap_img_y"][()]),
+                "checked": int(fh.attrs["checked"]),
                 "wall_seconds": float(fh.attrs["wall_seconds"])}
 
 

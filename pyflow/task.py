@@ -48,6 +48,7 @@ class TaskRun:
     snap_t: list = field(default_factory=list)
     snap_pos: list = field(default_factory=list)
     snap_img: list = field(default_factory=list)
+    snap_img_y: list = field(default_factory=list)
     status: str = "running"
     error: str = ""
     arrest_time: float = float("nan")
@@ -86,7 +87,8 @@ class TaskRun:
         """Everything needed to continue this task exactly (see Simulation.get_state)."""
         return {"state": self.sim.get_state(), "traces": dict(self.traces),
                 "snap_t": list(self.snap_t), "snap_pos": list(self.snap_pos),
-                "snap_img": list(self.snap_img), "checked": self._checked,
+                "snap_img": list(self.snap_img), "snap_img_y": list(self.snap_img_y),
+                "checked": self._checked,
                 "wall_seconds": self.wall_seconds}
 
     def restore(self, ck: dict) -> None:
@@ -94,6 +96,7 @@ class TaskRun:
         self.traces = {k: np.asarray(v) for k, v in ck["traces"].items()}
         self.snap_t, self.snap_pos, self.snap_img = (list(ck["snap_t"]), list(ck["snap_pos"]),
                                                      list(ck["snap_img"]))
+        self.snap_img_y = list(ck["snap_img_y"])
         self._checked = int(ck["checked"])
         self.wall_seconds = float(ck["wall_seconds"])
         self._good = self.sim.get_state()
@@ -144,6 +147,7 @@ class TaskRun:
         self.snap_t.append(self.sim.time)
         self.snap_pos.append(self.sim.positions)
         self.snap_img.append(st["img"][:, 0].copy())       # periods crossed in x
+        self.snap_img_y.append(st["img"][:, 1].copy())     # in y (bulk box only)
 
     def energy(self) -> np.ndarray:
         tr = self.traces
@@ -181,9 +185,11 @@ class TaskRun:
                     "steps": 0, "n_builds": 0, "wall_seconds": self.wall_seconds,
                     "traces": dict(self.traces),
                     "snapshots": {"t": np.zeros(0), "positions": np.zeros((0, n, 2)),
-                                  "image": np.zeros((0, n), np.int32)},
+                                  "image": np.zeros((0, n), np.int32),
+                                  "image_y": np.zeros((0, n), np.int32)},
                     "final": {"positions": np.zeros((0, 2)), "image": np.zeros(0, np.int32),
-                              "diameters": np.zeros(0), "box": np.zeros(2)}}
+                              "image_y": np.zeros(0, np.int32), "diameters": np.zeros(0),
+                              "box": np.zeros(2)}}
         st = self.sim.get_state()
         return {
             "task_id": self.task.task_id, "status": self.status, "error": self.error,
@@ -195,7 +201,10 @@ class TaskRun:
                           "positions": np.asarray(self.snap_pos, dtype=np.float64).reshape(
                               -1, self.task.params.N, 2),
                           "image": np.asarray(self.snap_img, dtype=np.int32).reshape(
+                              -1, self.task.params.N),
+                          "image_y": np.asarray(self.snap_img_y, dtype=np.int32).reshape(
                               -1, self.task.params.N)},
             "final": {"positions": self.sim.positions, "image": st["img"][:, 0].copy(),
+                      "image_y": st["img"][:, 1].copy(),
                       "diameters": self.sim.diameters, "box": np.asarray(self.sim.box)},
         }

@@ -215,3 +215,28 @@ def test_critical_force_crossing_and_interval():
     assert r["f_c"] == pytest.approx(10 ** -3.5, rel=1e-9)
     assert 1e-4 < r["low"] < r["f_c"] < r["high"] < 1e-3
     assert math.isnan(analysis.critical_force(f, [100] * 4, total)["f_c"])
+
+
+def test_bulk_box_analysis_uses_the_y_image():
+    """Periodic y: a rigid translation across the y seam changes no neighbour and
+    leaves D2min zero; without periodic_y the same data would show changes."""
+    r0 = lattice_gas(400, 21)
+    r0[:, 1] = np.random.default_rng(22).uniform(0, BOX[1], len(r0))
+    r1 = r0 + np.array([0.4, 5.5])
+    iy1 = np.floor(r1[:, 1] / BOX[1]).astype(int)
+    r1[:, 1] -= iy1 * BOX[1]
+    ix1 = np.floor(r1[:, 0] / BOX[0]).astype(int)
+    r1[:, 0] -= ix1 * BOX[0]
+    z = np.zeros(len(r0), int)
+    _, _, ch = analysis.neighbor_change(r0, r1, BOX, 1.4, periodic_y=True)
+    assert not ch.any()
+    _, _, ch_wrong = analysis.neighbor_change(r0, r1, BOX, 1.4)
+    assert ch_wrong.any()
+    D = analysis.d2min(r0, r1, BOX, 2.0, z, ix1, periodic_y=True, image0_y=z, image1_y=iy1)
+    assert np.nanmax(D) < 1e-20
+    u = analysis.displacements(r0, r1, BOX, z, ix1, periodic_y=True, image0_y=z, image1_y=iy1)
+    np.testing.assert_allclose(u, np.tile([0.4, 5.5], (len(r0), 1)), atol=1e-12)
+    L = (40.0, 40.0)
+    pts = np.random.default_rng(23).uniform(0, 40.0, (8000, 2))
+    c, g = analysis.rdf(pts, L, r_max=3.0, bin_width=0.1, sigma_obs=0.0, periodic_y=True)
+    assert abs(g[5:].mean() - 1) < 0.01

@@ -97,3 +97,20 @@ def test_extended_xyz_export_round_trip(tiny):
     np.testing.assert_array_equal(last[:, 3], 0.5 * d)        # radius
     np.testing.assert_array_equal(last[:, 4], d)
     np.testing.assert_array_equal(last[:, 5], img[-1])
+
+
+def test_bulk_box_ensemble_and_figures(tmp_path):
+    cfg = CFG.replace("phi = [1.0, 1.2]", "phi = 1.2\nwalls = false").replace(
+        "f_ext = [1e-3, 1e-2]", "f_ext = 1e-2")
+    (tmp_path / "b.toml").write_text(cfg)
+    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "b.toml", "-o", "b.h5"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    with h5py.File(tmp_path / "b.h5") as fh:
+        g = fh["tasks/c0000_r0000"]
+        assert g["snapshots/image_y"].shape == g["snapshots/image"].shape
+        y = g["snapshots/positions"][()][..., 1]
+        assert np.all((y >= 0) & (y < g["final/box"][1]))
+    for fig in ("d2min", "neighbor-change", "displacement"):
+        out = plot.render(fig, tmp_path / "b.h5", tmp_path / f"{fig}.png", lag=100.0)
+        assert out.stat().st_size > 15_000

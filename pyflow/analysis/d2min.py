@@ -19,14 +19,15 @@ from .displacement import displacements
 __all__ = ["d2min"]
 
 
-def d2min(r0, r1, box, r_cut: float, image0=None, image1=None) -> np.ndarray:
+def d2min(r0, r1, box, r_cut: float, image0=None, image1=None,
+          periodic_y: bool = False, image0_y=None, image1_y=None) -> np.ndarray:
     r0, r1 = as_positions(r0, "r0"), as_positions(r1, "r1")
-    L_x, _ = as_box(box)
+    as_box(box)
     n = len(r0)
-    pairs = pairs_within(r0, box, r_cut)
-    u = displacements(r0, r1, box, image0, image1)
+    pairs = pairs_within(r0, box, r_cut, periodic_y)
+    u = displacements(r0, r1, box, image0, image1, periodic_y, image0_y, image1_y)
     i, j = pairs[:, 0], pairs[:, 1]
-    d0 = separations(r0, pairs, L_x)
+    d0 = separations(r0, pairs, box, periodic_y)
     d1 = d0 + (u[j] - u[i])            # the same image of the pair at t + dt
     # each pair counts for both ends: from j's side d -> -d, which leaves the
     # outer products unchanged

@@ -4,31 +4,39 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._geometry import as_box, as_positions, min_image_x
+from ._geometry import as_box, as_positions, min_image
 
 __all__ = ["displacements", "nonaffine", "anisotropy", "anisotropy_tensor", "mean_anisotropy"]
 
 
-def displacements(r0, r1, box, image0=None, image1=None) -> np.ndarray:
-    """(N, 2) displacements r1 - r0, minimum image in x only.
+def displacements(r0, r1, box, image0=None, image1=None, periodic_y: bool = False,
+                  image0_y=None, image1_y=None) -> np.ndarray:
+    """(N, 2) displacements r1 - r0, minimum image in x (and y for the bulk box).
 
-    With the stored image counts (snapshots/image) the displacement is exact whatever
-    its size; without them it is correct while every |dx| < L_x / 2.
+    With the stored image counts (snapshots/image, and image_y in the bulk box) the
+    displacement is exact whatever its size; without them it is correct while every
+    component is below half the periodic side.
     """
     r0, r1 = as_positions(r0, "r0"), as_positions(r1, "r1")
     if r0.shape != r1.shape:
         raise ValueError(f"r0 and r1 differ in shape: {r0.shape} and {r1.shape}")
-    L_x, _ = as_box(box)
+    L_x, L_y = as_box(box)
     d = r1 - r0
     if image0 is not None and image1 is not None:
         d[:, 0] += (np.asarray(image1) - np.asarray(image0)) * L_x
+        if periodic_y:
+            if image0_y is None or image1_y is None:
+                d[:, 1] -= L_y * np.round(d[:, 1] / L_y)
+            else:
+                d[:, 1] += (np.asarray(image1_y) - np.asarray(image0_y)) * L_y
         return d
-    return min_image_x(d, L_x)
+    return min_image(d, box, periodic_y)
 
 
-def nonaffine(r0, r1, box, image0=None, image1=None) -> np.ndarray:
-    """Delta r_i^NA = Delta r_i - v-bar Delta t: the displacement minus the mean one."""
-    d = displacements(r0, r1, box, image0, image1)
+def nonaffine(r0, r1, box, image0=None, image1=None, **kw) -> np.ndarray:
+    """Delta r_i^NA = Delta r_i - v-bar Delta t: the displacement minus the mean one
+    (keywords as for displacements)."""
+    d = displacements(r0, r1, box, image0, image1, **kw)
     return d - d.mean(axis=0)
 
 
@@ -46,14 +54,15 @@ def _a_of_m(M: np.ndarray) -> np.ndarray:
         return np.where(tr > 0, np.hypot(a - c, 2 * b) / tr, np.nan)
 
 
-def anisotropy(r0, r1, box, image0=None, image1=None) -> float:
+def anisotropy(r0, r1, box, image0=None, image1=None, **kw) -> float:
     """A = (l_max - l_min) / (l_max + l_min) of the tensor M of the non-affine
     displacements (NaN when nothing moved non-affinely)."""
-    return float(_a_of_m(anisotropy_tensor(nonaffine(r0, r1, box, image0, image1))))
+    return float(_a_of_m(anisotropy_tensor(nonaffine(r0, r1, box, image0, image1, **kw))))
 
 
 def mean_anisotropy(positions, box, lag: int, image=None, start: int = 0,
-                    stride: int = 1) -> tuple[float, float, np.ndarray]:
+                    stride: int = 1, periodic_y: bool = False,
+                    image_y=None) -> tuple[float, float, np.ndarray]:
     """A-bar over all snapshot pairs (k, k + lag), k = start, start + stride, ...
 
     positions: (S, N, 2) snapshots at equal spacing; image: (S, N) image counts or
@@ -73,8 +82,14 @@ def mean_anisotropy(positions, box, lag: int, image=None, start: int = 0,
     if image is not None:
         img = np.asarray(image)
         d[..., 0] += (img[k0 + lag] - img[k0]) * L_x
+        if periodic_y:
+            if image_y is None:
+                d[..., 1] -= box[1] * np.round(d[..., 1] / box[1])
+            else:
+                iy = np.asarray(image_y)
+                d[..., 1] += (iy[k0 + lag] - iy[k0]) * box[1]
     else:
-        min_image_x(d, L_x)
+        min_image(d, box, periodic_y)
     d -= d.mean(axis=1, keepdims=True)
     A = _a_of_m(anisotropy_tensor(d))
     A = A[np.isfinite(A)]

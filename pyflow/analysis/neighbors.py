@@ -9,22 +9,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._geometry import as_box, as_positions, pairs_within, separations
+from ._geometry import as_positions, pairs_within, separations
 
 __all__ = ["neighbor_change"]
 
 
-def _broken(ra, rb, box, r_in, r_out) -> np.ndarray:
+def _broken(ra, rb, box, r_in, r_out, periodic_y) -> np.ndarray:
     """Pairs within r_in in ra that are beyond r_out in rb."""
-    L_x, _ = as_box(box)
-    pairs = pairs_within(ra, box, r_in)
+    pairs = pairs_within(ra, box, r_in, periodic_y)
     if pairs.size == 0:
         return pairs
-    db = separations(rb, pairs, L_x)
+    db = separations(rb, pairs, box, periodic_y)
     return pairs[np.sum(db * db, axis=1) > r_out * r_out]
 
 
-def neighbor_change(r0, r1, box, r_min: float, dr: float = 0.2):
+def neighbor_change(r0, r1, box, r_min: float, dr: float = 0.2, periodic_y: bool = False):
     """(broken, formed, changed): boolean (N,) arrays."""
     r0, r1 = as_positions(r0, "r0"), as_positions(r1, "r1")
     if r0.shape != r1.shape:
@@ -35,8 +34,8 @@ def neighbor_change(r0, r1, box, r_min: float, dr: float = 0.2):
     lo, hi = r_min - dr / 2, r_min + dr / 2
     broken = np.zeros(n, bool)
     formed = np.zeros(n, bool)
-    b = _broken(r0, r1, box, lo, hi)
+    b = _broken(r0, r1, box, lo, hi, periodic_y)
     broken[b.ravel()] = True
-    f = _broken(r1, r0, box, lo, hi)
+    f = _broken(r1, r0, box, lo, hi, periodic_y)
     formed[f.ravel()] = True
     return broken, formed, broken | formed

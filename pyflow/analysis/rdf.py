@@ -18,7 +18,8 @@ __all__ = ["rdf", "first_minimum"]
 
 
 def rdf(r, box, r_max: float = 3.0, bin_width: float = 0.02, *, w: float = 0.5,
-        sigma_obs: float = 10.0, diameters=None, scaled: bool = False):
+        sigma_obs: float = 10.0, diameters=None, scaled: bool = False,
+        periodic_y: bool = False):
     """(r_centres, g).  With scaled=True (needs diameters) the distance is r_ij / s_ij
     and g is normalised by the ideal-gas expectation of that scaled distance."""
     r = as_positions(r)
@@ -29,23 +30,28 @@ def rdf(r, box, r_max: float = 3.0, bin_width: float = 0.02, *, w: float = 0.5,
     if scaled and diameters is None:
         raise ValueError("scaled=True needs the diameters")
     n = len(r)
+    if periodic_y:
+        w = 0.0
     area = L_x * (L_y - 2 * w) - math.pi * (sigma_obs / 2) ** 2
     y = r[:, 1]
     dx = r[:, 0] - L_x / 2
     dx -= L_x * np.round(dx / L_x)
-    rc = np.hypot(dx, y - L_y / 2)
+    dy = y - L_y / 2
+    if periodic_y:
+        dy -= L_y * np.round(dy / L_y)
+    rc = np.hypot(dx, dy)
     reach = r_max
     if scaled:
         reach = r_max * float(np.max(diameters))      # largest distance that scales to r_max
-    ref = (y >= w + reach) & (y <= L_y - w - reach)
+    ref = np.ones(n, bool) if periodic_y else (y >= w + reach) & (y <= L_y - w - reach)
     if sigma_obs > 0:
         ref &= rc >= sigma_obs / 2 + reach
     n_ref = int(ref.sum())
     if n_ref == 0:
         raise ValueError(f"no particle lies {reach:g} away from the walls and the obstacle: "
                          "lower r_max")
-    pairs = pairs_within(r, box, reach)
-    dist = np.hypot(*separations(r, pairs, L_x).T)
+    pairs = pairs_within(r, box, reach, periodic_y)
+    dist = np.hypot(*separations(r, pairs, box, periodic_y).T)
     edges = np.arange(0.0, r_max + 0.5 * bin_width, bin_width)
     centres = 0.5 * (edges[1:] + edges[:-1])
     i, j = pairs[:, 0], pairs[:, 1]
