@@ -350,6 +350,8 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
     if code == 0 and not quiet:
         rows = summary_table(out)
         print(format_table(rows))
+        for line in critical_forces(rows):
+            print(line)
         from .plot import PlotError, render
         try:
             png = render("flow-fraction", out, out.with_name(out.stem + "_flow_fraction.png"))
@@ -399,6 +401,38 @@ def summary_table(path) -> list[dict]:
         return rows
 
 
+def critical_forces(rows: list[dict]) -> list[str]:
+    """One line per value of the other scanned keys: the critical force f_c where the
+    flow fraction crosses 1/2 on a log axis, with its Wilson-band interval
+    (pyflow.analysis.flow)."""
+    from .analysis.flow import critical_force
+    if not rows or "f_ext" not in rows[0]:
+        return []
+    skip = {"f_ext", "realizations", "finished", "flowing", "arrested", "undecided",
+            "unstable", "failed", "flow_fraction", "ff_low", "ff_high", "mean_arrest_time",
+            "mean_drag", "mean_velocity", "cell"}
+    other = [k for k in rows[0] if k not in skip]
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault(tuple(r[k] for k in other), []).append(r)
+    out = []
+    for key, rs in groups.items():
+        if any(r["f_ext"] <= 0 for r in rs):
+            continue
+        k = [r["flowing"] + r["undecided"] for r in rs]
+        n = [r["flowing"] + r["undecided"] + r["arrested"] for r in rs]
+        fc = critical_force([r["f_ext"] for r in rs], k, n)
+        where = ", ".join(f"{a} = {v:g}" for a, v in zip(other, key)) or "all"
+        if fc["below_range"]:
+            text = f"below the scanned range (flow fraction >= 1/2 at f_ext = {min(r['f_ext'] for r in rs):g})"
+        elif math.isnan(fc["f_c"]):
+            text = "not in the scanned range (the flow fraction never reaches 1/2)"
+        else:
+            text = f"{fc['f_c']:.3g} (95% interval {fc['low']:.3g} to {fc['high']:.3g})"
+        out.append(f"critical force f_c [{where}]: {text}")
+    return out
+
+
 def format_table(rows: list[dict]) -> str:
     if not rows:
         return "(no cells)"
@@ -439,7 +473,12 @@ def main(argv=None) -> int:
         except (OSError, store.StoreError) as exc:
             print(f"pyflow.ensemble summary: error: {exc}", file=sys.stderr)
             return EXIT_CONFIG
-        print(json.dumps(rows, indent=1) if a.json else format_table(rows))
+        if a.json:
+            print(json.dumps(rows, indent=1))
+        else:
+            print(format_table(rows))
+            for line in critical_forces(rows):
+                print(line)
         return 0
     ap = argparse.ArgumentParser(prog="python -m pyflow.ensemble", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)

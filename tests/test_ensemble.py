@@ -148,6 +148,7 @@ def test_summary_command(tiny_runs):
     d, _, _ = tiny_runs
     r = run_cli(["summary", "one.h5"], cwd=d)
     assert r.returncode == 0, r.stderr
+    assert "critical force f_c" in r.stdout
     rows = summary_table(d / "one.h5")
     assert [row["f_ext"] for row in rows] == [1e-4, 1e-2]
     for row in rows:
