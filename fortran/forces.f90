@@ -154,29 +154,16 @@ contains
         work(k, 2) = fr * dy
       end do
     end select
-    ! scatter: the list is ordered by i, so the i part is summed in registers and
-    ! stored once per particle (j > i never aliases the particle being summed)
-    if (npairs > 0) then
-      i = pi(1)
-      fx = 0d0
-      fy = 0d0
-      do k = 1, npairs
-        if (pi(k) /= i) then
-          f(i, 1) = f(i, 1) + fx
-          f(i, 2) = f(i, 2) + fy
-          i = pi(k)
-          fx = 0d0
-          fy = 0d0
-        end if
-        fx = fx + work(k, 1)
-        fy = fy + work(k, 2)
-        j = pj(k)
-        f(j, 1) = f(j, 1) - work(k, 1)
-        f(j, 2) = f(j, 2) - work(k, 2)
-      end do
-      f(i, 1) = f(i, 1) + fx
-      f(i, 2) = f(i, 2) + fy
-    end if
+    ! scatter, four read-modify-writes per pair (summing the i part in registers
+    ! measured 7% faster at N = 900 but 25% slower at N = 57600: docs/benchmarks.md)
+    do k = 1, npairs
+      i = pi(k)
+      j = pj(k)
+      f(i, 1) = f(i, 1) + work(k, 1)
+      f(i, 2) = f(i, 2) + work(k, 2)
+      f(j, 1) = f(j, 1) - work(k, 1)
+      f(j, 2) = f(j, 2) - work(k, 2)
+    end do
 
     if (measure /= 0) then
       call pair_measure(n, x, npmax, npairs, pi, pj, shx, shy, ivs, alpha, eps, mode, &
