@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from .arrest import ArrestRule
+from .geometry import channel_box
 from .params import Params
 
 __all__ = ["ConfigError", "EnsembleConfig", "Task", "DEFAULT_CONFIG", "load_config",
@@ -195,6 +196,21 @@ def parse_config(text: str) -> EnsembleConfig:
             key = str(exc).split(" ", 1)[0]
             raise ConfigError(f"[model] {key}: {exc}") from None
 
+    seen = {}
+    for p in cells:
+        key = json.dumps(p.to_dict(), sort_keys=True)
+        if key in seen:
+            raise ConfigError(f"[model] the scan gives the same parameters twice ({key}): "
+                              "values that differ only in type (1 and 1.0) are one value")
+        seen[key] = p
+        if p.delta > 0 and p.N < 2:
+            raise ConfigError(f"[model] delta = {p.delta!r} needs N >= 2 (N = {p.N})")
+        # the box depends on the sample only through sum sigma^2 = N (1 + delta^2)
+        try:
+            channel_box(p, np.full(p.N, math.sqrt(1.0 + p.delta**2)))
+        except ValueError as exc:
+            raise ConfigError(f"[model] {exc}") from None
+
     # [run]
     run = data["run"]
     for key in run:
@@ -239,7 +255,8 @@ def parse_config(text: str) -> EnsembleConfig:
                           "'off'")
     if r["stability"] == "error":
         for p in cells:
-            bound = 2 * p.zeta / p.K if p.K > 0 else math.inf
+            harmonic = p.K > 0 and (p.walls or p.sigma_obs > 0)
+            bound = 2 * p.zeta / p.K if harmonic else math.inf
             if abs(p.f_ext) * p.dt / p.zeta > 0.5:
                 raise ConfigError(
                     f"[model] dt = {p.dt!r}, f_ext = {p.f_ext!r}: a free disk moves "

@@ -334,7 +334,8 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
             finished = _prepare(cfg, out, force, MPI, size)
         except ConfigError as exc:
             err = str(exc)
-    err = comm.bcast(err, root=0)
+    if size > 1:                     # any rank's error stops every rank, rank 0 tells
+        err = next((e for e in comm.allgather(err) if e is not None), None)
     if err is not None:
         if rank == 0:
             print(f"pyflow.ensemble: error: {err}", file=sys.stderr)

@@ -297,6 +297,9 @@ def anisotropy_table(ens, lags) -> dict:
         if len(keep) < 2:
             continue
         spacing = float(np.median(np.diff(t)))
+        if not np.allclose(np.diff(t[keep]), spacing, rtol=1e-9, atol=1e-9):
+            raise PlotError(f"task {name}: A-bar needs equally spaced snapshots "
+                            "(snapshot_every); this task's are irregular")
         pos = g["snapshots/positions"][keep[0]:]
         img = g["snapshots/image"][keep[0]:]
         box = tuple(g["final/box"][()])
@@ -348,12 +351,22 @@ def fig_anisotropy(ens, opt):
 
 
 def _cells(ens):
-    """{(phi, f_ext): [task groups]} over finished tasks."""
+    """{(line key, f_ext): [task groups]}: one curve per combination of every parameter
+    but f_ext (labelled by phi and whatever else varies), one point per f_ext."""
+    params = [_params(g) for g in ens.tasks.values()]
+    varies = sorted(k for k in (params[0] if params else {}) if k != "f_ext" and
+                    len({json.dumps(p[k]) for p in params}) > 1)
     cells: dict = {}
-    for g in ens.tasks.values():
-        p = _params(g)
-        cells.setdefault((p["phi"], p["f_ext"]), []).append(g)
+    for g, p in zip(ens.tasks.values(), params):
+        line = tuple((k, p[k]) for k in (["phi"] + [k for k in varies if k != "phi"]))
+        cells.setdefault((line, p["f_ext"]), []).append(g)
     return cells
+
+
+def _line_label(line) -> str:
+    names = {"phi": r"$\phi$", "delta": r"$\delta$"}
+    return ", ".join(f"{names.get(k, k)} = {v:g}" if isinstance(v, (int, float)) else
+                     f"{k} = {v}" for k, v in line)
 
 
 def fig_flow_fraction(ens, opt):
@@ -365,7 +378,7 @@ def fig_flow_fraction(ens, opt):
     for phi in sorted({k[0] for k in cells}):
         fs = sorted(f for (ph, f) in cells if ph == phi)
         if any(f <= 0 for f in fs):
-            raise PlotError(f"phi = {phi}: the flow-fraction figure needs f_ext > 0 "
+            raise PlotError(f"{_line_label(phi)}: the flow-fraction figure needs f_ext > 0 "
                             "(log axis)")
         k, n = [], []
         for f in fs:
@@ -374,7 +387,7 @@ def fig_flow_fraction(ens, opt):
             n.append(sum(s in ("flowing", "undecided", "arrested") for s in st))
         f, frac, lo, hi = analysis.flow_curve(fs, k, n)
         fc = analysis.critical_force(fs, k, n)
-        lab = rf"$\phi$ = {phi:g}"
+        lab = _line_label(phi)
         if math.isfinite(fc["f_c"]):
             lab += rf", $f_c \approx$ {fc['f_c']:.2g}"
         ax.errorbar(f, frac, yerr=[frac - lo, hi - frac], marker="o", capsize=3, label=lab)
@@ -434,7 +447,7 @@ def fig_drag(ens, opt):
                 rows.append((f, v.mean(), v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else 0))
         if rows:
             f, m, e = np.array(rows).T
-            ax.errorbar(f, m, yerr=e, marker="o", capsize=3, label=rf"$\phi$ = {phi:g}")
+            ax.errorbar(f, m, yerr=e, marker="o", capsize=3, label=_line_label(phi))
     if not ns:
         raise PlotError(f"no task in {ens.path} has drag samples")
     fr = np.array(sorted({k[1] for k in cells}))
@@ -475,7 +488,13 @@ def render(figure: str, store_path, out, **options) -> Path:
         raise PlotError(f"cannot read {store_path}: {exc}") from None
     import matplotlib.pyplot as plt
     with ens:
-        fig = FIGURES[figure](ens, opt)
+        try:
+            fig = FIGURES[figure](ens, opt)
+        except (ValueError, KeyError) as exc:     # e.g. too few samples for an analysis
+            if isinstance(exc, PlotError):
+                raise
+            raise PlotError(f"figure {figure!r} cannot be drawn from {store_path}: {exc}") \
+                from None
     fig.tight_layout()
     fig.savefig(out)
     plt.close(fig)

@@ -153,6 +153,10 @@ class Simulation:
         self._pery = 0 if params.walls else 1
         self._walls = 1 if (params.K > 0.0 and params.walls) else 0
         self._obstacle = 1 if (params.sigma_obs > 0.0 and params.K > 0.0) else 0
+        if self._obstacle and mon["obstacle_tol"] >= params.sigma_obs / 2:
+            warnings.warn(f"monitor obstacle_tol = {mon['obstacle_tol']!r} is not below the "
+                          f"obstacle radius {params.sigma_obs / 2!r}: the obstacle-depth "
+                          "monitor is off", RuntimeWarning, stacklevel=2)
         self.stability = stability_bound(params, self._d, bool(self._walls),
                                          bool(self._obstacle))
         if stability != "off":
@@ -245,7 +249,17 @@ class Simulation:
         self._xs[:] = self.unwrapped_positions
         self._ctr[2] = 1                      # positions changed: rebuild the list
         self._ctr[1] = -1
+        self._est[0] = np.nan                 # no energy reference for the jump monitor
         self._ensure_list()
+
+    def wrapped_with_images(self) -> tuple[np.ndarray, np.ndarray]:
+        """(positions wrapped as `positions`, (N, 2) int32 periods crossed) such that
+        unwrapped = wrapped + image * (L_x, L_y) for every disk (the kernel's own counts
+        lag between list builds, when x may sit just outside [0, L_x))."""
+        un = self.unwrapped_positions
+        wr = self.positions
+        img = np.rint((un - wr) / np.asarray(self._box)).astype(np.int32)
+        return wr, img
 
     @property
     def unwrapped_positions(self) -> np.ndarray:

@@ -58,6 +58,11 @@ def _atomic(path: Path):
         finally:
             os.close(fd)
         os.replace(tmp, path)
+        dfd = os.open(path.parent, os.O_RDONLY)   # make the rename itself durable
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
     finally:
         if tmp.exists():
             tmp.unlink()

@@ -58,7 +58,8 @@ class TaskRun:
 
     def __post_init__(self):
         p = self.task.params
-        self.traces = {k: np.zeros(0) for k in TRACE_KEYS}
+        self.traces = {k: np.zeros(0, np.int64 if k == "contacts" else np.float64)
+                       for k in TRACE_KEYS}
         try:
             self.sim = Simulation(p, seed=self.task.seed_sequence(), skin=self.cfg.skin,
                                   method=self.cfg.method, stability=self.cfg.stability,
@@ -110,7 +111,7 @@ class TaskRun:
         return min(c for c in cands if c > s)
 
     def at_checkpoint(self) -> bool:
-        return self.step % self._ckpt == 0 and not self.done
+        return not self.done and self.step % self._ckpt == 0
 
     def advance(self) -> None:
         """Run to the next chunk end and update the record; never raises for the
@@ -143,11 +144,11 @@ class TaskRun:
             self.traces[k] = np.concatenate([self.traces[k], new[k]])
 
     def _snapshot(self) -> None:
-        st = self.sim.get_state()
+        pos, img = self.sim.wrapped_with_images()
         self.snap_t.append(self.sim.time)
-        self.snap_pos.append(self.sim.positions)
-        self.snap_img.append(st["img"][:, 0].copy())       # periods crossed in x
-        self.snap_img_y.append(st["img"][:, 1].copy())     # in y (bulk box only)
+        self.snap_pos.append(pos)
+        self.snap_img.append(img[:, 0])                    # periods crossed in x
+        self.snap_img_y.append(img[:, 1])                  # in y (bulk box only)
 
     def energy(self) -> np.ndarray:
         tr = self.traces
@@ -190,7 +191,7 @@ class TaskRun:
                     "final": {"positions": np.zeros((0, 2)), "image": np.zeros(0, np.int32),
                               "image_y": np.zeros(0, np.int32), "diameters": np.zeros(0),
                               "box": np.zeros(2)}}
-        st = self.sim.get_state()
+        pos, img = self.sim.wrapped_with_images()
         return {
             "task_id": self.task.task_id, "status": self.status, "error": self.error,
             "arrest_time": self.arrest_time, "detect_time": self.detect_time,
@@ -204,7 +205,6 @@ class TaskRun:
                               -1, self.task.params.N),
                           "image_y": np.asarray(self.snap_img_y, dtype=np.int32).reshape(
                               -1, self.task.params.N)},
-            "final": {"positions": self.sim.positions, "image": st["img"][:, 0].copy(),
-                      "image_y": st["img"][:, 1].copy(),
+            "final": {"positions": pos, "image": img[:, 0], "image_y": img[:, 1],
                       "diameters": self.sim.diameters, "box": np.asarray(self.sim.box)},
         }

@@ -424,16 +424,21 @@ def test_monitor_obstacle_depth_and_wall():
 
 
 def test_monitor_energy_jump():
-    p = small(f_ext=0.0)
-    sim = pyflow.Simulation(p, seed=3, monitor={"energy_jump": 0.05})
-    sim.run(300, sample_every=100)
-    pos = sim.positions
-    pos[:40] = pos[40:80] + 0.05                    # pile 40 disks onto others
-    sim.positions = pos
+    """Contacts 1e4 times too stiff for dt = 0.1 kick disks deep into the walls: with
+    the wall and obstacle monitors off, the energy monitor stops the run."""
+    p = small(eps=1e4, f_ext=0.0)
+    sim = pyflow.Simulation(p, seed=3, stability="off",
+                            monitor={"wall_tol": 0, "obstacle_tol": 0, "energy_jump": 1.0})
     with pytest.raises(pyflow.SimulationError, match="energy rose by more than") as exc:
-        sim.run(100, sample_every=100)
-    assert exc.value.cause == "energy_jump"
-
+        sim.run(200, sample_every=1)
+    assert exc.value.cause == "energy_jump" and exc.value.step >= 1
+    # setting positions starts a new reference: no jump reported against the old state
+    sim2 = pyflow.Simulation(small(f_ext=0.0), seed=3, monitor={"energy_jump": 1e-6})
+    sim2.run(10, sample_every=5)
+    pos = sim2.positions
+    pos[:40] = pos[40:80] + 0.05
+    sim2.positions = pos
+    sim2.run(0, sample_every=5)
 
 def test_stability_matrix_has_no_silent_nan_and_clear_errors():
     from pyflow.stability import stability_matrix
@@ -529,3 +534,14 @@ def test_bulk_box_trajectory_equals_all_pairs_euler():
     ref = euler_reference(start, sim.diameters, sim.box, p, 300)
     np.testing.assert_allclose(sim.unwrapped_positions, ref, rtol=0, atol=1e-10)
     assert sim.n_builds > 1
+
+
+def test_wrapped_positions_and_images_add_up_to_the_unwrapped():
+    p = small(f_ext=0.2)
+    sim = pyflow.Simulation(p, seed=4)
+    for _ in range(6):
+        sim.run(37)                        # call ends between list builds
+        wr, img = sim.wrapped_with_images()
+        np.testing.assert_allclose(wr + img * np.asarray(sim.box), sim.unwrapped_positions,
+                                   rtol=0, atol=1e-9)
+        assert np.all((wr[:, 0] >= 0) & (wr[:, 0] < sim.box[0]))

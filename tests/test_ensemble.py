@@ -1,6 +1,7 @@
 """The ensemble driver end to end (issue 3): MPI ranks, resume after SIGTERM and
 SIGKILL, config errors, and the pieces (arrest rule, Wilson interval, store)."""
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -313,6 +314,30 @@ def test_arrest_rule_on_synthetic_traces():
     assert first_arrest(e, disp, m, rule, start=want - 3) == want
     assert final_status(np.full(20, 0.5e-3), m, 1e-3, 1.0, rule) == "flowing"
     assert final_status(np.full(20, 1e-7), m, 1e-3, 1.0, rule) == "undecided"
+
+
+@pytest.mark.parametrize("edit,key", [
+    (("N = 80", "N = 1"), "[model] delta = 0.15 needs N >= 2"),
+    (("sigma_obs = 3.0", "sigma_obs = 30.0"), "[model] sigma_obs = 30.0 does not fit"),
+    (("f_ext = [1e-4, 1e-2]", "f_ext = [1, 1.0]"), "same parameters twice"),
+])
+def test_config_rejects_what_every_task_would_fail_on(edit, key):
+    with pytest.raises(ConfigError, match=re.escape(key)):
+        parse_config(TINY.replace(*edit))
+
+
+def test_stored_images_match_stored_positions(tiny_runs):
+    d, _, _ = tiny_runs
+    with store.open_ensemble(d / "one.h5") as ens:
+        for g in ens.tasks.values():
+            pos, img = g["snapshots/positions"][()], g["snapshots/image"][()]
+            L_x = g["final/box"][0]
+            assert np.all((pos[..., 0] >= 0) & (pos[..., 0] < L_x))
+            # consecutive snapshots move a disk by a few diameters (< L_x / 2), so a wrong
+            # image count would show as a jump of about L_x
+            un = pos[..., 0] + img * L_x
+            assert np.all(np.abs(np.diff(un, axis=0)) < L_x / 2)
+            assert g["traces/contacts"].dtype == np.int64
 
 
 def test_default_config_parses():
