@@ -41,7 +41,8 @@ contains
   !   r* = r + dt f(r)/zeta,  r(t+dt) = r + dt (f(r) + f(r*)) / (2 zeta).
   ! mon(1:3): the monitor tolerances (<= 0 switches one off); est(1): the energy of the
   ! previous sample (NaN: none); est(2): the skin in force when a Heun predictor
-  ! outran a fresh list (0: the nominal skin), both kept by the caller between calls.
+  ! outran a fresh list (0: the nominal skin); est(3): 1 while a build with that
+  ! enlarged skin is pending (it survives a list-growth retry); all kept by the caller.
   ! (In the transient from a Poisson start one predictor step can move a disk farther
   ! than skin/2; the list is then rebuilt with a skin 2.5 times that move, and the next
   ! ordinary rebuild returns to the nominal skin.)
@@ -55,7 +56,7 @@ contains
     integer, intent(inout) :: img(n, 2)
     real(8), intent(in) :: d(n), lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, zeta, dt, skin
     real(8), intent(in) :: mon(3)
-    real(8), intent(inout) :: est(2)
+    real(8), intent(inout) :: est(3)
     integer, intent(inout) :: pi(maxpairs), pj(maxpairs)
     real(8), intent(inout) :: shx(maxpairs), shy(maxpairs), ivs(maxpairs)
     integer(8), intent(inout) :: ctr(5)
@@ -83,7 +84,7 @@ contains
     if (est(2) > 0d0) sk = est(2)
     half2 = (0.5d0 * sk)**2
     fresh = .false.
-    enlarge = .false.
+    enlarge = est(3) /= 0d0
 
     do
       if (ctr(3) /= 0) then
@@ -92,12 +93,13 @@ contains
           sk = skin
           half2 = (0.5d0 * sk)**2
         end if
-        enlarge = .false.
         call wrap_x(n, x, img, lx, ly, pery)
         xref = x
         call build_list(n, xref, d, lx, ly, sk, pery, maxpairs, pi, pj, shx, shy, ivs, &
                         npairs, status, bad)
-        if (status /= 0) return
+        if (status /= 0) return          ! (est(3) still says which skin to retry with)
+        enlarge = .false.
+        est(3) = 0d0
         np = npairs
         ctr(5) = np
         ctr(3) = 0
@@ -162,6 +164,7 @@ contains
             sk = est(2)
             half2 = (0.5d0 * sk)**2
             enlarge = .true.
+            est(3) = 1d0
           end if
           ctr(3) = 1
           cycle

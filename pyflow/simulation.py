@@ -139,7 +139,8 @@ class Simulation:
         self.method = method
         self.monitor = mon
         self._mon = np.array([mon["wall_tol"], mon["obstacle_tol"], mon["energy_jump"]])
-        self._est = np.array([np.nan, 0.0])   # previous sampled energy, Heun skin
+        # previous sampled energy, Heun skin in force, enlarged build pending
+        self._est = np.array([np.nan, 0.0, 0.0])
         rng = np.random.default_rng(seed)
         self._d = diameters(params.N, params.delta, rng)
         self._box = channel_box(params, self._d)
@@ -322,7 +323,8 @@ class Simulation:
         else:
             self._img[:] = img
         self._ctr[:] = np.asarray(state["ctr"], dtype=np.int64)
-        self._est[:] = np.asarray(state.get("est", [np.nan, 0.0]), dtype=np.float64)
+        est = np.asarray(state.get("est", [np.nan, 0.0, 0.0]), dtype=np.float64)
+        self._est[:] = np.concatenate([est, np.zeros(3 - len(est))])
         if self._ctr[2] == 0:               # the list in force was built from xref
             self._build_from_xref()
 

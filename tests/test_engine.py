@@ -545,3 +545,18 @@ def test_wrapped_positions_and_images_add_up_to_the_unwrapped():
         np.testing.assert_allclose(wr + img * np.asarray(sim.box), sim.unwrapped_positions,
                                    rtol=0, atol=1e-9)
         assert np.all((wr[:, 0] >= 0) & (wr[:, 0] < sim.box[0]))
+
+
+def test_heun_enlarged_skin_survives_a_list_growth_retry():
+    """The number of builds (stored with every task) must not depend on the list
+    capacity, which differs between a resumed run and an uninterrupted one."""
+    p = small(f_ext=2e-2, delta=0.2)
+    a = pyflow.Simulation(p, seed=31, method="heun", skin=0.05)
+    b = pyflow.Simulation(p, seed=31, method="heun", skin=0.05)
+    b._grow(10)                                     # tiny capacity: growth mid-call
+    b._ctr[2] = 1
+    a._ctr[2] = 1
+    a.run(50)
+    b.run(50)
+    assert np.array_equal(a.unwrapped_positions, b.unwrapped_positions)
+    assert a.n_builds == b.n_builds
