@@ -32,7 +32,6 @@ contains
   ! consistent, grow the list and call again for the remaining steps); 2 non-finite
   ! position (bad = particle); 3 box too short for the list cutoff; 4 coincident
   ! particles; 5 particle at the obstacle centre; 6 sample capacity too small;
-  ! 7 (unused: a predictor that leaves a fresh list enlarges the skin instead);
   ! 8 a particle beyond a wall's outer face by more than mon(1); 9 a particle deeper
   ! than mon(2) inside the obstacle; 10 the energy rose by more than mon(3) per particle
   ! between two samples.  For 8-10 bad = particle (0 for 10), and the sampled state

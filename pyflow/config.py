@@ -297,8 +297,8 @@ def parse_config(text: str) -> EnsembleConfig:
     if rule.window < r["energy_every"] * 2:
         raise ConfigError(f"[arrest] window = {rule.window!r}: allowed range >= 2 energy_every "
                           f"= {2 * r['energy_every']!r} (the window needs samples)")
-    _multiple_of_dt_window = rule.window / r["energy_every"]
-    if abs(_multiple_of_dt_window - round(_multiple_of_dt_window)) > 1e-9:
+    samples_per_window = rule.window / r["energy_every"]
+    if abs(samples_per_window - round(samples_per_window)) > 1e-9:
         raise ConfigError(f"[arrest] window = {rule.window!r} must be a whole number of "
                           f"energy_every = {r['energy_every']!r}")
 

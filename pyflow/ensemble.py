@@ -62,9 +62,6 @@ class _Serial:
     def Iprobe(self, **kw):
         return False
 
-    def bcast(self, obj, root=0):
-        return obj
-
 
 def _comm():
     try:

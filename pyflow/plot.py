@@ -144,6 +144,14 @@ def _scene(ens, opt) -> _Scene:
     return sc
 
 
+def _particle_figure(ens, opt):
+    """The scene of a particle figure and a wide figure with the channel drawn."""
+    sc = _scene(ens, opt)
+    fig, ax = _fig()
+    _channel(ax, sc.box, sc.p)
+    return sc, fig, ax
+
+
 def _r_min(r0, box, p, opt):
     if opt.r_cut is not None:
         return opt.r_cut
@@ -205,12 +213,10 @@ def _fig(wide=True):
 
 def fig_displacement(ens, opt):
     """Displacement arrows over a lag (one task, two snapshots)."""
-    sc = _scene(ens, opt)
+    sc, fig, ax = _particle_figure(ens, opt)
     name, p, box, d, r0, r1, i0, i1, t0, t1 = (sc.name, sc.p, sc.box, sc.d, sc.r0, sc.r1,
                                                sc.i0, sc.i1, sc.t0, sc.t1)
     u = analysis.displacements(r0, r1, box, i0, i1, **sc.geo)
-    fig, ax = _fig()
-    _channel(ax, box, p)
     _disks(ax, r0, d, box, colors=["#dde6f0"] * len(d))
     x = np.mod(r0[:, 0], box[0])
     ax.quiver(x, r0[:, 1], u[:, 0] * opt.scale, u[:, 1] * opt.scale, angles="xy",
@@ -222,13 +228,11 @@ def fig_displacement(ens, opt):
 
 def fig_d2min(ens, opt):
     """D2min colour map with a colour bar."""
-    sc = _scene(ens, opt)
+    sc, fig, ax = _particle_figure(ens, opt)
     name, p, box, d, r0, r1, i0, i1, t0, t1 = (sc.name, sc.p, sc.box, sc.d, sc.r0, sc.r1,
                                                sc.i0, sc.i1, sc.t0, sc.t1)
     rc = _r_min(r0, box, p, opt)
     D = analysis.d2min(r0, r1, box, rc, i0, i1, **sc.geo)
-    fig, ax = _fig()
-    _channel(ax, box, p)
     coll = _disks(ax, r0, d, box, values=np.log10(np.maximum(D, 1e-12)), cmap="magma")
     cb = fig.colorbar(coll, ax=ax, fraction=0.03, pad=0.01)
     cb.set_label(r"$\log_{10} D^2_{\rm min}$ [$\bar\sigma^2$]")
@@ -239,14 +243,12 @@ def fig_d2min(ens, opt):
 
 def fig_neighbor_change(ens, opt):
     """Neighbour-change map: red changed, blue not."""
-    sc = _scene(ens, opt)
+    sc, fig, ax = _particle_figure(ens, opt)
     name, p, box, d, r0, r1, i0, i1, t0, t1 = (sc.name, sc.p, sc.box, sc.d, sc.r0, sc.r1,
                                                sc.i0, sc.i1, sc.t0, sc.t1)
     rm = _r_min(r0, box, p, opt)
     _, _, changed = analysis.neighbor_change(r0, r1, box, rm, opt.dr,
                                              periodic_y=sc.periodic_y)
-    fig, ax = _fig()
-    _channel(ax, box, p)
     _disks(ax, r0, d, box, colors=np.where(changed, "#d62728", "#1f77b4"))
     ax.set_title(opt.title or f"neighbour change (red), $\\Delta t$ = {t1 - t0:g} $t_0$, "
                  f"$r_{{\\rm min}}$ = {rm:.3g}, $\\delta r$ = {opt.dr:g}, {name}", fontsize=9)

@@ -90,6 +90,13 @@ def _write_header(fh, config_text, provenance):
     fh.create_dataset("config", data=config_text, dtype=h5py.string_dtype())
 
 
+def _write_arrays(parent, name: str, arrays: dict) -> None:
+    """A group `name` of `parent` with one dataset per entry of `arrays`."""
+    g = parent.create_group(name)
+    for k, v in arrays.items():
+        g.create_dataset(k, data=v)
+
+
 def _write_task_group(g, task, result) -> None:
     a = g.attrs
     for k in ("status", "error"):
@@ -106,15 +113,8 @@ def _write_task_group(g, task, result) -> None:
     a["params"] = json.dumps(task.params.to_dict(), sort_keys=True)
     for k, v in task.params.to_dict().items():
         a["param_" + k] = v
-    tr = g.create_group("traces")
-    for k, v in result["traces"].items():
-        tr.create_dataset(k, data=v)
-    sn = g.create_group("snapshots")
-    for k, v in result["snapshots"].items():
-        sn.create_dataset(k, data=v)
-    fi = g.create_group("final")
-    for k, v in result["final"].items():
-        fi.create_dataset(k, data=v)
+    for part in ("traces", "snapshots", "final"):
+        _write_arrays(g, part, result[part])
 
 
 def write_task(path: Path, task, result) -> None:
@@ -132,12 +132,8 @@ def write_checkpoint(path: Path, task, ck: dict) -> None:
     d = parts_dir(path)
     d.mkdir(exist_ok=True)
     with _atomic(d / f"ckpt_{task.task_id}.h5") as fh:
-        st = fh.create_group("state")
-        for k, v in ck["state"].items():
-            st.create_dataset(k, data=v)
-        tr = fh.create_group("traces")
-        for k, v in ck["traces"].items():
-            tr.create_dataset(k, data=v)
+        _write_arrays(fh, "state", ck["state"])
+        _write_arrays(fh, "traces", ck["traces"])
         n = task.params.N
         fh.create_dataset("snap_t", data=np.asarray(ck["snap_t"], dtype=np.float64))
         fh.create_dataset("snap_pos", data=np.asarray(ck["snap_pos"], np.float64).reshape(-1, n, 2))
