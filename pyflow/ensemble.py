@@ -182,9 +182,16 @@ def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int):
     return set()
 
 
+def dispatch_order(tasks, finished) -> list:
+    """Unfinished tasks, realization-major: a study stopped early (wall-clock limit,
+    signal) has the same number of finished realizations in every cell, give or take one."""
+    return sorted((t for t in tasks if t.task_id not in finished),
+                  key=lambda t: (t.realization, t.cell))
+
+
 def _root(comm, MPI, cfg, out, finished, log_every) -> int:
     tasks = cfg.tasks()
-    todo = deque(t for t in tasks if t.task_id not in finished)
+    todo = deque(dispatch_order(tasks, finished))
     size = comm.Get_size()
     prog = Progress(len(tasks), len(tasks) - len(todo), log_every)
     busy: dict[int, int] = {}

@@ -16,7 +16,7 @@ from scipy.stats import binomtest
 from pyflow import store
 from pyflow.arrest import ArrestRule, final_status, first_arrest
 from pyflow.config import ConfigError, DEFAULT_CONFIG, parse_config
-from pyflow.ensemble import summary_table, wilson_interval
+from pyflow.ensemble import dispatch_order, summary_table, wilson_interval
 
 BIN = Path(sys.executable).parent
 MPIRUN = str(BIN / "mpirun")
@@ -345,3 +345,18 @@ def test_default_config_parses():
     assert cfg.scan == {"f_ext": [1e-5, 1e-4, 1e-3]} and len(cfg.tasks()) == 12
     with pytest.raises(ConfigError, match=r"\[run\] snapshot_times"):
         parse_config(DEFAULT_CONFIG.replace("snapshot_times = []", "snapshot_times = [0.05]"))
+
+
+def test_dispatch_is_realization_major():
+    """A study cut short has every cell's realizations 0..k done before any k+1."""
+    cfg = parse_config(DEFAULT_CONFIG)          # 3 cells x 4 realizations
+    tasks = cfg.tasks()
+    order = dispatch_order(tasks, finished={tasks[0].task_id, tasks[5].task_id})
+    assert len(order) == len(tasks) - 2
+    for k in range(1, len(order) + 1):          # every prefix is balanced to within one
+        done = {t.task_id for t in order[:k]} | {tasks[0].task_id, tasks[5].task_id}
+        per_cell = [sum(t.task_id in done for t in tasks if t.cell == c)
+                    for c in range(len(cfg.cells))]
+        assert max(per_cell) - min(per_cell) <= 2    # two were done out of order already
+    reals = [t.realization for t in order]
+    assert reals == sorted(reals)
