@@ -11,7 +11,7 @@
 module pyflow_forces
   implicit none
   private
-  public :: compute_forces, measure_state, nmeas
+  public :: compute_forces, measure_state, boundary_substep, nmeas
   integer, parameter :: nmeas = 12
   ! meas(:) layout, filled only when measure /= 0 (see pyflow/simulation.py):
   !  1 e_pair  2 e_wall  3 e_obs  4 drag_x  5 drag_y  6 sum f_x  7 sum f_y
@@ -226,21 +226,111 @@ contains
     meas(12) = nc
   end subroutine pair_measure
 
-  ! Forces and measurements of one state, for callers outside the step loop.
+  ! Forces and measurements of one state (also the step loop's sampler).
+  ! split /= 0 (the seed-code scene, see boundary_substep): energies, virial and
+  ! contacts are those of the state x; f returns the effective force of the next
+  ! step, zeta (r(t+dt) - r(t)) / dt, and drag (meas 4-5) and sum f (meas 6-8) are
+  ! taken from it, so the obstacle drag is the constraint force the sub-step applies
+  ! (the soft obstacle force at a projected state is ~0 and would read as no drag).
   subroutine measure_state(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                            sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                           f, meas, status, bad)
-    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery
+                           split, dtz, f, meas, status, bad)
+    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, split
     real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
-    real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
+    real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, dtz
     real(8), intent(out) :: f(n, 2), meas(12)
     integer, intent(out) :: status, bad
-    real(8), allocatable :: work(:, :)
+    real(8), allocatable :: work(:, :), xt(:, :)
+    real(8) :: scratch(12), cf(3), fm2
+    integer :: i
     allocate (work(max(1, npairs), 2))
     call compute_forces(n, x, max(1, npairs), npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 1, &
                         work, f, meas, status, bad)
+    if (split == 0 .or. status /= 0) return
+    call compute_forces(n, x, max(1, npairs), npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
+                        sigma_obs, kw, alpha, eps, f_ext, mode, 0, 0, pery, 0, &
+                        work, f, scratch, status, bad)
+    if (status /= 0) return
+    allocate (xt(n, 2))
+    xt = x + dtz * f
+    call boundary_substep(n, xt, lx, ly, w, sigma_obs, kw, dtz, walls, obstacle, cf, &
+                          status, bad)
+    if (status /= 0) return
+    f = (xt - x) / dtz
+    meas(4) = -cf(1)
+    meas(5) = -cf(2)
+    meas(6) = sum(f(:, 1))
+    meas(7) = sum(f(:, 2))
+    fm2 = 0d0
+    do i = 1, n
+      fm2 = max(fm2, f(i, 1)**2 + f(i, 2)**2)
+    end do
+    meas(8) = sqrt(fm2)
   end subroutine measure_state
+
+  ! The seed authors' boundary scheme (the "seed_code" scene, not the paper's model;
+  ! docs/model.md): after the pair step, each particle's wall force is evaluated at
+  ! its moved position and applied as an Euler sub-step, then the obstacle force at
+  ! the position after that,
+  !   y <- y + (dt/zeta) K (w - y)   for y < w   (likewise below the top wall),
+  !   r <- r - (dt/zeta) K (|r - c| - sigma_obs/2) (r - c)/|r - c|   inside the obstacle,
+  ! so that with K dt / zeta = 1 both are projections onto the surfaces (hard
+  ! constraints).  cf(1:2) returns the summed obstacle force on the particles, cf(3)
+  ! the summed wall force (y).  status 5: a particle exactly at the obstacle centre.
+  subroutine boundary_substep(n, x, lx, ly, w, sigma_obs, kw, dtz, walls, obstacle, cf, &
+                              status, bad)
+    integer, intent(in) :: n, walls, obstacle
+    real(8), intent(inout) :: x(n, 2)
+    real(8), intent(in) :: lx, ly, w, sigma_obs, kw, dtz
+    real(8), intent(out) :: cf(3)
+    integer, intent(out) :: status, bad
+    integer :: i
+    real(8) :: ytop, cx, cy, rad, dx, dy, r2, r, fy, gap
+    status = 0
+    bad = 0
+    cf = 0d0
+    ytop = ly - w
+    cx = 0.5d0 * lx
+    cy = 0.5d0 * ly
+    rad = 0.5d0 * sigma_obs
+    do i = 1, n
+      if (walls /= 0) then
+        if (x(i, 2) < w) then
+          fy = kw * (w - x(i, 2))
+        else if (x(i, 2) > ytop) then
+          fy = -kw * (x(i, 2) - ytop)
+        else
+          fy = 0d0
+        end if
+        x(i, 2) = x(i, 2) + dtz * fy
+        cf(3) = cf(3) + fy
+      end if
+      if (obstacle /= 0) then
+        dy = x(i, 2) - cy
+        if (abs(dy) >= rad) cycle
+        dx = x(i, 1) - cx                  ! x is only locally unwrapped: nearest image
+        if (dx > cx) then
+          dx = dx - lx
+        else if (dx < -cx) then
+          dx = dx + lx
+        end if
+        r2 = dx * dx + dy * dy
+        if (r2 >= rad * rad) cycle
+        if (r2 == 0d0) then
+          status = 5
+          bad = i
+          return
+        end if
+        r = sqrt(r2)
+        gap = r - rad
+        x(i, 1) = x(i, 1) - dtz * kw * gap * dx / r
+        x(i, 2) = x(i, 2) - dtz * kw * gap * dy / r
+        cf(1) = cf(1) - kw * gap * dx / r
+        cf(2) = cf(2) - kw * gap * dy / r
+      end if
+    end do
+  end subroutine boundary_substep
 
 end module pyflow_forces

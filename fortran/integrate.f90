@@ -17,7 +17,7 @@
 ! sampling: measurements use their own force evaluation and never feed the update.
 module pyflow_integrate
   use pyflow_cells, only: wrap_x, build_list
-  use pyflow_forces, only: compute_forces, nmeas
+  use pyflow_forces, only: compute_forces, measure_state, boundary_substep, nmeas
   implicit none
   private
   public :: run_steps, nsq
@@ -45,12 +45,16 @@ contains
   ! (In the transient from a Poisson start one predictor step can move a disk farther
   ! than skin/2; the list is then rebuilt with a skin 2.5 times that move, and the next
   ! ordinary rebuild returns to the nominal skin.)
+  ! pairy /= 0: pairs interact through the y boundary (minimum image in y) although
+  ! walls confine (the seed-code scene); split /= 0: walls and obstacle act as a
+  ! sub-step after the pair step (pyflow_forces boundary_substep; Euler only).
   ! steps_done counts the steps taken in this call.
   subroutine run_steps(n, x, img, xref, xs, d, lx, ly, w, sigma_obs, kw, alpha, eps, &
-                       f_ext, zeta, dt, skin, mode, walls, obstacle, pery, method, mon, &
-                       est, maxpairs, pi, pj, shx, shy, ivs, ctr, nsteps, sample_every, &
+                       f_ext, zeta, dt, skin, mode, walls, obstacle, pery, pairy, split, &
+                       method, mon, est, maxpairs, pi, pj, shx, shy, ivs, ctr, nsteps, sample_every, &
                        nsmp, f, samples, nsampled, steps_done, npairs, status, bad)
-    integer, intent(in) :: n, maxpairs, mode, walls, obstacle, pery, method, nsmp
+    integer, intent(in) :: n, maxpairs, mode, walls, obstacle, pery, pairy, split, method
+    integer, intent(in) :: nsmp
     real(8), intent(inout) :: x(n, 2), xref(n, 2), xs(n, 2)
     integer, intent(inout) :: img(n, 2)
     real(8), intent(in) :: d(n), lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, zeta, dt, skin
@@ -65,7 +69,8 @@ contains
     integer, intent(out) :: nsampled, npairs, status, bad
     integer(8), intent(out) :: steps_done
     real(8) :: meas(nmeas), dtz, half2, dmax2, d2, ddx, ddy, x1, x2, ux, uy, sk
-    integer :: i, np
+    real(8) :: cf(3)
+    integer :: i, np, perl, wstep, ostep
     logical :: fresh, enlarge
     real(8), allocatable :: work(:, :), xp(:, :), fp(:, :)
 
@@ -79,6 +84,13 @@ contains
     allocate (work(maxpairs, 2))
     if (method == 2) allocate (xp(n, 2), fp(n, 2))
     dtz = dt / zeta
+    perl = max(pery, pairy)            ! the list sees the y images
+    wstep = walls                      ! walls and obstacle in the force of the step
+    ostep = obstacle
+    if (split /= 0) then
+      wstep = 0
+      ostep = 0
+    end if
     sk = skin
     if (est(2) > 0d0) sk = est(2)
     half2 = (0.5d0 * sk)**2
@@ -94,7 +106,7 @@ contains
         end if
         call wrap_x(n, x, img, lx, ly, pery)
         xref = x
-        call build_list(n, xref, d, lx, ly, sk, pery, maxpairs, pi, pj, shx, shy, ivs, &
+        call build_list(n, xref, d, lx, ly, sk, perl, maxpairs, pi, pj, shx, shy, ivs, &
                         npairs, status, bad)
         if (status /= 0) return          ! (est(3) still says which skin to retry with)
         enlarge = .false.
@@ -112,9 +124,9 @@ contains
             status = 6
             return
           end if
-          call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
-                              sigma_obs, kw, alpha, eps, f_ext, mode, walls, &
-                              obstacle, pery, 1, work, f, meas, status, bad)
+          call measure_state(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
+                             sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, &
+                             pery, split, dtz, f, meas, status, bad)
           if (status /= 0) return
           call monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
                        status, bad)
@@ -139,7 +151,7 @@ contains
       if (steps_done >= nsteps) exit
 
       call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, sigma_obs, &
-                          kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 0, work, f, &
+                          kw, alpha, eps, f_ext, mode, wstep, ostep, pery, 0, work, f, &
                           meas, status, bad)
       if (status /= 0) return
       if (method == 2) then
@@ -189,6 +201,16 @@ contains
         if (d2 > dmax2) dmax2 = d2
         if (.not. (d2 <= huge(1d0))) bad = i   ! NaN or Inf: caught, never carried on
       end do
+      if (split /= 0 .and. bad == 0) then
+        call boundary_substep(n, x, lx, ly, w, sigma_obs, kw, dtz, walls, obstacle, cf, &
+                              status, bad)
+        if (status /= 0) return
+        dmax2 = 0d0
+        do i = 1, n
+          d2 = (x(i, 1) - xref(i, 1))**2 + (x(i, 2) - xref(i, 2))**2
+          if (d2 > dmax2) dmax2 = d2
+        end do
+      end if
       ctr(1) = ctr(1) + 1
       steps_done = steps_done + 1
       fresh = .false.

@@ -124,7 +124,7 @@ class EnsembleConfig:
 def _cell_hash(p: Params) -> int:
     """A stable 32-bit identity of the physical parameters (for the seed): a task
     keeps its seed when other values are added to the scan."""
-    text = json.dumps(p.to_dict(), sort_keys=True)
+    text = json.dumps(p.identity(), sort_keys=True)
     return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")
 
 
@@ -198,7 +198,7 @@ def parse_config(text: str) -> EnsembleConfig:
 
     seen = {}
     for p in cells:
-        key = json.dumps(p.to_dict(), sort_keys=True)
+        key = json.dumps(p.identity(), sort_keys=True)
         if key in seen:
             raise ConfigError(f"[model] the scan gives the same parameters twice ({key}): "
                               "values that differ only in type (1 and 1.0) are one value")

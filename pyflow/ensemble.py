@@ -109,7 +109,7 @@ def provenance(MPI, size: int) -> dict:
 
 def canonical(cfg: EnsembleConfig) -> str:
     """The config's meaning (not its comments or layout), for resume checks."""
-    return json.dumps({"cells": [p.to_dict() for p in cfg.cells],
+    return json.dumps({"cells": [p.identity() for p in cfg.cells],
                        "realizations": cfg.realizations, "t_max": cfg.t_max,
                        "seed": cfg.seed, "energy_every": cfg.energy_every,
                        "snapshot_times": list(cfg.snapshot_times),

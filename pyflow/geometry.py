@@ -80,7 +80,8 @@ def poisson_positions(p: Params, box: tuple[float, float],
     """Uniform (Poisson) positions of N centres in the accessible region: x in
     [0, L_x), y in [w, L_y - w], outside the obstacle disk (rejection sampling)."""
     L_x, L_y = box
-    cx, cy, rad2 = L_x / 2.0, L_y / 2.0, (p.sigma_obs / 2.0) ** 2
+    # (the seed-code scene's sigma_obs_force: outside the disk the force acts on)
+    cx, cy, rad2 = L_x / 2.0, L_y / 2.0, (p.sigma_obs_eff / 2.0) ** 2
     w = p.w if p.walls else 0.0
     out = np.empty((p.N, 2))
     filled = 0

@@ -6,6 +6,13 @@ channel L_x = gamma L_y, walls of thickness w and stiffness K, obstacle of diame
 sigma_obs, pair potential (eps/alpha)(1 - r/s_ij)^alpha, drive f_ext, damping zeta,
 Euler step dt.  walls = False replaces the channel by a bulk box periodic in y (a scene
 beyond the paper: no walls, w unused).
+
+Three switches reproduce, one by one, the ways the seed authors' published code departs
+from the paper's text (the "seed_code" scene, docs/model.md; never the default):
+sigma_obs_force (the obstacle diameter in the force, while sigma_obs sizes the box: the
+code's hard-coded 5), pair_image_y (pairs interact through the y boundary across the
+walls: the code's minimum image in y), boundary_substep (walls and obstacle applied as
+an Euler sub-step after the pair step: with K dt / zeta = 1 they become projections).
 """
 from __future__ import annotations
 
@@ -31,7 +38,17 @@ _RULES = {
     "zeta": (lambda v: v > 0, "zeta > 0"),
     "eps": (lambda v: v > 0, "eps > 0"),
     "walls": (lambda v: True, "True (the channel) or False (a bulk box periodic in y)"),
+    "sigma_obs_force": (lambda v: v >= 0, "sigma_obs_force >= 0, or absent (= sigma_obs)"),
+    "pair_image_y": (lambda v: True, "True or False (seed-code scene: pairs see y images)"),
+    "boundary_substep": (lambda v: True, "True or False (seed-code scene: walls and "
+                                         "obstacle as a sub-step)"),
 }
+
+#: the seed-code switches and their defaults (the paper's model); at these values they
+#: are left out of a parameter set's identity, so seeds and stores made before the
+#: switches existed stay valid
+SCENE_DEFAULTS = {"sigma_obs_force": None, "pair_image_y": False, "boundary_substep": False}
+_BOOLS = ("walls", "pair_image_y", "boundary_substep")
 
 
 @dataclass(frozen=True)
@@ -56,14 +73,19 @@ class Params:
     zeta: float = 1.0
     eps: float = 1.0
     walls: bool = True
+    sigma_obs_force: float | None = None
+    pair_image_y: bool = False
+    boundary_substep: bool = False
 
     def __post_init__(self) -> None:
         for fld in fields(self):
             name, value = fld.name, getattr(self, fld.name)
             test, allowed = _RULES[name]
-            if name == "walls":
+            if name in _BOOLS:
                 if not isinstance(value, bool):
-                    raise ValueError(f"walls = {value!r} is invalid: allowed range {allowed}")
+                    raise ValueError(f"{name} = {value!r} is invalid: allowed range {allowed}")
+                continue
+            if name == "sigma_obs_force" and value is None:
                 continue
             if name == "N":
                 if isinstance(value, bool) or not isinstance(value, int):
@@ -87,6 +109,17 @@ class Params:
     # ---- conversions -------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+    def identity(self) -> dict[str, Any]:
+        """to_dict() without the seed-code switches left at their defaults: what seeds,
+        resume checks and stores compare (stable across versions that add switches)."""
+        return {k: v for k, v in self.to_dict().items()
+                if not (k in SCENE_DEFAULTS and v == SCENE_DEFAULTS[k])}
+
+    @property
+    def sigma_obs_eff(self) -> float:
+        """Obstacle diameter the forces use (sigma_obs unless sigma_obs_force is set)."""
+        return self.sigma_obs if self.sigma_obs_force is None else self.sigma_obs_force
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "Params":

@@ -169,8 +169,11 @@ def _channel(ax, box, p):
     L_x, L_y = box
     for y0 in ((0.0, L_y - p["w"]) if p.get("walls", True) else ()):
         ax.add_patch(Rectangle((0, y0), L_x, p["w"], color="0.6", zorder=0, lw=0))
-    if p["sigma_obs"] > 0:
-        ax.add_patch(Circle((L_x / 2, L_y / 2), p["sigma_obs"] / 2, color="0.45", zorder=0))
+    sig = p["sigma_obs"]                # the disk the force acts on:
+    if p.get("sigma_obs_force") is not None:
+        sig = p["sigma_obs_force"]
+    if sig > 0:
+        ax.add_patch(Circle((L_x / 2, L_y / 2), sig / 2, color="0.45", zorder=0))
     ax.set_xlim(0, L_x)
     ax.set_ylim(0, L_y)
     ax.set_aspect("equal")

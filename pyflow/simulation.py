@@ -153,10 +153,20 @@ class Simulation:
                 "raise N, or lower skin")
         self._pery = 0 if params.walls else 1
         self._walls = 1 if (params.K > 0.0 and params.walls) else 0
-        self._obstacle = 1 if (params.sigma_obs > 0.0 and params.K > 0.0) else 0
-        if self._obstacle and mon["obstacle_tol"] >= params.sigma_obs / 2:
+        sig_f = params.sigma_obs_eff
+        self._obstacle = 1 if (sig_f > 0.0 and params.K > 0.0) else 0
+        # seed-code scene switches (docs/model.md): the list sees y images; split step
+        self._pairy = 1 if (params.pair_image_y and params.walls) else 0
+        self._split = 1 if params.boundary_substep else 0
+        if self._split and method != "euler":
+            raise ValueError(f"method = {method!r} with boundary_substep = True: the "
+                             "seed-code sub-step scheme is defined for method = 'euler' only")
+        if self._pairy and L_y < need:
+            raise ValueError(f"pair_image_y = True needs L_y >= 2 (sigma_max + skin) = "
+                             f"{need:.4g}, L_y = {L_y:.4g}; raise N, or lower skin")
+        if self._obstacle and mon["obstacle_tol"] >= sig_f / 2:
             warnings.warn(f"monitor obstacle_tol = {mon['obstacle_tol']!r} is not below the "
-                          f"obstacle radius {params.sigma_obs / 2!r}: the obstacle-depth "
+                          f"obstacle radius {sig_f / 2!r}: the obstacle-depth "
                           "monitor is off", RuntimeWarning, stacklevel=2)
         self.stability = stability_bound(params, self._d, bool(self._walls),
                                          bool(self._obstacle))
@@ -333,7 +343,8 @@ class Simulation:
         while True:
             skin = self._est[1] if self._est[1] > 0 else self.skin   # as the kernel built it
             npairs, status, bad = _C.build_list(
-                xb=self._xref, d=self._d, lx=L_x, ly=L_y, skin=skin, pery=self._pery,
+                xb=self._xref, d=self._d, lx=L_x, ly=L_y, skin=skin,
+                pery=max(self._pery, self._pairy),
                 pi=self._pi, pj=self._pj, shx=self._shx, shy=self._shy, ivs=self._ivs)
             if status == 1:
                 self._grow(int(npairs))
@@ -347,7 +358,7 @@ class Simulation:
     def _kernel_args(self):
         p = self.params
         L_x, L_y = self._box
-        return (L_x, L_y, p.w, p.sigma_obs, p.K, p.alpha, p.eps, p.f_ext)
+        return (L_x, L_y, p.w, p.sigma_obs_eff, p.K, p.alpha, p.eps, p.f_ext)
 
     def _raise(self, status: int, bad: int) -> None:
         cause, text = _STATUS.get(status, ("unknown", f"kernel status {status}"))
@@ -377,7 +388,7 @@ class Simulation:
                 lx=L_x, ly=L_y, w=w, sigma_obs=sigma_obs, kw=K, alpha=alpha, eps=eps,
                 f_ext=f_ext, zeta=p.zeta, dt=p.dt, skin=self.skin, mode=p.mode,
                 walls=self._walls, obstacle=self._obstacle, pery=self._pery,
-                method=METHODS[self.method], mon=self._mon, est=self._est, pi=self._pi,
+                pairy=self._pairy, split=self._split, method=METHODS[self.method], mon=self._mon, est=self._est, pi=self._pi,
                 pj=self._pj, shx=self._shx, shy=self._shy, ivs=self._ivs, ctr=self._ctr,
                 nsteps=left,
                 sample_every=sample_every, nsmp=nsmp, f=self._f)
@@ -399,13 +410,16 @@ class Simulation:
             x=self._x, npairs=self.n_pairs, pi=self._pi, pj=self._pj, shx=self._shx,
             shy=self._shy, ivs=self._ivs, lx=L_x, ly=L_y, w=w, sigma_obs=sigma_obs, kw=K,
             alpha=alpha, eps=eps, f_ext=f_ext, mode=self.params.mode, walls=self._walls,
-            obstacle=self._obstacle, pery=self._pery)
+            obstacle=self._obstacle, pery=self._pery, split=self._split,
+            dtz=self.params.dt / self.params.zeta)
         if status != 0:
             self._raise(int(status), int(bad))
         return f, meas
 
     def forces(self) -> np.ndarray:
-        """(N, 2) total force on each particle: pairs + walls + obstacle + (f_ext, 0)."""
+        """(N, 2) total force on each particle: pairs + walls + obstacle + (f_ext, 0).
+        With boundary_substep (seed-code scene): the effective force of the next step,
+        zeta (r(t + dt) - r(t)) / dt, walls and obstacle applied as the sub-step."""
         return np.array(self._measure()[0], order="C")
 
     def energy(self) -> float:
@@ -419,7 +433,8 @@ class Simulation:
         return {"pair": float(m[0]), "wall": float(m[1]), "obstacle": float(m[2])}
 
     def drag(self) -> np.ndarray:
-        """(2,) total force the particles exert on the obstacle."""
+        """(2,) total force the particles exert on the obstacle (with boundary_substep:
+        minus the constraint force the next step's obstacle sub-step applies)."""
         return self._measure()[1][3:5].copy()
 
     def virial(self) -> np.ndarray:

@@ -110,8 +110,8 @@ def _write_task_group(g, task, result) -> None:
     a["realization"] = task.realization
     a["seed_entropy"] = task.seed_entropy
     a["seed_spawn_key"] = np.asarray(task.seed_key, dtype=np.int64)
-    a["params"] = json.dumps(task.params.to_dict(), sort_keys=True)
-    for k, v in task.params.to_dict().items():
+    a["params"] = json.dumps(task.params.identity(), sort_keys=True)
+    for k, v in task.params.identity().items():
         a["param_" + k] = v
     for part in ("traces", "snapshots", "final"):
         _write_arrays(g, part, result[part])
@@ -142,7 +142,7 @@ def write_checkpoint(path: Path, task, ck: dict) -> None:
                           data=np.asarray(ck["snap_img_y"], np.int32).reshape(-1, n))
         fh.attrs["checked"] = ck["checked"]
         fh.attrs["wall_seconds"] = ck["wall_seconds"]
-        fh.attrs["params"] = json.dumps(task.params.to_dict(), sort_keys=True)
+        fh.attrs["params"] = json.dumps(task.params.identity(), sort_keys=True)
 
 
 def read_checkpoint(path: Path, task) -> dict | None:
@@ -150,7 +150,7 @@ def read_checkpoint(path: Path, task) -> dict | None:
     if not f.exists():
         return None
     with h5py.File(f, "r") as fh:
-        if _str(fh.attrs["params"]) != json.dumps(task.params.to_dict(), sort_keys=True):
+        if _str(fh.attrs["params"]) != json.dumps(task.params.identity(), sort_keys=True):
             raise StoreError(f"checkpoint {f} belongs to other parameters")
         return {"state": {k: v[()] for k, v in fh["state"].items()},
                 "traces": {k: v[()] for k, v in fh["traces"].items()},

@@ -68,3 +68,33 @@ def list_pairs(pos, sigma, L_x, skin, L_y=None):
 
 def contacts(pos, sigma, L_x):
     return list_pairs(pos, sigma, L_x, 0.0)
+
+
+def seed_code_reference(pos, sigma, box, p, nsteps):
+    """nsteps of the seed authors' published scheme, as the issue tracker describes
+    their code (written from that description, not from pyflow's kernels): pair
+    forces with the minimum image in x and y, a step with pairs + drive, then per
+    particle the wall force at the moved position applied as a step, then the obstacle
+    force (diameter sigma_obs_force) at the position after that.  Returns positions
+    (x unwrapped) and the summed obstacle force on the particles of every step."""
+    L_x, L_y = box
+    dtz = p.dt / p.zeta
+    R = p.sigma_obs_eff / 2
+    c = np.array([L_x / 2, L_y / 2])
+    pairs_only = p.replace(K=0.0, walls=False)        # y images, no wall/obstacle term
+    obs = []
+    for _ in range(nsteps):
+        f, _ = forces_energy(pos, sigma, box, pairs_only)
+        pos = pos + dtz * f
+        y = pos[:, 1]
+        lo, hi = y < p.w, y > L_y - p.w
+        y[lo] += dtz * p.K * (p.w - y[lo])
+        y[hi] -= dtz * p.K * (y[hi] - (L_y - p.w))
+        dc = pos - c
+        dc[:, 0] -= L_x * np.round(dc[:, 0] / L_x)
+        rc = np.sqrt(np.sum(dc * dc, axis=1))
+        inside = rc < R
+        fo = (-p.K * (rc[inside] - R) / rc[inside])[:, None] * dc[inside]
+        pos[inside] += dtz * fo
+        obs.append(fo.sum(axis=0))
+    return pos, np.array(obs)
