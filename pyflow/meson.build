@@ -10,6 +10,7 @@ py.install_sources(
     'geometry.py',
     'params.py',
     'plot.py',
+    'results.py',
     'export.py',
     'simulation.py',
     'stability.py',

@@ -39,6 +39,7 @@ class Options:
     dr: float = 0.2
     lags: tuple[float, ...] | None = None
     title: str | None = None
+    labels: tuple[str, ...] | None = None
 
 
 # ---- data access -------------------------------------------------------------------
@@ -286,8 +287,11 @@ def fig_nonaffine(ens, opt):
 
 
 def anisotropy_table(ens, lags) -> dict:
-    """{delta: {lag: (A-bar, standard error, number of pairs)}} from the snapshots in
-    each task's steady window, pooled over realizations."""
+    """{delta: {lag: (A-bar, standard error, number of pairs, number of runs)}} from
+    the snapshots in each task's steady window, pooled over realizations.  The
+    standard error is that of the per-run means across runs (consecutive pairs of one
+    run are correlated, so the pooled-pair error would be too small); with a single
+    run it is the pooled-pair error."""
     out: dict = {}
     for name in sorted(ens.tasks):
         g = ens.tasks[name]
@@ -322,8 +326,12 @@ def anisotropy_table(ens, lags) -> dict:
         table[delta] = {}
         for lag, arrs in per.items():
             A = np.concatenate(arrs)
-            se = A.std(ddof=1) / math.sqrt(len(A)) if len(A) > 1 else float("nan")
-            table[delta][lag] = (float(A.mean()), float(se), int(len(A)))
+            runs = np.array([a.mean() for a in arrs])
+            if len(runs) > 1:
+                se = runs.std(ddof=1) / math.sqrt(len(runs))
+            else:
+                se = A.std(ddof=1) / math.sqrt(len(A)) if len(A) > 1 else float("nan")
+            table[delta][lag] = (float(A.mean()), float(se), int(len(A)), len(runs))
     return table
 
 
@@ -374,12 +382,35 @@ def _line_label(line) -> str:
                      f"{k} = {v}" for k, v in line)
 
 
-def fig_flow_fraction(ens, opt):
+def _stores(enss, opt):
+    """(label prefix, cells) per store; prefixes only when several stores are drawn."""
+    if opt.labels is not None and len(opt.labels) != len(enss):
+        raise PlotError(f"--labels gives {len(opt.labels)} label(s) for {len(enss)} store(s)")
+    out = []
+    for i, ens in enumerate(enss):
+        cells = _cells(ens)
+        if not cells:
+            raise PlotError(f"{ens.path} holds no finished task")
+        pre = opt.labels[i] if opt.labels else (Path(ens.path).stem if len(enss) > 1 else "")
+        out.append((pre + ": " if pre else "", cells))
+    return out
+
+
+def fig_flow_fraction(enss, opt):
     """Flow fraction against f_ext (log axis) per phi, Wilson intervals, f_c."""
-    cells = _cells(ens)
-    if not cells:
-        raise PlotError(f"{ens.path} holds no finished task")
     fig, ax = _fig(wide=False)
+    for pre, cells in _stores(enss, opt):
+        _flow_lines(ax, pre, cells)
+    ax.set_xscale("log")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_xlabel(r"$f^{\rm ext}$ [$\epsilon/\bar\sigma$]")
+    ax.set_ylabel("flow fraction (95% Wilson)")
+    ax.legend(fontsize=7)
+    ax.set_title(opt.title or "fraction of flowing runs", fontsize=9)
+    return fig
+
+
+def _flow_lines(ax, pre, cells):
     for phi in sorted({k[0] for k in cells}):
         fs = sorted(f for (ph, f) in cells if ph == phi)
         if any(f <= 0 for f in fs):
@@ -392,17 +423,10 @@ def fig_flow_fraction(ens, opt):
             n.append(sum(s in ("flowing", "undecided", "arrested") for s in st))
         f, frac, lo, hi = analysis.flow_curve(fs, k, n)
         fc = analysis.critical_force(fs, k, n)
-        lab = _line_label(phi)
+        lab = pre + _line_label(phi)
         if math.isfinite(fc["f_c"]):
             lab += rf", $f_c \approx$ {fc['f_c']:.2g}"
         ax.errorbar(f, frac, yerr=[frac - lo, hi - frac], marker="o", capsize=3, label=lab)
-    ax.set_xscale("log")
-    ax.set_ylim(-0.05, 1.05)
-    ax.set_xlabel(r"$f^{\rm ext}$ [$\epsilon/\bar\sigma$]")
-    ax.set_ylabel("flow fraction (95% Wilson)")
-    ax.legend(fontsize=8)
-    ax.set_title(opt.title or "fraction of flowing runs", fontsize=9)
-    return fig
 
 
 def fig_energy(ens, opt):
@@ -431,13 +455,74 @@ def fig_energy(ens, opt):
     return fig
 
 
-def fig_drag(ens, opt):
+def fig_drag(enss, opt):
     """Mean drag on the obstacle against f_ext per phi (second half of each run)."""
-    cells = _cells(ens)
-    if not cells:
-        raise PlotError(f"{ens.path} holds no finished task")
     fig, ax = _fig(wide=False)
     ns = set()
+    frs = set()
+    for pre, cells in _stores(enss, opt):
+        frs |= {k[1] for k in cells}
+        _drag_lines(ax, pre, cells, ns)
+    if not ns:
+        raise PlotError(f"no task in {', '.join(str(e.path) for e in enss)} has drag samples")
+    fr = np.array(sorted(frs))
+    for n in sorted(ns):
+        ax.plot(fr, n * fr, "k:", lw=0.8, label=rf"$N f^{{\rm ext}}$ (N = {n})")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(r"$f^{\rm ext}$ [$\epsilon/\bar\sigma$]")
+    ax.set_ylabel(r"drag $F_x$ [$\epsilon/\bar\sigma$]")
+    ax.legend(fontsize=7)
+    ax.set_title(opt.title or "force of the particles on the obstacle", fontsize=9)
+    return fig
+
+
+def _run_means(g):
+    """(status, second-half mean drag_x, second-half mean v_x) of one task, or None."""
+    dx = g["traces/drag_x"][()]
+    if not len(dx):
+        return None
+    h = len(dx) // 2
+    return (store._str(g.attrs["status"]), float(dx[h:].mean()),
+            float(g["traces/v_x"][h:].mean()))
+
+
+def fig_drag_velocity(enss, opt):
+    """Drag against mean velocity per phi: flowing runs, arrested ones at v = 0."""
+    fig, ax = _fig(wide=False)
+    drawn = 0
+    for si, (pre, cells) in enumerate(_stores(enss, opt)):
+        for li, line in enumerate(sorted({k[0] for k in cells})):
+            color = f"C{(si * 4 + li) % 10}"
+            pts, held = [], []
+            for f in sorted(f for (ln, f) in cells if ln == line):
+                runs = [m for m in (_run_means(g) for g in cells[(line, f)]) if m]
+                flow = [(v, d) for st, d, v in runs if st in ("flowing", "undecided")]
+                held += [d for st, d, v in runs if st == "arrested"]
+                if flow:
+                    v, d = np.array(flow).T
+                    ax.plot(v, d, ".", color=color, alpha=0.3, ms=3)
+                    if len(flow) == len(runs):      # a cell where every run flows
+                        pts.append((v.mean(), d.mean()))
+                drawn += len(runs)
+            if pts:
+                v, d = np.array(pts).T
+                ax.plot(v, d, "o-", color=color, label=pre + _line_label(line))
+            if held:
+                ax.plot(np.zeros(len(held)), held, "x", color=color, ms=5,
+                        label=pre + _line_label(line) + " arrested (v = 0)")
+    if not drawn:
+        raise PlotError(f"no task in {', '.join(str(e.path) for e in enss)} has drag samples")
+    ax.set_xlim(left=-2e-4)
+    ax.set_ylim(bottom=0)
+    ax.set_xlabel(r"mean velocity $\langle v_x \rangle$ [$\bar\sigma/t_0$]")
+    ax.set_ylabel(r"drag $F_x$ [$\epsilon/\bar\sigma$]")
+    ax.legend(fontsize=7)
+    ax.set_title(opt.title or "drag against velocity (second half of each run)", fontsize=9)
+    return fig
+
+
+def _drag_lines(ax, pre, cells, ns):
     for phi in sorted({k[0] for k in cells}):
         rows = []
         for f in sorted(f for (ph, f) in cells if ph == phi):
@@ -452,19 +537,7 @@ def fig_drag(ens, opt):
                 rows.append((f, v.mean(), v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else 0))
         if rows:
             f, m, e = np.array(rows).T
-            ax.errorbar(f, m, yerr=e, marker="o", capsize=3, label=_line_label(phi))
-    if not ns:
-        raise PlotError(f"no task in {ens.path} has drag samples")
-    fr = np.array(sorted({k[1] for k in cells}))
-    for n in sorted(ns):
-        ax.plot(fr, n * fr, "k:", lw=0.8, label=rf"$N f^{{\rm ext}}$ (N = {n})")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel(r"$f^{\rm ext}$ [$\epsilon/\bar\sigma$]")
-    ax.set_ylabel(r"drag $F_x$ [$\epsilon/\bar\sigma$]")
-    ax.legend(fontsize=8)
-    ax.set_title(opt.title or "force of the particles on the obstacle", fontsize=9)
-    return fig
+            ax.errorbar(f, m, yerr=e, marker="o", capsize=3, label=pre + _line_label(phi))
 
 
 FIGURES = {
@@ -476,25 +549,40 @@ FIGURES = {
     "flow-fraction": fig_flow_fraction,
     "energy": fig_energy,
     "drag": fig_drag,
+    "drag-velocity": fig_drag_velocity,
 }
+#: figures drawn from whole ensembles; they accept several stores (one set of lines each)
+MULTI = {"flow-fraction", "drag", "drag-velocity"}
 
 
 def render(figure: str, store_path, out, **options) -> Path:
-    """Draw `figure` from the ensemble file into `out` (.png or .pdf)."""
+    """Draw `figure` from the ensemble file (or, for the MULTI figures, a list of
+    them) into `out` (.png or .pdf)."""
     if figure not in FIGURES:
         raise PlotError(f"unknown figure {figure!r}: one of {', '.join(FIGURES)}")
     out = Path(out)
     if out.suffix.lower() not in (".png", ".pdf"):
         raise PlotError(f"-o {out}: the output must end in .png or .pdf")
     opt = Options(**options)
-    try:
-        ens = store.open_ensemble(store_path)
-    except (OSError, store.StoreError) as exc:
-        raise PlotError(f"cannot read {store_path}: {exc}") from None
-    import matplotlib.pyplot as plt
-    with ens:
+    paths = list(store_path) if isinstance(store_path, (list, tuple)) else [store_path]
+    if len(paths) > 1 and figure not in MULTI:
+        raise PlotError(f"figure {figure!r} draws one store; several are allowed only for "
+                        f"{', '.join(sorted(MULTI))}")
+    enss = []
+    for sp in paths:
         try:
-            fig = FIGURES[figure](ens, opt)
+            enss.append(store.open_ensemble(sp))
+        except (OSError, store.StoreError) as exc:
+            for e in enss:
+                e.close()
+            raise PlotError(f"cannot read {sp}: {exc}") from None
+    import matplotlib.pyplot as plt
+    from contextlib import ExitStack
+    with ExitStack() as stack:
+        for e in enss:
+            stack.enter_context(e)
+        try:
+            fig = FIGURES[figure](enss if figure in MULTI else enss[0], opt)
         except (ValueError, KeyError) as exc:     # e.g. too few samples for an analysis
             if isinstance(exc, PlotError):
                 raise
@@ -510,7 +598,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pyflow.plot", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("figure", nargs="?", help="figure name (--list)")
-    ap.add_argument("store", nargs="?", help="ensemble file OUT.h5")
+    ap.add_argument("store", nargs="*", help="ensemble file OUT.h5 (several for "
+                    f"{', '.join(sorted(MULTI))})")
     ap.add_argument("-o", "--output", help="OUT.png or OUT.pdf")
     ap.add_argument("--list", action="store_true", help="name the figures")
     ap.add_argument("--task", help="task id, e.g. c0000_r0003 (default: the first that fits)")
@@ -524,6 +613,7 @@ def main(argv=None) -> int:
     ap.add_argument("--dr", type=float, default=0.2, help="neighbour-change margin")
     ap.add_argument("--lags", type=float, nargs="+", help="lags of the anisotropy figure")
     ap.add_argument("--title")
+    ap.add_argument("--labels", nargs="+", help="legend prefix per store (several stores)")
     a = ap.parse_args(argv)
     if a.list:
         for k, fn in FIGURES.items():
@@ -534,7 +624,8 @@ def main(argv=None) -> int:
     try:
         out = render(a.figure, a.store, a.output, task=a.task, t0=a.t0, lag=a.lag,
                      scale=a.scale, r_cut=a.r_cut, dr=a.dr,
-                     lags=tuple(a.lags) if a.lags else None, title=a.title)
+                     lags=tuple(a.lags) if a.lags else None, title=a.title,
+                     labels=tuple(a.labels) if a.labels else None)
     except PlotError as exc:
         print(f"pyflow.plot: error: {exc}", file=sys.stderr)
         return 2

@@ -114,3 +114,17 @@ def test_bulk_box_ensemble_and_figures(tmp_path):
     for fig in ("d2min", "neighbor-change", "displacement"):
         out = plot.render(fig, tmp_path / "b.h5", tmp_path / f"{fig}.png", lag=100.0)
         assert out.stat().st_size > 15_000
+
+
+@pytest.mark.parametrize("figure", sorted(plot.MULTI))
+def test_ensemble_figures_overlay_several_stores(tiny, figure):
+    out = tiny / f"two_{figure}.png"
+    plot.render(figure, [tiny / "s.h5", tiny / "n.h5"], out, labels=("with", "without"))
+    assert out.stat().st_size > 15_000
+    with pytest.raises(plot.PlotError, match="2 store"):
+        plot.render(figure, [tiny / "s.h5", tiny / "n.h5"], out, labels=("one",))
+
+
+def test_single_task_figures_refuse_several_stores(tiny):
+    with pytest.raises(plot.PlotError, match="draws one store"):
+        plot.render("d2min", [tiny / "s.h5", tiny / "n.h5"], tiny / "x.png")

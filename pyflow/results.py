@@ -1,0 +1,391 @@
+"""The paper's headline results, side by side with pyflow's runs (docs/results.md).
+
+    [mpirun -n P] python -m pyflow.results STUDY [STORE.h5] [--quick] [--check]
+
+STUDY is one of
+  yield-drag   flow fraction and f_c per phi, drag on the obstacle and its v -> 0 limit
+  anisotropy   A-bar against delta per lag (paper: ~0.35 near delta = 0 at short lag,
+               falling to a plateau for delta >~ 0.1, lower at longer lags)
+  drive-maps   the wake behind the obstacle: density downstream relative to the mean
+               (paper: an empty region at f_ext = 1e-1)
+With STORE.h5 (an ensemble file) it prints the comparison; --check also tests the
+paper's qualitative facts that the study can decide and exits 1 if one fails.
+--quick runs the study's CI-sized config (runs/quick/results_STUDY.toml, or --config)
+through the ensemble driver into STORE.h5 (default results_STUDY_quick.h5; resumed if
+it exists) and then checks.  Every fact a check needs must be present in the store: a
+missing cell is an error, never a pass.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from . import _threads  # noqa: F401  (before numpy: one core per process)
+
+import numpy as np
+
+from . import store
+
+__all__ = ["PAPER", "yield_drag_report", "anisotropy_report", "wake_report", "main"]
+
+#: what the paper states (section "Results: Effect of External Driving" and
+#: "Anisotropy of plastic rearrangements"); None where it gives no number
+PAPER = {
+    "f_c": {1.15: 5e-5, 1.2: 1e-4, 1.3: 2e-4},
+    "all_flow_phi": (0.9, 1.0),             # every run flows down to f_ext = 1e-5
+    "abar_short_lag_delta0": 0.35,
+    "abar_plateau_delta": 0.1,
+}
+
+STUDIES = ("yield-drag", "anisotropy", "drive-maps")
+
+
+class ResultsError(ValueError):
+    """The store lacks what a report or check needs (the message says what)."""
+
+
+# ---- yield drag ----------------------------------------------------------------------
+
+def _rows(path) -> list[dict]:
+    from .ensemble import summary_table
+    rows = summary_table(path)
+    if not rows or "f_ext" not in rows[0]:
+        raise ResultsError(f"{path}: a yield-drag store scans f_ext ([model] f_ext = [...])")
+    return rows
+
+
+def _group(rows, key="phi") -> dict:
+    out: dict = {}
+    for r in rows:
+        out.setdefault(r.get(key), []).append(r)
+    for rs in out.values():
+        rs.sort(key=lambda r: r["f_ext"])
+    return out
+
+
+def yield_drag_fit(v, drag, drag_err=None) -> dict:
+    """Herschel-Bulkley form of the drag-velocity curve, drag = D_0 + a v^n, fitted to
+    flowing cells (v > 0) by weighted least squares (scipy.optimize.curve_fit).
+    D_0 is the yield drag, the v -> 0 limit that foam experiments extrapolate to."""
+    from scipy.optimize import curve_fit
+    v = np.asarray(v, dtype=np.float64)
+    d = np.asarray(drag, dtype=np.float64)
+    keep = (v > 0) & np.isfinite(d)
+    v, d = v[keep], d[keep]
+    if len(v) < 4:
+        return {"D_0": math.nan, "D_0_err": math.nan, "a": math.nan, "n": math.nan,
+                "points": int(len(v))}
+    sig = None
+    if drag_err is not None:
+        e = np.asarray(drag_err, dtype=np.float64)[keep]
+        sig = np.where(np.isfinite(e) & (e > 0), e, np.nanmax(np.r_[e, 1e-12]))
+    p0 = (max(0.0, d.min() * 0.5), (d.max() - d.min()) / max(v.max() ** 0.5, 1e-12), 0.5)
+    try:
+        popt, pcov = curve_fit(lambda x, d0, a, n: d0 + a * x**n, v, d, p0=p0, sigma=sig,
+                               bounds=([0.0, 0.0, 0.05], [np.inf, np.inf, 3.0]),
+                               maxfev=20000)
+        err = np.sqrt(np.diag(pcov))
+    except (RuntimeError, ValueError):
+        return {"D_0": math.nan, "D_0_err": math.nan, "a": math.nan, "n": math.nan,
+                "points": int(len(v))}
+    return {"D_0": float(popt[0]), "D_0_err": float(err[0]), "a": float(popt[1]),
+            "n": float(popt[2]), "points": int(len(v))}
+
+
+def yield_drag_report(path) -> dict:
+    """Per phi (and any other scanned key but f_ext): the flow-fraction rows, f_c with
+    its interval, the paper's value, and the drag fit.  Rows are those of
+    `pyflow.ensemble summary` (drag and velocity: second half of each run)."""
+    from .analysis.flow import critical_force
+    from .config import parse_config
+    rows = _rows(path)
+    cfg = parse_config(store.stored_config(path))
+    for r, p in zip(rows, cfg.cells):
+        r["N"] = p.N
+        r["params"] = p                      # the cell's full parameters (scanned or not)
+    skip = {"f_ext", "realizations", "finished", "flowing", "arrested", "undecided",
+            "unstable", "failed", "flow_fraction", "ff_low", "ff_high", "mean_arrest_time",
+            "mean_drag", "mean_velocity", "cell", "N", "params"}
+    other = [k for k in rows[0] if k not in skip]
+    lines: dict = {}
+    for r in rows:
+        lines.setdefault(tuple((k, r[k]) for k in other), []).append(r)
+    out = {}
+    for key, rs in lines.items():
+        rs.sort(key=lambda r: r["f_ext"])
+        k = [r["flowing"] + r["undecided"] for r in rs]
+        n = [r["flowing"] + r["undecided"] + r["arrested"] for r in rs]
+        fc = critical_force([r["f_ext"] for r in rs], k, n)
+        phi = rs[0]["params"].phi
+        flowing = [r for r in rs if r["arrested"] == 0 and r["flowing"] > 0]
+        fit = yield_drag_fit([r["mean_velocity"] for r in flowing],
+                             [r["mean_drag"] for r in flowing])
+        # model-free bracket of the yield drag: an arrested run holds F_x = N f_ext
+        # statically (force balance), so D_y >= the largest such drag; a steadily
+        # flowing cell's drag is an upper bound of the v -> 0 limit of a rising curve
+        held = [r["N"] * r["f_ext"] for r in rs if r["arrested"] > 0]
+        moving = [r["mean_drag"] for r in flowing if r["flowing"] + r["undecided"] > 0]
+        out[key] = {"rows": rs, "f_c": fc, "paper_f_c": PAPER["f_c"].get(phi),
+                    "paper_all_flow": phi in PAPER["all_flow_phi"], "drag_fit": fit,
+                    "static_drag_max": max(held) if held else 0.0,
+                    "flowing_drag_min": min(moving) if moving else math.nan}
+    return out
+
+
+def _cell(rep, phi, f_ext) -> dict:
+    for line in rep.values():
+        for r in line["rows"]:
+            if math.isclose(r["params"].phi, phi) and \
+                    math.isclose(r["f_ext"], f_ext, rel_tol=1e-9):
+                return r
+    raise ResultsError(f"no cell phi = {phi:g}, f_ext = {f_ext:g} in the store: the check "
+                       "needs it")
+
+
+def yield_drag_checks(rep) -> list[tuple[str, bool, str]]:
+    """The paper's facts at phi = 1.2 that hold whatever f_c is exactly: every run at
+    f_ext = 1e-3 flows, every run at f_ext = 1e-5 arrests."""
+    out = []
+    for f, want in ((1e-3, "flowing"), (1e-5, "arrested")):
+        r = _cell(rep, 1.2, f)
+        decided = r["flowing"] + r["undecided"] + r["arrested"]
+        if want == "flowing":
+            ok = decided > 0 and r["arrested"] == 0
+        else:
+            ok = decided > 0 and r["arrested"] == decided
+        out.append((f"phi = 1.2, f_ext = {f:g}: all {decided} runs {want}", ok,
+                    f"{r['flowing']} flowing, {r['undecided']} undecided, "
+                    f"{r['arrested']} arrested, {r['failed'] + r['unstable']} failed"))
+    return out
+
+
+def _fmt_fc(fc) -> str:
+    if fc.get("below_range"):
+        return "below the scanned range"
+    if math.isnan(fc["f_c"]):
+        return "above the scanned range"
+    lo = "?" if math.isnan(fc["low"]) else f"{fc['low']:.2g}"
+    hi = "?" if math.isnan(fc["high"]) else f"{fc['high']:.2g}"
+    return f"{fc['f_c']:.2g} [{lo}, {hi}]"
+
+
+def format_yield_drag(rep) -> str:
+    out = []
+    for key, line in rep.items():
+        label = ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}"
+                          for k, v in key)
+        out.append(f"### {label}")
+        out.append("| f_ext | runs | flowing | undecided | arrested | flow fraction [95%] | "
+                   "<t_arrest> | drag F_x | F_x / (N f_ext) | <v_x> / f_ext |")
+        out.append("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+        for r in line["rows"]:
+            nf = r["flowing"] + r["undecided"] + r["arrested"]
+            ta = "" if math.isnan(r["mean_arrest_time"]) else f"{r['mean_arrest_time']:.3g}"
+            N = r["N"]
+            out.append(f"| {r['f_ext']:g} | {nf} | {r['flowing']} | {r['undecided']} | "
+                       f"{r['arrested']} | {r['flow_fraction']:.2f} [{r['ff_low']:.2f}, "
+                       f"{r['ff_high']:.2f}] | {ta} | {r['mean_drag']:.4g} | "
+                       f"{r['mean_drag'] / (N * r['f_ext']):.3f} | "
+                       f"{r['mean_velocity'] / r['f_ext']:.3f} |")
+        pf = line["paper_f_c"]
+        paper = (f"paper: f_c ~ {pf:g}" if pf else
+                 "paper: every run flows down to 1e-5" if line["paper_all_flow"] else
+                 "paper: no number")
+        fit = line["drag_fit"]
+        dfit = ("too few flowing cells for a fit" if math.isnan(fit["D_0"]) else
+                f"D_0 = {fit['D_0']:.3g} +- {fit['D_0_err']:.2g} (n = {fit['n']:.2f}, "
+                f"{fit['points']} cells)")
+        out.append(f"\nf_c = {_fmt_fc(line['f_c'])} ({paper}); yield drag D_y between "
+                   f"{line['static_drag_max']:.3g} (largest drag held by an arrested run) "
+                   f"and {line['flowing_drag_min']:.3g} (smallest drag of a flowing cell); "
+                   f"drag-velocity fit F_x = D_0 + a v^n: {dfit}\n")
+    return "\n".join(out)
+
+
+# ---- anisotropy ----------------------------------------------------------------------
+
+def anisotropy_report(path, lags=(100.0, 300.0, 1200.0)) -> dict:
+    """{delta: {lag: (A-bar, standard error, pairs, runs)}} (pyflow.plot.anisotropy_table)."""
+    from .plot import PlotError, anisotropy_table
+    with store.open_ensemble(path) as ens:
+        try:
+            table = anisotropy_table(ens, lags)
+        except PlotError as exc:
+            raise ResultsError(str(exc)) from None
+    if not table:
+        raise ResultsError(f"{path}: no snapshot pairs at lags {lags} in any steady window "
+                           "(set [run] snapshot_every)")
+    return table
+
+
+def anisotropy_checks(table) -> list[tuple[str, bool, str]]:
+    deltas = sorted(table)
+    lo, hi = deltas[0], deltas[-1]
+    if not (lo <= 0.01 and hi >= 0.1):
+        raise ResultsError(f"the anisotropy check needs delta <= 0.01 and delta >= 0.1; the "
+                           f"store has {deltas}")
+    lags = sorted(set(table[lo]) & set(table[hi]))
+    if not lags:
+        raise ResultsError(f"no lag common to delta = {lo} and {hi}")
+    lag = lags[0]
+    a, ea = table[lo][lag][:2]
+    b, eb = table[hi][lag][:2]
+    out = [(f"A-bar(delta = {lo:g}) > A-bar(delta = {hi:g}) at the shortest lag {lag:g}",
+            a > b, f"{a:.3f} +- {ea:.3f} against {b:.3f} +- {eb:.3f}")]
+    if len(lags) > 1:
+        c, ec = table[lo][lags[-1]][:2]
+        out.append((f"A-bar(delta = {lo:g}) lower at the longest lag {lags[-1]:g} than at "
+                    f"{lag:g}", c < a, f"{c:.3f} +- {ec:.3f} against {a:.3f} +- {ea:.3f}"))
+    return out
+
+
+def format_anisotropy(table) -> str:
+    lags = sorted({lag for per in table.values() for lag in per})
+    out = ["| delta | " + " | ".join(f"A-bar, lag {lag:g}" for lag in lags) + " | runs |",
+           "| --- | " + " | ".join("---" for _ in lags) + " | --- |"]
+    for d in sorted(table):
+        cells = [f"{table[d][lag][0]:.3f} +- {table[d][lag][1]:.3f}" if lag in table[d]
+                 else "" for lag in lags]
+        runs = max(v[3] for v in table[d].values())
+        out.append(f"| {d:g} | " + " | ".join(cells) + f" | {runs} |")
+    out.append(f"\npaper: A-bar ~ {PAPER['abar_short_lag_delta0']} near delta = 0 at short "
+               f"lag, decreasing to a plateau for delta >~ {PAPER['abar_plateau_delta']}, "
+               "lower at longer lags")
+    return "\n".join(out)
+
+
+# ---- the wake behind the obstacle ----------------------------------------------------
+
+def wake_density(positions, box, sigma_obs, depth=2.0) -> tuple[float, float, int]:
+    """Number densities of centres (wake, upstream) in two boxes of height R (|y - c_y|
+    < R/2) and length `depth`, just downstream (x in [c_x + R, c_x + R + depth]) and
+    just upstream of the obstacle, averaged over the snapshots, and N.
+    positions: (S, N, 2) wrapped snapshots; box (L_x, L_y)."""
+    L_x, L_y = box
+    R = sigma_obs / 2
+    cx, cy = L_x / 2, L_y / 2
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, np.shape(positions)[-2], 2)
+    n = pos.shape[1]
+    dx = (pos[..., 0] - cx + L_x / 2) % L_x - L_x / 2
+    band = np.abs(pos[..., 1] - cy) < R / 2
+    area = depth * R
+    return (float(np.mean(np.sum(band & (dx > R) & (dx < R + depth), axis=1))) / area,
+            float(np.mean(np.sum(band & (dx < -R) & (dx > -R - depth), axis=1))) / area,
+            n)
+
+
+def wake_report(path, depth=2.0) -> dict:
+    """{f_ext: (wake / mean density, upstream / mean density, snapshots)} over the
+    snapshots in each run's steady window, runs pooled."""
+    import json
+    from .analysis import steady_window
+    from .geometry import accessible_area
+    from .params import Params
+    out: dict = {}
+    with store.open_ensemble(path) as ens:
+        for name in sorted(ens.tasks):
+            g = ens.tasks[name]
+            t = g["snapshots/t"][()]
+            if len(t) < 1:
+                continue
+            p = Params.from_dict(json.loads(store._str(g.attrs["params"])))
+            tr = g["traces"]
+            w = steady_window(tr["t"][()], tr["e_pair"][()] + tr["e_wall"][()] +
+                              tr["e_obs"][()])
+            keep = np.flatnonzero(t >= w["t_start"])
+            if len(keep) == 0:
+                continue
+            box = tuple(g["final/box"][()])
+            wake, up, n = wake_density(g["snapshots/positions"][keep[0]:], box,
+                                       p.sigma_obs_eff, depth)
+            mean = n / accessible_area(p, *box)
+            out.setdefault(p.f_ext, []).append((wake / mean, up / mean, len(keep)))
+    if not out:
+        raise ResultsError(f"{path}: no task with snapshots in its steady window "
+                           "(set [run] snapshot_every)")
+    return {f: (float(np.mean([a for a, _, _ in v])), float(np.mean([b for _, b, _ in v])),
+                int(sum(c for _, _, c in v))) for f, v in sorted(out.items())}
+
+
+def wake_checks(rep) -> list[tuple[str, bool, str]]:
+    fs = sorted(rep)
+    if not (fs[0] <= 1e-3 and fs[-1] >= 1e-1):
+        raise ResultsError(f"the wake check needs f_ext <= 1e-3 and >= 1e-1; the store has "
+                           f"{fs}")
+    lo, hi = rep[fs[0]], rep[fs[-1]]
+    return [(f"an empty region downstream of the obstacle at f_ext = {fs[-1]:g} (wake "
+             "density below half the mean)", hi[0] < 0.5, f"wake/mean = {hi[0]:.2f}"),
+            (f"no such region at f_ext = {fs[0]:g} (wake density above half the mean)",
+             lo[0] > 0.5, f"wake/mean = {lo[0]:.2f}")]
+
+
+def format_wake(rep) -> str:
+    out = ["| f_ext | wake density / mean | upstream density / mean | snapshots |",
+           "| --- | --- | --- | --- |"]
+    for f, (a, b, c) in rep.items():
+        out.append(f"| {f:g} | {a:.2f} | {b:.2f} | {c} |")
+    return "\n".join(out)
+
+
+# ---- command line --------------------------------------------------------------------
+
+def _quick_config(study: str) -> Path:
+    path = Path(__file__).resolve().parents[1] / "runs" / "quick" / f"results_{study}.toml"
+    if not path.exists():
+        raise ResultsError(f"the quick config {path} is not there (run from a clone of "
+                           "pyflow, or pass --config)")
+    return path
+
+
+def report(study: str, path, check: bool) -> tuple[str, list]:
+    if study == "yield-drag":
+        rep = yield_drag_report(path)
+        return format_yield_drag(rep), (yield_drag_checks(rep) if check else [])
+    if study == "anisotropy":
+        rep = anisotropy_report(path)
+        return format_anisotropy(rep), (anisotropy_checks(rep) if check else [])
+    rep = wake_report(path)
+    return format_wake(rep), (wake_checks(rep) if check else [])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m pyflow.results", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("study", choices=STUDIES)
+    ap.add_argument("store", nargs="?", help="ensemble file (with --quick: the output)")
+    ap.add_argument("--quick", action="store_true",
+                    help="run the CI-sized config first, then --check")
+    ap.add_argument("--config", help="config for --quick (default runs/quick/...)")
+    ap.add_argument("--check", action="store_true",
+                    help="test the paper's qualitative facts; exit 1 if one fails")
+    a = ap.parse_intermixed_args(argv)
+    rank = 0
+    try:
+        if a.quick:
+            from .ensemble import _comm, run_ensemble
+            comm, _ = _comm()
+            rank = comm.Get_rank()
+            cfg = a.config or str(_quick_config(a.study))
+            out = a.store or f"results_{a.study}_quick.h5"
+            code = run_ensemble(cfg, out, quiet=True)
+            if code != 0 or rank != 0:
+                return code
+            a.store, a.check = out, True
+        if a.store is None:
+            ap.error("give STORE.h5, or --quick")
+        text, checks = report(a.study, a.store, a.check)
+    except (ResultsError, store.StoreError, OSError) as exc:
+        print(f"pyflow.results: error: {exc}", file=sys.stderr)
+        return 2
+    print(text)
+    bad = 0
+    for name, ok, detail in checks:
+        print(f"{'PASS' if ok else 'FAIL'}  {name}: {detail}")
+        bad += not ok
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

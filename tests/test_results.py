@@ -1,0 +1,84 @@
+"""pyflow.results: the comparison with the paper and its qualitative checks (issue 6).
+
+The analytic parts are tested against constructed data; the CI-sized studies
+(runs/quick/) run the real model through the ensemble driver on 2 ranks and must show
+the paper's qualitative facts (they fail if the physics does not)."""
+import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pyflow import results
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_yield_drag_fit_recovers_a_herschel_bulkley_curve():
+    v = np.geomspace(1e-4, 1e-2, 8)
+    d = 0.42 + 3.0 * v**0.6
+    fit = results.yield_drag_fit(v, d)
+    assert fit["D_0"] == pytest.approx(0.42, rel=1e-4)
+    assert fit["n"] == pytest.approx(0.6, rel=1e-4)
+    zero = results.yield_drag_fit(v, 3.0 * v**0.6)          # no yield drag
+    assert zero["D_0"] < 1e-4
+    few = results.yield_drag_fit(v[:3], d[:3])
+    assert math.isnan(few["D_0"]) and few["points"] == 3
+
+
+def test_wake_density_of_uniform_and_emptied_configurations():
+    rng = np.random.default_rng(1)
+    box = (45.0, 15.0)
+    R = 5.0
+    pts = np.column_stack([rng.uniform(0, box[0], 200_000), rng.uniform(0, box[1], 200_000)])
+    c = np.array(box) / 2
+    pts = pts[np.hypot(*(pts - c).T) >= R]
+    wake, up, n = results.wake_density(pts[None], box, 2 * R)
+    mean = n / (box[0] * box[1] - math.pi * R * R)
+    assert wake / mean == pytest.approx(1.0, abs=0.05)
+    assert up / mean == pytest.approx(1.0, abs=0.05)
+    dx = pts[:, 0] - c[0]
+    empty = pts[~((dx > R) & (dx < R + 2.0) & (np.abs(pts[:, 1] - c[1]) < R / 2))]
+    wake, up, n = results.wake_density(empty[None], box, 2 * R)
+    assert wake == 0.0 and up / (n / (box[0] * box[1] - math.pi * R * R)) > 0.9
+
+
+def _mpirun():
+    exe = Path(sys.executable).parent / "mpirun"
+    return str(exe) if exe.exists() else shutil.which("mpirun")
+
+
+@pytest.mark.parametrize("study", results.STUDIES)
+def test_quick_study_shows_the_papers_qualitative_facts(study, tmp_path):
+    """The CI-sized variant of each study, run for real on 2 ranks (about a minute for
+    the yield drag, less for the others): every check must pass."""
+    mpirun = _mpirun()
+    assert mpirun, "mpirun not found (tools/install.sh installs MPICH)"
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    r = subprocess.run([mpirun, "-n", "2", sys.executable, "-m", "pyflow.results", study,
+                        "--quick", str(tmp_path / "q.h5")], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=900)
+    print(r.stdout, r.stderr)
+    assert r.returncode == 0, r.stdout + r.stderr
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith(("PASS", "FAIL"))]
+    assert len(lines) >= 2 and all(ln.startswith("PASS") for ln in lines)
+
+
+def test_checks_refuse_a_store_without_the_cells_they_need(tmp_path):
+    cfg = ("[model]\nN = 120\nphi = 1.0\nsigma_obs = 3.0\nf_ext = [1e-3, 1e-2]\n[run]\n"
+           "realizations = 1\nt_max = 200.0\nseed = 1\nenergy_every = 10.0\ncheckpoint_every = 100.0\n"
+           "[arrest]\nwindow = 100.0\n")
+    (tmp_path / "c.toml").write_text(cfg)
+    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "c.toml", "-o", "s.h5"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([sys.executable, "-m", "pyflow.results", "yield-drag", "s.h5",
+                        "--check"], cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 2 and "no cell phi = 1.2, f_ext = 0.001" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "pyflow.results", "anisotropy", "s.h5"],
+                       cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 2 and "snapshot" in r.stderr
