@@ -40,6 +40,8 @@ class Options:
     lags: tuple[float, ...] | None = None
     title: str | None = None
     labels: tuple[str, ...] | None = None
+    select: dict | None = None          # {parameter: allowed values} for ensemble figures
+    pool: bool = False                  # merge the cells of several stores
 
 
 # ---- data access -------------------------------------------------------------------
@@ -363,14 +365,33 @@ def fig_anisotropy(ens, opt):
     return fig
 
 
-def _cells(ens):
+def _selected(p, select) -> bool:
+    if not select:
+        return True
+    for k, vals in select.items():
+        if k not in p:
+            raise PlotError(f"--select {k}: no such parameter in the store (one of "
+                            f"{', '.join(sorted(p))})")
+        v = p[k]
+        if not any(v == u or (isinstance(v, float) and isinstance(u, float)
+                              and math.isclose(v, u, rel_tol=1e-9)) for u in vals):
+            return False
+    return True
+
+
+def _cells(ens, select=None):
     """{(line key, f_ext): [task groups]}: one curve per combination of every parameter
     but f_ext (labelled by phi and whatever else varies), one point per f_ext."""
-    params = [_params(g) for g in ens.tasks.values()]
+    groups = [g for g in ens.tasks.values() if _selected(_params(g), select)]
+    return _cells_of(groups)
+
+
+def _cells_of(groups):
+    params = [_params(g) for g in groups]
     varies = sorted(k for k in (params[0] if params else {}) if k != "f_ext" and
                     len({json.dumps(p[k]) for p in params}) > 1)
     cells: dict = {}
-    for g, p in zip(ens.tasks.values(), params):
+    for g, p in zip(groups, params):
         line = tuple((k, p[k]) for k in (["phi"] + [k for k in varies if k != "phi"]))
         cells.setdefault((line, p["f_ext"]), []).append(g)
     return cells
@@ -384,13 +405,19 @@ def _line_label(line) -> str:
 
 def _stores(enss, opt):
     """(label prefix, cells) per store; prefixes only when several stores are drawn."""
-    if opt.labels is not None and len(opt.labels) != len(enss):
+    if opt.labels is not None and len(opt.labels) != (1 if opt.pool else len(enss)):
         raise PlotError(f"--labels gives {len(opt.labels)} label(s) for {len(enss)} store(s)")
+    if opt.pool:                        # one model scanned in several files
+        groups = [g for ens in enss for g in ens.tasks.values()
+                  if _selected(_params(g), opt.select)]
+        if not groups:
+            raise PlotError("the stores hold no finished task (after --select)")
+        return [(opt.labels[0] + ": " if opt.labels else "", _cells_of(groups))]
     out = []
     for i, ens in enumerate(enss):
-        cells = _cells(ens)
+        cells = _cells(ens, opt.select)
         if not cells:
-            raise PlotError(f"{ens.path} holds no finished task")
+            raise PlotError(f"{ens.path} holds no finished task (after --select)")
         pre = opt.labels[i] if opt.labels else (Path(ens.path).stem if len(enss) > 1 else "")
         out.append((pre + ": " if pre else "", cells))
     return out
@@ -594,6 +621,28 @@ def render(figure: str, store_path, out, **options) -> Path:
     return out
 
 
+def _parse_select(items):
+    if not items:
+        return None
+    out = {}
+    for it in items:
+        key, sep, vals = it.partition("=")
+        if not sep or not key or not vals:
+            raise SystemExit(f"pyflow.plot: error: --select {it!r}: expected KEY=V1,V2")
+        parsed = []
+        for v in vals.split(","):
+            low = v.strip().lower()
+            if low in ("true", "false"):
+                parsed.append(low == "true")
+            else:
+                try:
+                    parsed.append(float(v))
+                except ValueError:
+                    parsed.append(v.strip())
+        out[key.strip()] = parsed
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pyflow.plot", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -614,6 +663,10 @@ def main(argv=None) -> int:
     ap.add_argument("--lags", type=float, nargs="+", help="lags of the anisotropy figure")
     ap.add_argument("--title")
     ap.add_argument("--labels", nargs="+", help="legend prefix per store (several stores)")
+    ap.add_argument("--select", action="append", metavar="KEY=V1,V2",
+                    help="ensemble figures: only cells with these parameter values")
+    ap.add_argument("--pool", action="store_true",
+                    help="ensemble figures: merge the cells of several stores of one model")
     a = ap.parse_args(argv)
     if a.list:
         for k, fn in FIGURES.items():
@@ -625,7 +678,8 @@ def main(argv=None) -> int:
         out = render(a.figure, a.store, a.output, task=a.task, t0=a.t0, lag=a.lag,
                      scale=a.scale, r_cut=a.r_cut, dr=a.dr,
                      lags=tuple(a.lags) if a.lags else None, title=a.title,
-                     labels=tuple(a.labels) if a.labels else None)
+                     labels=tuple(a.labels) if a.labels else None,
+                     select=_parse_select(a.select), pool=a.pool)
     except PlotError as exc:
         print(f"pyflow.plot: error: {exc}", file=sys.stderr)
         return 2

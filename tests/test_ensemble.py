@@ -290,11 +290,15 @@ def test_unstable_task_is_recorded_and_others_go_on(tmp_path):
 
 # ---- pieces -------------------------------------------------------------------------
 
-@pytest.mark.parametrize("k,n", [(0, 5), (3, 10), (10, 10), (37, 100)])
+@pytest.mark.parametrize("k,n", [(0, 5), (0, 3), (3, 3), (3, 10), (10, 10), (37, 100)])
 def test_wilson_interval_matches_scipy(k, n):
     ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
     lo, hi = wilson_interval(k, n)
     assert lo == pytest.approx(ci.low, abs=1e-12) and hi == pytest.approx(ci.high, abs=1e-12)
+    if k == 0:
+        assert lo == 0.0                        # exactly: plots take frac - lo >= 0
+    if k == n:
+        assert hi == 1.0
 
 
 def test_arrest_rule_on_synthetic_traces():

@@ -128,3 +128,19 @@ def test_ensemble_figures_overlay_several_stores(tiny, figure):
 def test_single_task_figures_refuse_several_stores(tiny):
     with pytest.raises(plot.PlotError, match="draws one store"):
         plot.render("d2min", [tiny / "s.h5", tiny / "n.h5"], tiny / "x.png")
+
+
+def test_select_and_pool(tiny):
+    out = tiny / "sel.png"
+    plot.render("flow-fraction", tiny / "s.h5", out, select={"phi": [1.2]})
+    with pytest.raises(plot.PlotError, match="after --select"):
+        plot.render("flow-fraction", tiny / "s.h5", out, select={"phi": [0.5]})
+    with pytest.raises(plot.PlotError, match="--select phix: no such parameter"):
+        plot.render("drag", tiny / "s.h5", out, select={"phix": [1.0]})
+    # pooling a store with itself doubles every cell's runs but keeps one line per phi
+    with store.open_ensemble(tiny / "s.h5") as ens:
+        one = plot._cells(ens)
+        two = plot._cells_of(list(ens.tasks.values()) * 2)
+    assert one.keys() == two.keys()
+    assert all(len(two[k]) == 2 * len(one[k]) for k in one)
+    plot.render("drag-velocity", [tiny / "s.h5", tiny / "s.h5"], out, pool=True)
