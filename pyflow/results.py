@@ -118,6 +118,9 @@ def yield_drag_report(path) -> dict:
         k = [r["flowing"] + r["undecided"] for r in rs]
         n = [r["flowing"] + r["undecided"] + r["arrested"] for r in rs]
         fc = critical_force([r["f_ext"] for r in rs], k, n)
+        # the same with undecided runs (not arrested, but v < flow_vfrac f_ext / zeta)
+        # counted as not flowing: the two bracket what a binary criterion could give
+        fc_strict = critical_force([r["f_ext"] for r in rs], [r["flowing"] for r in rs], n)
         phi = rs[0]["params"].phi
         flowing = [r for r in rs if r["arrested"] == 0 and r["flowing"] > 0]
         fit = yield_drag_fit([r["mean_velocity"] for r in flowing],
@@ -127,7 +130,8 @@ def yield_drag_report(path) -> dict:
         # flowing cell's drag is an upper bound of the v -> 0 limit of a rising curve
         held = [r["N"] * r["f_ext"] for r in rs if r["arrested"] > 0]
         moving = [r["mean_drag"] for r in flowing if r["flowing"] + r["undecided"] > 0]
-        out[key] = {"rows": rs, "f_c": fc, "paper_f_c": PAPER["f_c"].get(phi),
+        out[key] = {"rows": rs, "f_c": fc, "f_c_strict": fc_strict,
+                    "paper_f_c": PAPER["f_c"].get(phi),
                     "paper_all_flow": phi in PAPER["all_flow_phi"], "drag_fit": fit,
                     "static_drag_max": max(held) if held else 0.0,
                     "flowing_drag_min": min(moving) if moving else math.nan}
@@ -197,7 +201,8 @@ def format_yield_drag(rep) -> str:
         dfit = ("too few flowing cells for a fit" if math.isnan(fit["D_0"]) else
                 f"D_0 = {fit['D_0']:.3g} +- {fit['D_0_err']:.2g} (n = {fit['n']:.2f}, "
                 f"{fit['points']} cells)")
-        out.append(f"\nf_c = {_fmt_fc(line['f_c'])} ({paper}); yield drag D_y between "
+        out.append(f"\nf_c = {_fmt_fc(line['f_c'])} ({paper}; undecided runs counted as "
+                   f"not flowing: {_fmt_fc(line['f_c_strict'])}); yield drag D_y between "
                    f"{line['static_drag_max']:.3g} (largest drag held by an arrested run) "
                    f"and {line['flowing_drag_min']:.3g} (smallest drag of a flowing cell); "
                    f"drag-velocity fit F_x = D_0 + a v^n: {dfit}\n")
