@@ -35,7 +35,7 @@ contains
   ! 8 a particle beyond a wall's outer face by more than mon(1); 9 a particle deeper
   ! than mon(2) inside the obstacle; 10 the energy rose by more than mon(3) per particle
   ! between two samples.  For 8-10 bad = particle (0 for 10), and the sampled state
-  ! is the state at the step ctr(1).
+  ! is the state at the step ctr(1).  11: split /= 0 with method /= 1 (refused).
   ! method: 1 explicit Euler, 2 Heun (explicit trapezoid, second order):
   !   r* = r + dt f(r)/zeta,  r(t+dt) = r + dt (f(r) + f(r*)) / (2 zeta).
   ! mon(1:3): the monitor tolerances (<= 0 switches one off); est(1): the energy of the
@@ -83,6 +83,10 @@ contains
     samples = 0d0
     allocate (work(maxpairs, 2))
     if (method == 2) allocate (xp(n, 2), fp(n, 2))
+    if (split /= 0 .and. method /= 1) then
+      status = 11
+      return
+    end if
     dtz = dt / zeta
     perl = max(pery, pairy)            ! the list sees the y images
     wstep = walls                      ! walls and obstacle in the force of the step

@@ -253,9 +253,13 @@ def parse_config(text: str) -> EnsembleConfig:
     if r["stability"] not in ("error", "warn", "off"):
         raise ConfigError(f"[run] stability = {r['stability']!r}: allowed 'error', 'warn', "
                           "'off'")
+    if r["method"] != "euler" and any(p.boundary_substep for p in cells):
+        raise ConfigError(f"[run] method = {r['method']!r} with [model] boundary_substep = "
+                          "true: the seed-code sub-step scheme is defined for method = "
+                          "'euler' only")
     if r["stability"] == "error":
         for p in cells:
-            harmonic = p.K > 0 and (p.walls or p.sigma_obs > 0)
+            harmonic = p.K > 0 and (p.walls or p.sigma_obs_eff > 0)
             bound = 2 * p.zeta / p.K if harmonic else math.inf
             if abs(p.f_ext) * p.dt / p.zeta > 0.5:
                 raise ConfigError(

@@ -72,6 +72,12 @@ def channel_box(p: Params, sigma: np.ndarray) -> tuple[float, float]:
             f"phi = {p.phi!r}, gamma = {p.gamma!r} the free height is L_y - 2w = "
             f"{free_y:.4g} and L_x = {L_x:.4g}; allowed range 0 <= sigma_obs < "
             f"{min(free_y, L_x):.4g} (or raise N, lower phi)")
+    sf = p.sigma_obs_force
+    if sf is not None and sf > 0.0 and not (sf < free_y and sf < L_x):
+        raise ValueError(
+            f"sigma_obs_force = {sf!r} does not fit the channel: the free height is "
+            f"L_y - 2w = {free_y:.4g} and L_x = {L_x:.4g}; allowed range 0 <= "
+            f"sigma_obs_force < {min(free_y, L_x):.4g}")
     return L_x, L_y
 
 

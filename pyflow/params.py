@@ -105,6 +105,16 @@ class Params:
                                      " (finite)")
             if not test(value):
                 raise ValueError(f"{name} = {value!r} is invalid: allowed range {allowed}")
+        # settings equivalent to the paper's model are stored as the defaults, so they
+        # share its identity (seed, resume check): not a change of physics
+        if self.sigma_obs_force is not None and self.sigma_obs_force == self.sigma_obs:
+            object.__setattr__(self, "sigma_obs_force", None)
+        if self.pair_image_y and not self.walls:       # the bulk box is periodic in y
+            object.__setattr__(self, "pair_image_y", False)
+        if self.boundary_substep and not self.walls:
+            raise ValueError("boundary_substep = True is invalid with walls = False: the "
+                             "seed code's sub-step belongs to its walled channel; allowed "
+                             "range walls = True")
 
     # ---- conversions -------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:

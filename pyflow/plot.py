@@ -47,7 +47,10 @@ class Options:
 # ---- data access -------------------------------------------------------------------
 
 def _params(g) -> dict:
-    return json.loads(store._str(g.attrs["params"]))
+    """The task's parameters with every key present (stores leave the seed-code
+    switches out at their defaults: Params.identity)."""
+    from .params import SCENE_DEFAULTS
+    return {**SCENE_DEFAULTS, **json.loads(store._str(g.attrs["params"]))}
 
 
 def _pick_task(ens, opt: Options, need_snapshots: int = 0):
@@ -288,14 +291,16 @@ def fig_nonaffine(ens, opt):
     return fig
 
 
-def anisotropy_table(ens, lags) -> dict:
+def anisotropy_table(ens, lags, select=None) -> dict:
     """{delta: {lag: (A-bar, standard error, number of pairs, number of runs)}} from
     the snapshots in each task's steady window, pooled over realizations.  The
     standard error is that of the per-run means across runs (consecutive pairs of one
     run are correlated, so the pooled-pair error would be too small); with a single
     run it is the pooled-pair error."""
     out: dict = {}
-    for name in sorted(ens.tasks):
+    names = [n for n in sorted(ens.tasks) if _selected(_params(ens.tasks[n]), select)]
+    _one_line_but(ens, "delta", "A-bar", names)
+    for name in names:
         g = ens.tasks[name]
         t = g["snapshots/t"][()]
         if len(t) < 2:
@@ -337,6 +342,18 @@ def anisotropy_table(ens, lags) -> dict:
     return table
 
 
+def _one_line_but(ens, key, what, names=None):
+    """Refuse a store whose tasks (or those named) differ in any parameter but `key`
+    (they would be pooled silently)."""
+    params = [_params(ens.tasks[n]) for n in (sorted(ens.tasks) if names is None else names)]
+    other = sorted(k for k in (params[0] if params else {}) if k != key and
+                   len({json.dumps(p[k]) for p in params}) > 1)
+    if other:
+        raise PlotError(f"{ens.path}: {what} pools the runs of one {key} value, but the "
+                        f"tasks also differ in {', '.join(other)}; use a store that scans "
+                        f"{key} only, or --select")
+
+
 def fig_anisotropy(ens, opt):
     """A-bar against delta for several lags (an anisotropy ensemble)."""
     snaps = [n for n, g in ens.tasks.items() if len(g["snapshots/t"]) >= 2]
@@ -346,7 +363,7 @@ def fig_anisotropy(ens, opt):
     t = ens.tasks[snaps[0]]["snapshots/t"][()]
     spacing = float(np.median(np.diff(t)))
     lags = opt.lags or tuple(spacing * m for m in (1, 4, 16) if m < len(t))
-    table = anisotropy_table(ens, lags)
+    table = anisotropy_table(ens, lags, opt.select)
     if not table:
         raise PlotError(f"no snapshot pair at lags {lags} inside the steady windows of "
                         f"{ens.path}")
@@ -505,13 +522,14 @@ def fig_drag(enss, opt):
 
 
 def _run_means(g):
-    """(status, second-half mean drag_x, second-half mean v_x) of one task, or None."""
+    """(status, drag_x, v_x) of one task, or None: second-half means, or for an
+    arrested run the values of its arrested state (the last sample)."""
     dx = g["traces/drag_x"][()]
     if not len(dx):
         return None
-    h = len(dx) // 2
-    return (store._str(g.attrs["status"]), float(dx[h:].mean()),
-            float(g["traces/v_x"][h:].mean()))
+    st = store._str(g.attrs["status"])
+    h = len(dx) - 1 if st == "arrested" else len(dx) // 2
+    return (st, float(dx[h:].mean()), float(g["traces/v_x"][h:].mean()))
 
 
 def fig_drag_velocity(enss, opt):
@@ -662,12 +680,13 @@ def main(argv=None) -> int:
     ap.add_argument("--dr", type=float, default=0.2, help="neighbour-change margin")
     ap.add_argument("--lags", type=float, nargs="+", help="lags of the anisotropy figure")
     ap.add_argument("--title")
-    ap.add_argument("--labels", nargs="+", help="legend prefix per store (several stores)")
+    ap.add_argument("--labels", help="legend prefix per store, comma-separated (several "
+                    "stores)")
     ap.add_argument("--select", action="append", metavar="KEY=V1,V2",
                     help="ensemble figures: only cells with these parameter values")
     ap.add_argument("--pool", action="store_true",
                     help="ensemble figures: merge the cells of several stores of one model")
-    a = ap.parse_args(argv)
+    a = ap.parse_intermixed_args(argv)
     if a.list:
         for k, fn in FIGURES.items():
             print(f"{k:16s} {fn.__doc__.strip().splitlines()[0]}")
@@ -678,7 +697,8 @@ def main(argv=None) -> int:
         out = render(a.figure, a.store, a.output, task=a.task, t0=a.t0, lag=a.lag,
                      scale=a.scale, r_cut=a.r_cut, dr=a.dr,
                      lags=tuple(a.lags) if a.lags else None, title=a.title,
-                     labels=tuple(a.labels) if a.labels else None,
+                     labels=tuple(x.strip() for x in a.labels.split(",")) if a.labels
+                     else None,
                      select=_parse_select(a.select), pool=a.pool)
     except PlotError as exc:
         print(f"pyflow.plot: error: {exc}", file=sys.stderr)

@@ -56,15 +56,6 @@ def _rows(path) -> list[dict]:
     return rows
 
 
-def _group(rows, key="phi") -> dict:
-    out: dict = {}
-    for r in rows:
-        out.setdefault(r.get(key), []).append(r)
-    for rs in out.values():
-        rs.sort(key=lambda r: r["f_ext"])
-    return out
-
-
 def yield_drag_fit(v, drag, drag_err=None) -> dict:
     """Herschel-Bulkley form of the drag-velocity curve, drag = D_0 + a v^n, fitted to
     flowing cells (v > 0) by weighted least squares (scipy.optimize.curve_fit).
@@ -80,7 +71,8 @@ def yield_drag_fit(v, drag, drag_err=None) -> dict:
     sig = None
     if drag_err is not None:
         e = np.asarray(drag_err, dtype=np.float64)[keep]
-        sig = np.where(np.isfinite(e) & (e > 0), e, np.nanmax(np.r_[e, 1e-12]))
+        if np.all(np.isfinite(e) & (e > 0)):     # weights only when every error is known
+            sig = e
     p0 = (max(0.0, d.min() * 0.5), (d.max() - d.min()) / max(v.max() ** 0.5, 1e-12), 0.5)
     try:
         popt, pcov = curve_fit(lambda x, d0, a, n: d0 + a * x**n, v, d, p0=p0, sigma=sig,
@@ -138,30 +130,33 @@ def yield_drag_report(path) -> dict:
     return out
 
 
-def _cell(rep, phi, f_ext) -> dict:
-    for line in rep.values():
-        for r in line["rows"]:
-            if math.isclose(r["params"].phi, phi) and \
-                    math.isclose(r["f_ext"], f_ext, rel_tol=1e-9):
-                return r
-    raise ResultsError(f"no cell phi = {phi:g}, f_ext = {f_ext:g} in the store: the check "
-                       "needs it")
+def _cells_at(rep, phi, f_ext) -> list[dict]:
+    """Every cell (one per line of the store) at this phi and f_ext; an error if none."""
+    out = [r for line in rep.values() for r in line["rows"]
+           if math.isclose(r["params"].phi, phi) and
+           math.isclose(r["f_ext"], f_ext, rel_tol=1e-9)]
+    if not out:
+        raise ResultsError(f"no cell phi = {phi:g}, f_ext = {f_ext:g} in the store: the "
+                           "check needs it")
+    return out
 
 
 def yield_drag_checks(rep) -> list[tuple[str, bool, str]]:
     """The paper's facts at phi = 1.2 that hold whatever f_c is exactly: every run at
-    f_ext = 1e-3 flows, every run at f_ext = 1e-5 arrests."""
+    f_ext = 1e-3 flows (v >= flow_vfrac f_ext / zeta: undecided does not count), every
+    run at f_ext = 1e-5 arrests; a failed or unstable run fails the check."""
     out = []
     for f, want in ((1e-3, "flowing"), (1e-5, "arrested")):
-        r = _cell(rep, 1.2, f)
-        decided = r["flowing"] + r["undecided"] + r["arrested"]
-        if want == "flowing":
-            ok = decided > 0 and r["arrested"] == 0
-        else:
-            ok = decided > 0 and r["arrested"] == decided
-        out.append((f"phi = 1.2, f_ext = {f:g}: all {decided} runs {want}", ok,
-                    f"{r['flowing']} flowing, {r['undecided']} undecided, "
-                    f"{r['arrested']} arrested, {r['failed'] + r['unstable']} failed"))
+        for r in _cells_at(rep, 1.2, f):
+            n = r["finished"]
+            bad = r["failed"] + r["unstable"]
+            ok = n > 0 and bad == 0 and r[want] == n
+            where = ", ".join(f"{k} = {v}" for k, v in r["params"].identity().items()
+                              if k not in ("phi", "f_ext") and k in r)
+            out.append((f"phi = 1.2, f_ext = {f:g}{', ' + where if where else ''}: all "
+                        f"{n} runs {want}", ok,
+                        f"{r['flowing']} flowing, {r['undecided']} undecided, "
+                        f"{r['arrested']} arrested, {bad} failed or unstable"))
     return out
 
 
@@ -288,8 +283,13 @@ def wake_report(path, depth=2.0) -> dict:
     from .analysis import steady_window
     from .geometry import accessible_area
     from .params import Params
+    from .plot import PlotError, _one_line_but
     out: dict = {}
     with store.open_ensemble(path) as ens:
+        try:
+            _one_line_but(ens, "f_ext", "the wake table")
+        except PlotError as exc:
+            raise ResultsError(str(exc)) from None
         for name in sorted(ens.tasks):
             g = ens.tasks[name]
             t = g["snapshots/t"][()]
@@ -305,7 +305,9 @@ def wake_report(path, depth=2.0) -> dict:
             box = tuple(g["final/box"][()])
             wake, up, n = wake_density(g["snapshots/positions"][keep[0]:], box,
                                        p.sigma_obs_eff, depth)
-            mean = n / accessible_area(p, *box)
+            # the area the forces leave open (sigma_obs_force in the seed-code scene)
+            mean = n / accessible_area(p.replace(sigma_obs=p.sigma_obs_eff,
+                                                 sigma_obs_force=None), *box)
             out.setdefault(p.f_ext, []).append((wake / mean, up / mean, len(keep)))
     if not out:
         raise ResultsError(f"{path}: no task with snapshots in its steady window "
@@ -380,8 +382,10 @@ def main(argv=None) -> int:
             a.store, a.check = out, True
         if a.store is None:
             ap.error("give STORE.h5, or --quick")
+        if a.config and not a.quick:
+            ap.error("--config goes with --quick (the config of the run to make)")
         text, checks = report(a.study, a.store, a.check)
-    except (ResultsError, store.StoreError, OSError) as exc:
+    except (ResultsError, store.StoreError, OSError, ValueError) as exc:
         print(f"pyflow.results: error: {exc}", file=sys.stderr)
         return 2
     print(text)

@@ -91,6 +91,7 @@ _STATUS = {
                     "for f_ext, or an unstable dt)"),
     10: ("energy_jump", "the potential energy rose by more than energy_jump per particle "
                         "between two samples (an instability)"),
+    11: ("method", "boundary_substep needs method = 'euler'"),
 }
 
 #: run-time monitor defaults (mean diameters; eps per particle); 0 switches one off

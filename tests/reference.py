@@ -81,7 +81,7 @@ def seed_code_reference(pos, sigma, box, p, nsteps):
     dtz = p.dt / p.zeta
     R = p.sigma_obs_eff / 2
     c = np.array([L_x / 2, L_y / 2])
-    pairs_only = p.replace(K=0.0, walls=False)        # y images, no wall/obstacle term
+    pairs_only = p.replace(K=0.0, walls=False, boundary_substep=False)  # y images only
     obs = []
     for _ in range(nsteps):
         f, _ = forces_energy(pos, sigma, box, pairs_only)

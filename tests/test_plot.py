@@ -46,7 +46,9 @@ def tiny(tmp_path_factory):
 @pytest.mark.parametrize("ext,lo,hi", [(".png", 15_000, 3_000_000), (".pdf", 8_000, 3_000_000)])
 def test_every_figure_renders(tiny, figure, ext, lo, hi):
     out = tiny / f"{figure}{ext}"
-    plot.render(figure, tiny / "s.h5", out, lag=100.0 if figure != "anisotropy" else None)
+    sel = {"phi": [1.2], "f_ext": [1e-3]} if figure == "anisotropy" else None
+    plot.render(figure, tiny / "s.h5", out, lag=100.0 if figure != "anisotropy" else None,
+                select=sel)
     size = out.stat().st_size
     assert lo < size < hi, (figure, size)
     head = out.read_bytes()[:8]
@@ -144,3 +146,29 @@ def test_select_and_pool(tiny):
     assert one.keys() == two.keys()
     assert all(len(two[k]) == 2 * len(one[k]) for k in one)
     plot.render("drag-velocity", [tiny / "s.h5", tiny / "s.h5"], out, pool=True)
+
+
+def test_stores_mixing_switch_settings_keep_their_lines(tmp_path):
+    """Stores leave switches out at their defaults; the figures must still tell the
+    cells apart (one line per setting) and --select must see the key everywhere."""
+    cfg = CFG.replace("phi = [1.0, 1.2]", "phi = 1.2\nboundary_substep = [false, true]")
+    (tmp_path / "m.toml").write_text(cfg)
+    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "m.toml", "-o", "m.h5"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    with store.open_ensemble(tmp_path / "m.h5") as ens:
+        lines = {k[0] for k in plot._cells(ens)}
+        assert len(lines) == 2
+        assert {dict(ln)["boundary_substep"] for ln in lines} == {False, True}
+        only = {k[0] for k in plot._cells(ens, {"boundary_substep": [True]})}
+        assert len(only) == 1
+    for fig in ("flow-fraction", "drag-velocity"):
+        plot.render(fig, tmp_path / "m.h5", tmp_path / f"{fig}.png",
+                    select={"boundary_substep": [True]})
+    with pytest.raises(plot.PlotError, match="also differ in boundary_substep"):
+        plot.render("anisotropy", tmp_path / "m.h5", tmp_path / "a.png")
+    # the command line takes options before and after the stores
+    r = subprocess.run([sys.executable, "-m", "pyflow.plot", "drag", "--select",
+                        "boundary_substep=true", "m.h5", "-o", "d.png", "--labels", "x"],
+                       cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr

@@ -81,4 +81,4 @@ def test_checks_refuse_a_store_without_the_cells_they_need(tmp_path):
     assert r.returncode == 2 and "no cell phi = 1.2, f_ext = 0.001" in r.stderr
     r = subprocess.run([sys.executable, "-m", "pyflow.results", "anisotropy", "s.h5"],
                        cwd=tmp_path, capture_output=True, text=True)
-    assert r.returncode == 2 and "snapshot" in r.stderr
+    assert r.returncode == 2 and "A-bar pools the runs of one delta" in r.stderr

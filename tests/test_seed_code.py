@@ -18,8 +18,11 @@ def small(**kw):
     return pyflow.Params(**{**base, **kw})
 
 
-def test_seed_scene_trajectory_equals_reference():
-    p = small(**SEED)
+@pytest.mark.parametrize("K,zeta", [(10.0, 1.0), (5.0, 1.0), (15.0, 1.0), (10.0, 2.0)])
+def test_seed_scene_trajectory_equals_reference(K, zeta):
+    """K dt / zeta = 1 is a projection; the other values tell an Euler sub-step from a
+    projection and dt from dt / zeta."""
+    p = small(**SEED, K=K, zeta=zeta)
     sim = pyflow.Simulation(p, seed=4)
     start = sim.unwrapped_positions
     sim.run(300)
@@ -88,6 +91,40 @@ def test_sampled_drag_and_velocity_are_the_substep_constraint():
     np.testing.assert_allclose(sim2.forces().mean(axis=0) / p.zeta, v, rtol=1e-9, atol=1e-13)
 
 
+def test_the_box_is_sized_by_sigma_obs_not_by_the_force_diameter():
+    a = pyflow.Simulation(small(), seed=9)
+    b = pyflow.Simulation(small(**SEED), seed=9)
+    assert a.box == b.box
+    np.testing.assert_array_equal(a.diameters, b.diameters)
+    # the start avoids only the disk the force acts on (diameter 3 instead of 5)
+    L_x, L_y = b.box
+    r = np.hypot(b.positions[:, 0] - L_x / 2, b.positions[:, 1] - L_y / 2)
+    assert r.min() >= 1.5 and r.min() < 2.5
+
+
+def test_seed_of_a_paper_cell_is_the_one_from_before_the_switches():
+    """The cell hash of a parameter set without switches equals the hash of the
+    13-field record that existed before them (computed here without identity())."""
+    import hashlib
+    from pyflow.config import _cell_hash
+    old_fields = ["N", "phi", "delta", "gamma", "w", "sigma_obs", "K", "alpha", "f_ext",
+                  "dt", "zeta", "eps", "walls"]
+    p = pyflow.Params(phi=1.1, f_ext=3e-4)
+    text = json.dumps({k: getattr(p, k) for k in old_fields}, sort_keys=True)
+    want = int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")
+    assert _cell_hash(p) == want
+    assert _cell_hash(p.replace(boundary_substep=True)) != want
+
+
+def test_equivalent_settings_are_the_paper_model():
+    assert pyflow.Params(sigma_obs_force=10.0) == pyflow.Params()
+    assert pyflow.Params(walls=False, pair_image_y=True) == pyflow.Params(walls=False)
+    with pytest.raises(ValueError, match="boundary_substep = True is invalid with walls"):
+        pyflow.Params(walls=False, boundary_substep=True)
+    with pytest.raises(ValueError, match="sigma_obs_force = 16.0 does not fit"):
+        pyflow.Simulation(pyflow.Params(sigma_obs_force=16.0))
+
+
 def test_paper_model_identity_is_unchanged_by_the_switches():
     """Seeds and resume checks hash Params.identity(): switches at their defaults are
     left out, so stores written before the switches existed stay valid."""
@@ -108,6 +145,9 @@ def test_bad_switch_values_are_refused():
     with pytest.raises(ValueError, match="boundary_substep"):
         pyflow.Simulation(small(boundary_substep=True), method="heun")
     text = "[model]\nN = 150\nsigma_obs = 4.0\nboundary_substep = 'yes'\n[run]\n" \
-           "realizations = 1\nt_max = 10.0\nseed = 1\nenergy_every = 10.0\n"
+           "realizations = 1\nt_max = 10.0\nseed = 1\nenergy_every = 10.0\ncheckpoint_every = 10.0\n"
     with pytest.raises(ConfigError, match="boundary_substep"):
         parse_config(text)
+    heun = text.replace("'yes'", "true").replace("[run]\n", "[run]\nmethod = 'heun'\n")
+    with pytest.raises(ConfigError, match="method = 'heun' with \\[model\\] boundary_subst"):
+        parse_config(heun)
