@@ -42,6 +42,7 @@ class Options:
     labels: tuple[str, ...] | None = None
     select: dict | None = None          # {parameter: allowed values} for ensemble figures
     pool: bool = False                  # merge the cells of several stores
+    dpi: float = 150.0
 
 
 # ---- data access -------------------------------------------------------------------
@@ -292,12 +293,15 @@ def fig_nonaffine(ens, opt):
 
 
 def anisotropy_table(ens, lags, select=None) -> dict:
-    """{delta: {lag: (A-bar, standard error, number of pairs, number of runs)}} from
-    the snapshots in each task's steady window, pooled over realizations.  The
-    standard error is that of the per-run means across runs (consecutive pairs of one
-    run are correlated, so the pooled-pair error would be too small); with a single
-    run it is the pooled-pair error."""
+    """{delta: {lag: (A-bar, standard error, number of pairs, number of runs, runs
+    left out)}} from the snapshots in each flowing task's steady window, pooled over
+    realizations.  The standard error is that of the per-run means across runs
+    (consecutive pairs of one run are correlated, so the pooled-pair error would be too
+    small); with a single run it is the pooled-pair error.  Runs that are not flowing
+    (arrested or undecided) are left out: A of a state that does not move is the
+    anisotropy of round-off, not of plastic rearrangements."""
     out: dict = {}
+    left: dict = {}
     names = [n for n in sorted(ens.tasks) if _selected(_params(ens.tasks[n]), select)]
     _one_line_but(ens, "delta", "A-bar", names)
     for name in names:
@@ -306,6 +310,9 @@ def anisotropy_table(ens, lags, select=None) -> dict:
         if len(t) < 2:
             continue
         p = _params(g)
+        if store._str(g.attrs["status"]) != "flowing":
+            left[p["delta"]] = left.get(p["delta"], 0) + 1
+            continue
         tr = g["traces"]
         w = analysis.steady_window(tr["t"][()], tr["e_pair"][()] + tr["e_wall"][()] +
                                    tr["e_obs"][()])
@@ -338,7 +345,8 @@ def anisotropy_table(ens, lags, select=None) -> dict:
                 se = runs.std(ddof=1) / math.sqrt(len(runs))
             else:
                 se = A.std(ddof=1) / math.sqrt(len(A)) if len(A) > 1 else float("nan")
-            table[delta][lag] = (float(A.mean()), float(se), int(len(A)), len(runs))
+            table[delta][lag] = (float(A.mean()), float(se), int(len(A)), len(runs),
+                                 left.get(delta, 0))
     return table
 
 
@@ -609,6 +617,9 @@ def render(figure: str, store_path, out, **options) -> Path:
     if out.suffix.lower() not in (".png", ".pdf"):
         raise PlotError(f"-o {out}: the output must end in .png or .pdf")
     opt = Options(**options)
+    if not (isinstance(opt.dpi, (int, float)) and math.isfinite(opt.dpi)
+            and 20 <= opt.dpi <= 1200):
+        raise PlotError(f"--dpi {opt.dpi!r}: allowed range 20 to 1200")
     paths = list(store_path) if isinstance(store_path, (list, tuple)) else [store_path]
     if len(paths) > 1 and figure not in MULTI:
         raise PlotError(f"figure {figure!r} draws one store; several are allowed only for "
@@ -634,7 +645,7 @@ def render(figure: str, store_path, out, **options) -> Path:
             raise PlotError(f"figure {figure!r} cannot be drawn from {store_path}: {exc}") \
                 from None
     fig.tight_layout()
-    fig.savefig(out)
+    fig.savefig(out, dpi=opt.dpi)
     plt.close(fig)
     return out
 
@@ -684,6 +695,7 @@ def main(argv=None) -> int:
                     "stores)")
     ap.add_argument("--select", action="append", metavar="KEY=V1,V2",
                     help="ensemble figures: only cells with these parameter values")
+    ap.add_argument("--dpi", type=float, default=150.0, help="PNG resolution (default 150)")
     ap.add_argument("--pool", action="store_true",
                     help="ensemble figures: merge the cells of several stores of one model")
     a = ap.parse_intermixed_args(argv)
@@ -699,7 +711,7 @@ def main(argv=None) -> int:
                      lags=tuple(a.lags) if a.lags else None, title=a.title,
                      labels=tuple(x.strip() for x in a.labels.split(",")) if a.labels
                      else None,
-                     select=_parse_select(a.select), pool=a.pool)
+                     select=_parse_select(a.select), pool=a.pool, dpi=a.dpi)
     except PlotError as exc:
         print(f"pyflow.plot: error: {exc}", file=sys.stderr)
         return 2

@@ -8,7 +8,7 @@ D=${1:-.}
 O=${2:-docs/results}
 PY=${PYTHON:-python}
 mkdir -p "$O"
-plot() { "$PY" -m pyflow.plot "$@"; }
+plot() { "$PY" -m pyflow.plot "$@" --dpi 90; }
 
 # 1. yield drag
 plot flow-fraction "$D/results_yield_drag.h5" "$D/results_drag_curve.h5" --pool -o "$O/flow_fraction.png"

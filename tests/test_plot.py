@@ -172,3 +172,14 @@ def test_stores_mixing_switch_settings_keep_their_lines(tmp_path):
                         "boundary_substep=true", "m.h5", "-o", "d.png", "--labels", "x"],
                        cwd=tmp_path, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+def test_dpi_sets_the_png_size(tiny):
+    small, big = tiny / "d90.png", tiny / "d300.png"
+    plot.render("energy", tiny / "s.h5", small, dpi=90)
+    plot.render("energy", tiny / "s.h5", big, dpi=300)
+    import matplotlib.image as mpimg
+    h90, h300 = mpimg.imread(small).shape[0], mpimg.imread(big).shape[0]
+    assert h300 / h90 == pytest.approx(300 / 90, rel=0.02)
+    with pytest.raises(plot.PlotError, match="--dpi 5: allowed range"):
+        plot.render("energy", tiny / "s.h5", small, dpi=5)
