@@ -292,7 +292,7 @@ def fig_nonaffine(ens, opt):
     return fig
 
 
-def anisotropy_table(ens, lags, select=None) -> dict:
+def anisotropy_table(ens, lags, select=None, local_bins=None) -> dict:
     """{delta: {lag: (A-bar, standard error, number of pairs, number of runs, runs
     left out)}} from the snapshots in each flowing task's steady window, pooled over
     realizations.  The standard error is that of the per-run means across runs
@@ -333,7 +333,8 @@ def anisotropy_table(ens, lags, select=None) -> dict:
             bulk = not p.get("walls", True)
             _, _, A = analysis.mean_anisotropy(
                 pos, box, m, image=img, periodic_y=bulk,
-                image_y=g["snapshots/image_y"][keep[0]:] if bulk else None)
+                image_y=g["snapshots/image_y"][keep[0]:] if bulk else None,
+                local_bins=local_bins)
             out.setdefault(p["delta"], {}).setdefault(lag, []).append(A)
     table = {}
     for delta, per in out.items():

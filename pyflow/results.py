@@ -206,12 +206,13 @@ def format_yield_drag(rep) -> str:
 
 # ---- anisotropy ----------------------------------------------------------------------
 
-def anisotropy_report(path, lags=(100.0, 300.0, 1200.0)) -> dict:
-    """{delta: {lag: (A-bar, standard error, pairs, runs)}} (pyflow.plot.anisotropy_table)."""
+def anisotropy_report(path, lags=(100.0, 300.0, 1200.0), local_bins=None) -> dict:
+    """{delta: {lag: (A-bar, standard error, pairs, runs, runs left out)}}
+    (pyflow.plot.anisotropy_table; local_bins: see analysis.mean_anisotropy)."""
     from .plot import PlotError, anisotropy_table
     with store.open_ensemble(path) as ens:
         try:
-            table = anisotropy_table(ens, lags)
+            table = anisotropy_table(ens, lags, local_bins=local_bins)
         except PlotError as exc:
             raise ResultsError(str(exc)) from None
     if not table:
@@ -346,12 +347,12 @@ def _quick_config(study: str) -> Path:
     return path
 
 
-def report(study: str, path, check: bool) -> tuple[str, list]:
+def report(study: str, path, check: bool, local_bins=None) -> tuple[str, list]:
     if study == "yield-drag":
         rep = yield_drag_report(path)
         return format_yield_drag(rep), (yield_drag_checks(rep) if check else [])
     if study == "anisotropy":
-        rep = anisotropy_report(path)
+        rep = anisotropy_report(path, local_bins=local_bins)
         return format_anisotropy(rep), (anisotropy_checks(rep) if check else [])
     rep = wake_report(path)
     return format_wake(rep), (wake_checks(rep) if check else [])
@@ -367,6 +368,10 @@ def main(argv=None) -> int:
     ap.add_argument("--config", help="config for --quick (default runs/quick/...)")
     ap.add_argument("--check", action="store_true",
                     help="test the paper's qualitative facts; exit 1 if one fails")
+    ap.add_argument("--local-bins", type=int, nargs=2, metavar=("NX", "NY"),
+                    help="anisotropy: subtract the mean displacement per cell of an NX x "
+                         "NY grid instead of the global mean (a diagnostic, not the "
+                         "paper's A)")
     a = ap.parse_intermixed_args(argv)
     rank = 0
     try:
@@ -384,7 +389,9 @@ def main(argv=None) -> int:
             ap.error("give STORE.h5, or --quick")
         if a.config and not a.quick:
             ap.error("--config goes with --quick (the config of the run to make)")
-        text, checks = report(a.study, a.store, a.check)
+        if a.local_bins and (a.study != "anisotropy" or a.check or a.quick):
+            ap.error("--local-bins is an anisotropy diagnostic, without --check/--quick")
+        text, checks = report(a.study, a.store, a.check, a.local_bins)
     except (ResultsError, store.StoreError, OSError, ValueError) as exc:
         print(f"pyflow.results: error: {exc}", file=sys.stderr)
         return 2

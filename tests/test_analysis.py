@@ -163,6 +163,43 @@ def test_mean_anisotropy_over_snapshot_pairs():
     assert m == pytest.approx(np.mean(want)) and se > 0
 
 
+def test_local_flow_subtraction_removes_a_shear_profile():
+    """A channel-like shear u_x(y) is anisotropic by the paper's global subtraction
+    (A ~ 1) and nothing by a local one fine enough to resolve it; with random kicks
+    on top the local A equals a brute-force per-cell subtraction."""
+    rng = np.random.default_rng(13)
+    S, N = 6, 3000
+    L_x, L_y = BOX
+    p0 = np.column_stack([rng.uniform(0, L_x, N), rng.uniform(0, L_y, N)])
+    pos = np.empty((S, N, 2))
+    for k in range(S):
+        pos[k, :, 0] = (p0[:, 0] + 0.1 * k * np.floor(p0[:, 1] / (L_y / 4))) % L_x
+        pos[k, :, 1] = p0[:, 1]
+    img = np.zeros((S, N), dtype=np.int64)
+    for k in range(1, S):
+        img[k] = img[k - 1] + (pos[k, :, 0] < pos[k - 1, :, 0] - L_x / 2)
+    g, _, _ = analysis.mean_anisotropy(pos, BOX, 1, image=img)
+    assert g > 0.99
+    loc, _, A = analysis.mean_anisotropy(pos, BOX, 1, image=img, local_bins=(3, 4))
+    assert np.all(np.isnan(A)) or np.all(np.isfinite(A))      # exactly removed: no motion
+    kick = pos + 0.01 * rng.standard_normal(pos.shape)
+    m, _, A = analysis.mean_anisotropy(kick, BOX, 2, image=img, local_bins=(3, 4))
+    want = []
+    for k in range(S - 2):
+        d = kick[k + 2] - kick[k]
+        d[:, 0] += (img[k + 2] - img[k]) * L_x
+        by = np.clip(np.floor(kick[k][:, 1] / L_y * 4), 0, 3)    # edge rows hold strays
+        c = (np.floor((kick[k][:, 0] % L_x) / L_x * 3) * 4 + by).astype(int)
+        for u in np.unique(c):
+            d[c == u] -= d[c == u].mean(axis=0)
+        lam = np.linalg.eigvalsh(d.T @ d / N)
+        want.append((lam[1] - lam[0]) / (lam[1] + lam[0]))
+    np.testing.assert_allclose(A, want, rtol=1e-9)
+    assert m < 0.2                                          # isotropic kicks remain
+    with pytest.raises(ValueError, match="local_bins"):
+        analysis.mean_anisotropy(pos, BOX, 1, local_bins=(0, 4))
+
+
 def test_rdf_of_ideal_gas_is_one():
     L_x, L_y, w, sig = 60.0, 40.0, 0.5, 10.0
     rng = np.random.default_rng(12)

@@ -62,11 +62,15 @@ def anisotropy(r0, r1, box, image0=None, image1=None, **kw) -> float:
 
 def mean_anisotropy(positions, box, lag: int, image=None, start: int = 0,
                     stride: int = 1, periodic_y: bool = False,
-                    image_y=None) -> tuple[float, float, np.ndarray]:
+                    image_y=None, local_bins=None) -> tuple[float, float, np.ndarray]:
     """A-bar over all snapshot pairs (k, k + lag), k = start, start + stride, ...
 
     positions: (S, N, 2) snapshots at equal spacing; image: (S, N) image counts or
     None. Returns (mean, standard error, the A values). Vectorised over the pairs.
+    local_bins = (nx, ny): a diagnostic beyond the paper, which subtracts the mean
+    velocity of the whole system: subtract instead the mean displacement of the disks
+    that start in the same cell of an nx x ny grid over the box (a coarse-grained
+    local flow), which removes the spread of the streamwise displacement.
     """
     pos = np.asarray(positions, dtype=np.float64)
     if pos.ndim != 3 or pos.shape[2] != 2:
@@ -90,7 +94,22 @@ def mean_anisotropy(positions, box, lag: int, image=None, start: int = 0,
                 d[..., 1] += (iy[k0 + lag] - iy[k0]) * box[1]
     else:
         min_image(d, box, periodic_y)
-    d -= d.mean(axis=1, keepdims=True)
+    if local_bins is None:
+        d -= d.mean(axis=1, keepdims=True)
+    else:
+        nx, ny = (int(v) for v in local_bins)
+        if nx < 1 or ny < 1:
+            raise ValueError(f"local_bins = {local_bins!r}: allowed range two integers >= 1")
+        p0 = pos[k0]
+        bx = np.clip(np.floor((p0[..., 0] % L_x) / L_x * nx).astype(np.int64), 0, nx - 1)
+        by = np.clip(np.floor(p0[..., 1] / box[1] * ny).astype(np.int64), 0, ny - 1)
+        flat = (np.arange(len(k0))[:, None] * (nx * ny) + bx * ny + by).ravel()
+        size = len(k0) * nx * ny
+        cnt = np.bincount(flat, minlength=size)
+        for a in range(2):
+            mean = np.bincount(flat, weights=d[..., a].ravel(), minlength=size) / \
+                np.maximum(cnt, 1)
+            d[..., a] -= mean[flat].reshape(d.shape[:2])
     A = _a_of_m(anisotropy_tensor(d))
     A = A[np.isfinite(A)]
     if A.size == 0:
