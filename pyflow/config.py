@@ -1,7 +1,8 @@
 """Ensemble configuration: a TOML file with [model], [run] and [arrest] tables.
 
 [model]   any Params field; a list is a scan over its values (Cartesian product, in
-          the order the keys are written).
+          the order the keys are written).  scene = "paper" | "seed_code" (or a list)
+          sets the three seed-code switches at once (pyflow.params.SCENES).
 [run]     realizations, t_max, seed, energy_every, snapshot_times | snapshot_every,
           checkpoint_every, skin (all times in t0 units; each must be a whole number
           of steps dt, for every dt of the scan).
@@ -173,9 +174,20 @@ def parse_config(text: str) -> EnsembleConfig:
             raise ConfigError(f"the config needs a [{t}] table")
 
     # [model]
-    known = [f.name for f in fields(Params)]
+    from .params import SCENES
+    known = [f.name for f in fields(Params)] + ["scene"]
     model = data["model"]
     scan, fixed = {}, {}
+    if "scene" in model:
+        names = model["scene"] if isinstance(model["scene"], list) else [model["scene"]]
+        bad = [n for n in names if not isinstance(n, str) or n not in SCENES]
+        if bad:
+            raise ConfigError(f"[model] scene = {model['scene']!r}: allowed "
+                              f"{sorted(SCENES)} (or a list of them)")
+        clash = sorted(set(model) & set(SCENES["paper"]))
+        if clash:
+            raise ConfigError(f"[model] scene and {', '.join(clash)}: give the scene or "
+                              "its switches, not both")
     for key, value in model.items():
         if key not in known:
             raise ConfigError(f"[model] {key}: unknown key; allowed keys are {known}")
@@ -190,6 +202,8 @@ def parse_config(text: str) -> EnsembleConfig:
     cells = []
     for combo in itertools.product(*scan.values()):
         values = {**fixed, **dict(zip(scan, combo))}
+        if "scene" in values:
+            values.update(SCENES[values.pop("scene")])
         try:
             cells.append(Params(**values))
         except (ValueError, TypeError) as exc:

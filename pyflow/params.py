@@ -48,6 +48,10 @@ _RULES = {
 #: are left out of a parameter set's identity, so seeds and stores made before the
 #: switches existed stay valid
 SCENE_DEFAULTS = {"sigma_obs_force": None, "pair_image_y": False, "boundary_substep": False}
+#: named settings of the switches: [model] scene = "seed_code" (or a scan over names)
+SCENES = {"paper": dict(SCENE_DEFAULTS),
+          "seed_code": {"sigma_obs_force": 5.0, "pair_image_y": True,
+                        "boundary_substep": True}}
 _BOOLS = ("walls", "pair_image_y", "boundary_substep")
 
 
@@ -125,6 +129,12 @@ class Params:
         resume checks and stores compare (stable across versions that add switches)."""
         return {k: v for k, v in self.to_dict().items()
                 if not (k in SCENE_DEFAULTS and v == SCENE_DEFAULTS[k])}
+
+    @property
+    def scene(self) -> str:
+        """'paper', 'seed_code' (the published code's three departures), or 'custom'."""
+        now = {k: getattr(self, k) for k in SCENE_DEFAULTS}
+        return next((name for name, sw in SCENES.items() if sw == now), "custom")
 
     @property
     def sigma_obs_eff(self) -> float:

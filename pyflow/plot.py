@@ -424,9 +424,24 @@ def _cells_of(groups):
 
 
 def _line_label(line) -> str:
+    """'phi = 1.2, delta = 0.1, ...'; seed-code switches that match a named scene
+    (pyflow.params.SCENES) are shown as that name."""
+    from .params import SCENE_DEFAULTS, SCENES
     names = {"phi": r"$\phi$", "delta": r"$\delta$"}
-    return ", ".join(f"{names.get(k, k)} = {v:g}" if isinstance(v, (int, float)) else
-                     f"{k} = {v}" for k, v in line)
+    items = list(line)
+    sw = {k: v for k, v in items if k in SCENE_DEFAULTS}
+    if sw:
+        full = {**SCENE_DEFAULTS, **sw}
+        scene = next((n for n, s in SCENES.items() if s == full), None)
+        if scene is not None:
+            items = [(k, v) for k, v in items if k not in SCENE_DEFAULTS]
+            items.append(("scene", scene.replace("_", "-")))
+
+    def fmt(k, v):
+        if isinstance(v, bool) or v is None or not isinstance(v, (int, float)):
+            return f"{k} = {v}"
+        return f"{names.get(k, k)} = {v:g}"
+    return ", ".join(fmt(k, v) for k, v in items)
 
 
 def _stores(enss, opt):

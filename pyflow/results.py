@@ -4,6 +4,9 @@
 
 STUDY is one of
   yield-drag   flow fraction and f_c per phi, drag on the obstacle and its v -> 0 limit
+  seed-code    the same table for a store that scans scene = ["paper", "seed_code"]
+               (docs/model.md); the check: at phi = 1.2, f_ext = 3e-4 the paper's model
+               arrests every run and the seed-code scene flows every run
   anisotropy   A-bar against delta per lag (paper: ~0.35 near delta = 0 at short lag,
                falling to a plateau for delta >~ 0.1, lower at longer lags)
   drive-maps   the wake behind the obstacle: density downstream relative to the mean
@@ -39,7 +42,7 @@ PAPER = {
     "abar_plateau_delta": 0.1,
 }
 
-STUDIES = ("yield-drag", "anisotropy", "drive-maps")
+STUDIES = ("yield-drag", "seed-code", "anisotropy", "drive-maps")
 
 
 class ResultsError(ValueError):
@@ -157,6 +160,26 @@ def yield_drag_checks(rep) -> list[tuple[str, bool, str]]:
                         f"{n} runs {want}", ok,
                         f"{r['flowing']} flowing, {r['undecided']} undecided, "
                         f"{r['arrested']} arrested, {bad} failed or unstable"))
+    return out
+
+
+def seed_code_checks(rep) -> list[tuple[str, bool, str]]:
+    """At phi = 1.2, f_ext = 3e-4: the paper's model arrests every run (its f_c is
+    above), the seed-code scene flows every run (its f_c is below, as the paper's)."""
+    cells = {r["params"].scene: r for r in _cells_at(rep, 1.2, 3e-4)}
+    missing = [s for s in ("paper", "seed_code") if s not in cells]
+    if missing:
+        raise ResultsError(f"the seed-code check needs both scenes at phi = 1.2, f_ext = "
+                           f"3e-4 ([model] scene = [\"paper\", \"seed_code\"]); missing "
+                           f"{missing}")
+    out = []
+    for scene, want in (("paper", "arrested"), ("seed_code", "flowing")):
+        r = cells[scene]
+        n, bad = r["finished"], r["failed"] + r["unstable"]
+        out.append((f"phi = 1.2, f_ext = 3e-4, scene {scene}: all {n} runs {want}",
+                    n > 0 and bad == 0 and r[want] == n,
+                    f"{r['flowing']} flowing, {r['undecided']} undecided, "
+                    f"{r['arrested']} arrested, {bad} failed or unstable"))
     return out
 
 
@@ -348,9 +371,10 @@ def _quick_config(study: str) -> Path:
 
 
 def report(study: str, path, check: bool, local_bins=None) -> tuple[str, list]:
-    if study == "yield-drag":
+    if study in ("yield-drag", "seed-code"):
         rep = yield_drag_report(path)
-        return format_yield_drag(rep), (yield_drag_checks(rep) if check else [])
+        checks = yield_drag_checks if study == "yield-drag" else seed_code_checks
+        return format_yield_drag(rep), (checks(rep) if check else [])
     if study == "anisotropy":
         rep = anisotropy_report(path, local_bins=local_bins)
         return format_anisotropy(rep), (anisotropy_checks(rep) if check else [])

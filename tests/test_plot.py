@@ -183,3 +183,14 @@ def test_dpi_sets_the_png_size(tiny):
     assert h300 / h90 == pytest.approx(300 / 90, rel=0.02)
     with pytest.raises(plot.PlotError, match="--dpi 5: allowed range"):
         plot.render("energy", tiny / "s.h5", small, dpi=5)
+
+
+def test_line_labels_name_scenes_and_booleans():
+    seed = (("phi", 1.2), ("sigma_obs_force", 5.0), ("pair_image_y", True),
+            ("boundary_substep", True))
+    assert plot._line_label(seed) == r"$\phi$ = 1.2, scene = seed-code"
+    paper = (("phi", 1.2), ("sigma_obs_force", None), ("pair_image_y", False),
+             ("boundary_substep", False))
+    assert plot._line_label(paper) == r"$\phi$ = 1.2, scene = paper"
+    one = (("phi", 1.2), ("boundary_substep", True))
+    assert plot._line_label(one) == r"$\phi$ = 1.2, boundary_substep = True"

@@ -151,3 +151,18 @@ def test_bad_switch_values_are_refused():
     heun = text.replace("'yes'", "true").replace("[run]\n", "[run]\nmethod = 'heun'\n")
     with pytest.raises(ConfigError, match="method = 'heun' with \\[model\\] boundary_subst"):
         parse_config(heun)
+
+
+def test_scene_presets_in_a_config():
+    base = ("[model]\nN = 300\nsigma_obs = 6.0\n{model}\n[run]\nrealizations = 1\n"
+            "t_max = 10.0\nseed = 1\nenergy_every = 10.0\ncheckpoint_every = 10.0\n")
+    cfg = parse_config(base.format(model='scene = ["paper", "seed_code"]'))
+    assert [p.scene for p in cfg.cells] == ["paper", "seed_code"]
+    assert cfg.cells[0] == pyflow.Params(N=300, sigma_obs=6.0)
+    seed = cfg.cells[1]
+    assert (seed.sigma_obs_force, seed.pair_image_y, seed.boundary_substep) == (5.0, True, True)
+    assert pyflow.Params(sigma_obs_force=4.0).scene == "custom"
+    with pytest.raises(ConfigError, match="scene = 'seed-code': allowed"):
+        parse_config(base.format(model='scene = "seed-code"'))
+    with pytest.raises(ConfigError, match="give the scene or its switches, not both"):
+        parse_config(base.format(model='scene = "seed_code"\npair_image_y = false'))
