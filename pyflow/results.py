@@ -54,9 +54,26 @@ class ResultsError(ValueError):
 def _rows(path) -> list[dict]:
     from .ensemble import summary_table
     rows = summary_table(path)
-    if not rows or "f_ext" not in rows[0]:
-        raise ResultsError(f"{path}: a yield-drag store scans f_ext ([model] f_ext = [...])")
+    if not rows:
+        raise ResultsError(f"{path}: no parameter cell")
     return rows
+
+
+def _mean_energy(ens, c, realizations, N) -> float:
+    """Mean over the cell's runs of E/N: the second-half mean of a run that did not
+    arrest, the arrested state's value for one that did."""
+    vals = []
+    for r in range(realizations):
+        g = ens.tasks.get(f"c{c:04d}_r{r:04d}")
+        if g is None or store._str(g.attrs["status"]) in ("failed", "unstable"):
+            continue
+        tr = g["traces"]
+        e = tr["e_pair"][()] + tr["e_wall"][()] + tr["e_obs"][()]
+        if len(e) == 0:
+            continue
+        h = len(e) - 1 if store._str(g.attrs["status"]) == "arrested" else len(e) // 2
+        vals.append(float(e[h:].mean()) / N)
+    return float(np.mean(vals)) if vals else math.nan
 
 
 def yield_drag_fit(v, drag, drag_err=None) -> dict:
@@ -97,12 +114,16 @@ def yield_drag_report(path) -> dict:
     from .config import parse_config
     rows = _rows(path)
     cfg = parse_config(store.stored_config(path))
-    for r, p in zip(rows, cfg.cells):
-        r["N"] = p.N
-        r["params"] = p                      # the cell's full parameters (scanned or not)
+    with store.open_ensemble(path) as ens:
+        for c, (r, p) in enumerate(zip(rows, cfg.cells)):
+            r.pop("cell", None)
+            r.setdefault("f_ext", p.f_ext)    # a store at one drive
+            r["N"] = p.N
+            r["params"] = p                  # the cell's full parameters (scanned or not)
+            r["energy"] = _mean_energy(ens, c, cfg.realizations, p.N)
     skip = {"f_ext", "realizations", "finished", "flowing", "arrested", "undecided",
             "unstable", "failed", "flow_fraction", "ff_low", "ff_high", "mean_arrest_time",
-            "mean_drag", "mean_velocity", "cell", "N", "params"}
+            "mean_drag", "mean_velocity", "cell", "N", "params", "energy"}
     other = [k for k in rows[0] if k not in skip]
     lines: dict = {}
     for r in rows:
@@ -200,8 +221,8 @@ def format_yield_drag(rep) -> str:
                           for k, v in key)
         out.append(f"### {label}")
         out.append("| f_ext | runs | flowing | undecided | arrested | flow fraction [95%] | "
-                   "<t_arrest> | drag F_x | F_x / (N f_ext) | <v_x> / f_ext |")
-        out.append("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+                   "<t_arrest> | drag F_x | F_x / (N f_ext) | <v_x> / f_ext | E/N |")
+        out.append("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
         for r in line["rows"]:
             nf = r["flowing"] + r["undecided"] + r["arrested"]
             ta = "" if math.isnan(r["mean_arrest_time"]) else f"{r['mean_arrest_time']:.3g}"
@@ -210,7 +231,7 @@ def format_yield_drag(rep) -> str:
                        f"{r['arrested']} | {r['flow_fraction']:.2f} [{r['ff_low']:.2f}, "
                        f"{r['ff_high']:.2f}] | {ta} | {r['mean_drag']:.4g} | "
                        f"{r['mean_drag'] / (N * r['f_ext']):.3f} | "
-                       f"{r['mean_velocity'] / r['f_ext']:.3f} |")
+                       f"{r['mean_velocity'] / r['f_ext']:.3f} | {r['energy']:.3g} |")
         pf = line["paper_f_c"]
         paper = (f"paper: f_c ~ {pf:g}" if pf else
                  "paper: every run flows down to 1e-5" if line["paper_all_flow"] else
