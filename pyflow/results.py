@@ -21,6 +21,7 @@ missing cell is an error, never a pass.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 from pathlib import Path
@@ -106,11 +107,7 @@ def yield_drag_fit(v, drag, drag_err=None) -> dict:
             "n": float(popt[2]), "points": int(len(v))}
 
 
-def yield_drag_report(path) -> dict:
-    """Per phi (and any other scanned key but f_ext): the flow-fraction rows, f_c with
-    its interval, the paper's value, and the drag fit.  Rows are those of
-    `pyflow.ensemble summary` (drag and velocity: second half of each run)."""
-    from .analysis.flow import critical_force
+def _store_rows(path) -> list[dict]:
     from .config import parse_config
     rows = _rows(path)
     cfg = parse_config(store.stored_config(path))
@@ -121,13 +118,33 @@ def yield_drag_report(path) -> dict:
             r["N"] = p.N
             r["params"] = p                  # the cell's full parameters (scanned or not)
             r["energy"] = _mean_energy(ens, c, cfg.realizations, p.N)
+    return rows
+
+
+def yield_drag_report(path) -> dict:
+    """Per phi (and any other scanned key but f_ext): the flow-fraction rows, f_c with
+    its interval, the paper's value, and the drag fit.  Rows are those of
+    `pyflow.ensemble summary` (drag and velocity: second half of each run).  `path`
+    may be a list of stores of one model scanned at different drives: their cells are
+    pooled (a cell present in two of them is an error)."""
+    from .analysis.flow import critical_force
+    paths = list(path) if isinstance(path, (list, tuple)) else [path]
+    rows = [r for p in paths for r in _store_rows(p)]
+    seen = {}
+    for r in rows:
+        ident = json.dumps(r["params"].identity(), sort_keys=True)
+        if ident in seen:
+            raise ResultsError(f"the stores hold the same cell twice (f_ext = {r['f_ext']:g}"
+                               f", phi = {r['params'].phi:g}): pool stores of different "
+                               "drives only")
+        seen[ident] = r
     skip = {"f_ext", "realizations", "finished", "flowing", "arrested", "undecided",
             "unstable", "failed", "flow_fraction", "ff_low", "ff_high", "mean_arrest_time",
             "mean_drag", "mean_velocity", "cell", "N", "params", "energy"}
-    other = [k for k in rows[0] if k not in skip]
+    other = sorted({k for r in rows for k in r if k not in skip})
     lines: dict = {}
     for r in rows:
-        lines.setdefault(tuple((k, r[k]) for k in other), []).append(r)
+        lines.setdefault(tuple((k, getattr(r["params"], k)) for k in other), []).append(r)
     out = {}
     for key, rs in lines.items():
         rs.sort(key=lambda r: r["f_ext"])
@@ -324,7 +341,6 @@ def wake_density(positions, box, sigma_obs, depth=2.0) -> tuple[float, float, in
 def wake_report(path, depth=2.0) -> dict:
     """{f_ext: (wake / mean density, upstream / mean density, snapshots)} over the
     snapshots in each run's steady window, runs pooled."""
-    import json
     from .analysis import steady_window
     from .geometry import accessible_area
     from .params import Params
@@ -407,7 +423,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pyflow.results", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("study", choices=STUDIES)
-    ap.add_argument("store", nargs="?", help="ensemble file (with --quick: the output)")
+    ap.add_argument("store", nargs="*", help="ensemble file (with --quick: the output); "
+                    "yield-drag and seed-code pool several stores of one model")
     ap.add_argument("--quick", action="store_true",
                     help="run the CI-sized config first, then --check")
     ap.add_argument("--config", help="config for --quick (default runs/quick/...)")
@@ -425,18 +442,23 @@ def main(argv=None) -> int:
             comm, _ = _comm()
             rank = comm.Get_rank()
             cfg = a.config or str(_quick_config(a.study))
-            out = a.store or f"results_{a.study}_quick.h5"
+            if len(a.store) > 1:
+                ap.error("--quick writes one store")
+            out = a.store[0] if a.store else f"results_{a.study}_quick.h5"
             code = run_ensemble(cfg, out, quiet=True)
             if code != 0 or rank != 0:
                 return code
-            a.store, a.check = out, True
-        if a.store is None:
+            a.store, a.check = [out], True
+        if not a.store:
             ap.error("give STORE.h5, or --quick")
+        if len(a.store) > 1 and a.study not in ("yield-drag", "seed-code"):
+            ap.error(f"{a.study} reads one store")
         if a.config and not a.quick:
             ap.error("--config goes with --quick (the config of the run to make)")
         if a.local_bins and (a.study != "anisotropy" or a.check or a.quick):
             ap.error("--local-bins is an anisotropy diagnostic, without --check/--quick")
-        text, checks = report(a.study, a.store, a.check, a.local_bins)
+        text, checks = report(a.study, a.store if len(a.store) > 1 else a.store[0],
+                              a.check, a.local_bins)
     except (ResultsError, store.StoreError, OSError, ValueError) as exc:
         print(f"pyflow.results: error: {exc}", file=sys.stderr)
         return 2

@@ -82,3 +82,13 @@ def test_checks_refuse_a_store_without_the_cells_they_need(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pyflow.results", "anisotropy", "s.h5"],
                        cwd=tmp_path, capture_output=True, text=True)
     assert r.returncode == 2 and "A-bar pools the runs of one delta" in r.stderr
+    # stores of one model at other drives pool into one line; the same cell twice is refused
+    (tmp_path / "d.toml").write_text(cfg.replace("f_ext = [1e-3, 1e-2]", "f_ext = [3e-3]"))
+    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "d.toml", "-o", "d.h5"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rep = results.yield_drag_report([tmp_path / "s.h5", tmp_path / "d.h5"])
+    (line,) = rep.values()
+    assert [r["f_ext"] for r in line["rows"]] == [1e-3, 3e-3, 1e-2]
+    with pytest.raises(results.ResultsError, match="same cell twice"):
+        results.yield_drag_report([tmp_path / "s.h5", tmp_path / "s.h5"])
