@@ -79,7 +79,8 @@ def _mean_energy(ens, c, realizations, N) -> float:
 
 def yield_drag_fit(v, drag, drag_err=None) -> dict:
     """Herschel-Bulkley form of the drag-velocity curve, drag = D_0 + a v^n, fitted to
-    flowing cells (v > 0) by weighted least squares (scipy.optimize.curve_fit).
+    flowing cells (v > 0) by weighted least squares (scipy.optimize.curve_fit), with
+    the given errors or, by default, equal relative errors (the cells span decades).
     D_0 is the yield drag, the v -> 0 limit that foam experiments extrapolate to."""
     from scipy.optimize import curve_fit
     v = np.asarray(v, dtype=np.float64)
@@ -89,7 +90,7 @@ def yield_drag_fit(v, drag, drag_err=None) -> dict:
     if len(v) < 4:
         return {"D_0": math.nan, "D_0_err": math.nan, "a": math.nan, "n": math.nan,
                 "points": int(len(v))}
-    sig = None
+    sig = np.abs(d) if np.all(d > 0) else None
     if drag_err is not None:
         e = np.asarray(drag_err, dtype=np.float64)[keep]
         if np.all(np.isfinite(e) & (e > 0)):     # weights only when every error is known
@@ -158,9 +159,10 @@ def yield_drag_report(path) -> dict:
         flowing = [r for r in rs if r["arrested"] == 0 and r["flowing"] > 0]
         fit = yield_drag_fit([r["mean_velocity"] for r in flowing],
                              [r["mean_drag"] for r in flowing])
-        # model-free bracket of the yield drag: an arrested run holds F_x = N f_ext
-        # statically (force balance), so D_y >= the largest such drag; a steadily
-        # flowing cell's drag is an upper bound of the v -> 0 limit of a rising curve
+        # model-free bounds: an arrested run holds F_x = N f_ext statically (force
+        # balance), so the static yield drag is at least the largest such drag; the
+        # smallest drag of a cell where every run moves bounds the dynamic one (the
+        # v -> 0 end of the flowing branch) from above if the branch rises with v
         held = [r["N"] * r["f_ext"] for r in rs if r["arrested"] > 0]
         moving = [r["mean_drag"] for r in flowing if r["flowing"] + r["undecided"] > 0]
         out[key] = {"rows": rs, "f_c": fc, "f_c_strict": fc_strict,
@@ -258,31 +260,45 @@ def format_yield_drag(rep) -> str:
                 f"D_0 = {fit['D_0']:.3g} +- {fit['D_0_err']:.2g} (n = {fit['n']:.2f}, "
                 f"{fit['points']} cells)")
         out.append(f"\nf_c = {_fmt_fc(line['f_c'])} ({paper}; undecided runs counted as "
-                   f"not flowing: {_fmt_fc(line['f_c_strict'])}); yield drag D_y between "
-                   f"{line['static_drag_max']:.3g} (largest drag held by an arrested run) "
-                   f"and {line['flowing_drag_min']:.3g} (smallest drag of a flowing cell); "
-                   f"drag-velocity fit F_x = D_0 + a v^n: {dfit}\n")
+                   f"not flowing: {_fmt_fc(line['f_c_strict'])}). Drag: largest held by an "
+                   f"arrested run {line['static_drag_max']:.3g}; smallest of a cell where "
+                   f"every run moves {line['flowing_drag_min']:.3g}; drag-velocity fit "
+                   f"F_x = D_0 + a v^n over those cells: {dfit}\n")
     return "\n".join(out)
 
 
 # ---- anisotropy ----------------------------------------------------------------------
 
 def anisotropy_report(path, lags=(100.0, 300.0, 1200.0), local_bins=None) -> dict:
-    """{delta: {lag: (A-bar, standard error, pairs, runs, runs left out)}}
-    (pyflow.plot.anisotropy_table; local_bins: see analysis.mean_anisotropy)."""
-    from .plot import PlotError, anisotropy_table
+    """{line: {delta: {lag: (A-bar, standard error, pairs, runs, runs left out)}}}, one
+    line per combination of the parameters other than delta that the store varies
+    (usually one line, key ()); pyflow.plot.anisotropy_table; local_bins: see
+    analysis.mean_anisotropy."""
+    from .plot import PlotError, _params, anisotropy_table
+    out = {}
     with store.open_ensemble(path) as ens:
-        try:
-            table = anisotropy_table(ens, lags, local_bins=local_bins)
-        except PlotError as exc:
-            raise ResultsError(str(exc)) from None
-    if not table:
+        params = [_params(g) for g in ens.tasks.values()]
+        vary = sorted(k for k in (params[0] if params else {}) if k != "delta" and
+                      len({json.dumps(p[k]) for p in params}) > 1)
+        combos = sorted({tuple((k, p[k]) for k in vary) for p in params}, key=str)
+        for combo in combos:
+            try:
+                table = anisotropy_table(ens, lags, select={k: [v] for k, v in combo},
+                                         local_bins=local_bins)
+            except PlotError as exc:
+                raise ResultsError(str(exc)) from None
+            if table:
+                out[combo] = table
+    if not out:
         raise ResultsError(f"{path}: no snapshot pairs at lags {lags} in any steady window "
-                           "(set [run] snapshot_every)")
-    return table
+                           "of a flowing run (set [run] snapshot_every)")
+    return out
 
 
-def anisotropy_checks(table) -> list[tuple[str, bool, str]]:
+def anisotropy_checks(rep) -> list[tuple[str, bool, str]]:
+    if len(rep) != 1:
+        raise ResultsError("the anisotropy check reads a store that scans delta only")
+    (table,) = rep.values()
     deltas = sorted(table)
     lo, hi = deltas[0], deltas[-1]
     if not (lo <= 0.01 and hi >= 0.1):
@@ -301,7 +317,20 @@ def anisotropy_checks(table) -> list[tuple[str, bool, str]]:
              a > b, f"{a:.3f} +- {ea:.3f} against {b:.3f} +- {eb:.3f}")]
 
 
-def format_anisotropy(table) -> str:
+def format_anisotropy(rep) -> str:
+    from .plot import _line_label
+    parts = []
+    for combo, table in rep.items():
+        if combo:
+            parts.append(f"### {_line_label(combo)}")
+        parts.append(_format_abar(table))
+    parts.append(f"\npaper: A-bar ~ {PAPER['abar_short_lag_delta0']} near delta = 0 at short "
+                 f"lag, decreasing to a plateau for delta >~ {PAPER['abar_plateau_delta']}, "
+                 "lower at longer lags")
+    return "\n".join(parts)
+
+
+def _format_abar(table) -> str:
     lags = sorted({lag for per in table.values() for lag in per})
     out = ["| delta | " + " | ".join(f"A-bar, lag {lag:g}" for lag in lags) +
            " | flowing runs | runs left out (not flowing) |",
@@ -312,9 +341,6 @@ def format_anisotropy(table) -> str:
         runs = max(v[3] for v in table[d].values())
         left = max(v[4] for v in table[d].values())
         out.append(f"| {d:g} | " + " | ".join(cells) + f" | {runs} | {left} |")
-    out.append(f"\npaper: A-bar ~ {PAPER['abar_short_lag_delta0']} near delta = 0 at short "
-               f"lag, decreasing to a plateau for delta >~ {PAPER['abar_plateau_delta']}, "
-               "lower at longer lags")
     return "\n".join(out)
 
 

@@ -81,7 +81,7 @@ def test_checks_refuse_a_store_without_the_cells_they_need(tmp_path):
     assert r.returncode == 2 and "no cell phi = 1.2, f_ext = 0.001" in r.stderr
     r = subprocess.run([sys.executable, "-m", "pyflow.results", "anisotropy", "s.h5"],
                        cwd=tmp_path, capture_output=True, text=True)
-    assert r.returncode == 2 and "A-bar pools the runs of one delta" in r.stderr
+    assert r.returncode == 2 and "no snapshot pairs" in r.stderr and "snapshot_every" in r.stderr
     # stores of one model at other drives pool into one line; the same cell twice is refused
     (tmp_path / "d.toml").write_text(cfg.replace("f_ext = [1e-3, 1e-2]", "f_ext = [3e-3]"))
     r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "d.toml", "-o", "d.h5"],
