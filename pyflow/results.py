@@ -237,7 +237,7 @@ def format_yield_drag(rep) -> str:
     out = []
     for key, line in rep.items():
         label = ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}"
-                          for k, v in key)
+                          for k, v in key) or "every cell"
         out.append(f"### {label}")
         out.append("| f_ext | runs | flowing | undecided | arrested | flow fraction [95%] | "
                    "<t_arrest> | drag F_x | F_x / (N f_ext) | <v_x> / f_ext | E/N |")
