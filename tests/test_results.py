@@ -65,7 +65,8 @@ def test_quick_study_shows_the_papers_qualitative_facts(study, tmp_path):
     print(r.stdout, r.stderr)
     assert r.returncode == 0, r.stdout + r.stderr
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith(("PASS", "FAIL"))]
-    assert len(lines) >= 2 and all(ln.startswith("PASS") for ln in lines)
+    want = {"yield-drag": 2, "seed-code": 2, "anisotropy": 1, "drive-maps": 2}[study]
+    assert len(lines) == want and all(ln.startswith("PASS") for ln in lines)
 
 
 def test_checks_refuse_a_store_without_the_cells_they_need(tmp_path):
