@@ -294,14 +294,16 @@ def fig_nonaffine(ens, opt):
 
 def anisotropy_table(ens, lags, select=None, local_bins=None) -> dict:
     """{delta: {lag: (A-bar, standard error, number of pairs, number of runs, runs
-    left out)}} from the snapshots in each flowing task's steady window, pooled over
-    realizations.  The standard error is that of the per-run means across runs
+    left out), "left": runs left out, "failed": failed or unstable runs}} from the
+    snapshots in each flowing task's steady window, pooled over realizations (a delta
+    whose runs all stopped has only the two counts).  The standard error is that of the per-run means across runs
     (consecutive pairs of one run are correlated, so the pooled-pair error would be too
     small); with a single run it is the pooled-pair error.  Runs that are not flowing
     (arrested or undecided) are left out: A of a state that does not move is the
     anisotropy of round-off, not of plastic rearrangements."""
     out: dict = {}
     left: dict = {}
+    failed: dict = {}
     names = [n for n in sorted(ens.tasks) if _selected(_params(ens.tasks[n]), select)]
     _one_line_but(ens, "delta", "A-bar", names)
     for name in names:
@@ -310,8 +312,10 @@ def anisotropy_table(ens, lags, select=None, local_bins=None) -> dict:
         if len(t) < 2:
             continue
         p = _params(g)
-        if store._str(g.attrs["status"]) != "flowing":
-            left[p["delta"]] = left.get(p["delta"], 0) + 1
+        st = store._str(g.attrs["status"])
+        if st != "flowing":
+            bucket = failed if st in ("failed", "unstable") else left
+            bucket[p["delta"]] = bucket.get(p["delta"], 0) + 1
             continue
         tr = g["traces"]
         w = analysis.steady_window(tr["t"][()], tr["e_pair"][()] + tr["e_wall"][()] +
@@ -337,9 +341,9 @@ def anisotropy_table(ens, lags, select=None, local_bins=None) -> dict:
                 local_bins=local_bins)
             out.setdefault(p["delta"], {}).setdefault(lag, []).append(A)
     table = {}
-    for delta, per in out.items():
-        table[delta] = {}
-        for lag, arrs in per.items():
+    for delta in sorted(set(out) | set(left) | set(failed)):
+        table[delta] = {"left": left.get(delta, 0), "failed": failed.get(delta, 0)}
+        for lag, arrs in out.get(delta, {}).items():
             A = np.concatenate(arrs)
             runs = np.array([a.mean() for a in arrs])
             if len(runs) > 1:
@@ -373,7 +377,7 @@ def fig_anisotropy(ens, opt):
     spacing = float(np.median(np.diff(t)))
     lags = opt.lags or tuple(spacing * m for m in (1, 4, 16) if m < len(t))
     table = anisotropy_table(ens, lags, opt.select)
-    if not table:
+    if not any(lag in per for per in table.values() for lag in lags):
         raise PlotError(f"no snapshot pair at lags {lags} inside the steady windows of "
                         f"{ens.path}")
     fig, ax = _fig(wide=False)
@@ -430,9 +434,8 @@ def _line_label(line) -> str:
     names = {"phi": r"$\phi$", "delta": r"$\delta$"}
     items = list(line)
     sw = {k: v for k, v in items if k in SCENE_DEFAULTS}
-    if sw:
-        full = {**SCENE_DEFAULTS, **sw}
-        scene = next((n for n, s in SCENES.items() if s == full), None)
+    if set(sw) == set(SCENE_DEFAULTS):          # a name only when all three are known
+        scene = next((n for n, s in SCENES.items() if s == sw), None)
         if scene is not None:
             items = [(k, v) for k, v in items if k not in SCENE_DEFAULTS]
             items.append(("scene", scene.replace("_", "-")))

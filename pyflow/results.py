@@ -139,10 +139,11 @@ def yield_drag_report(path) -> dict:
                                f", phi = {r['params'].phi:g}): pool stores of different "
                                "drives only")
         seen[ident] = r
-    skip = {"f_ext", "realizations", "finished", "flowing", "arrested", "undecided",
-            "unstable", "failed", "flow_fraction", "ff_low", "ff_high", "mean_arrest_time",
-            "mean_drag", "mean_velocity", "cell", "N", "params", "energy"}
-    other = sorted({k for r in rows for k in r if k not in skip})
+    # one line per combination of every parameter but f_ext that differs between the
+    # cells (scanned or fixed, in any of the pooled stores): models are never mixed
+    dicts = [r["params"].to_dict() for r in rows]
+    other = sorted((k for k in dicts[0] if k != "f_ext" and
+                    len({json.dumps(d[k]) for d in dicts}) > 1), key=lambda k: (k != "phi", k))
     lines: dict = {}
     for r in rows:
         lines.setdefault(tuple((k, getattr(r["params"], k)) for k in other), []).append(r)
@@ -206,7 +207,9 @@ def yield_drag_checks(rep) -> list[tuple[str, bool, str]]:
 def seed_code_checks(rep) -> list[tuple[str, bool, str]]:
     """At phi = 1.2, f_ext = 3e-4: the paper's model arrests every run (its f_c is
     above), the seed-code scene flows every run (its f_c is below, as the paper's)."""
-    cells = {r["params"].scene: r for r in _cells_at(rep, 1.2, 3e-4)}
+    cells: dict = {}
+    for r in _cells_at(rep, 1.2, 3e-4):
+        cells.setdefault(r["params"].scene, []).append(r)
     missing = [s for s in ("paper", "seed_code") if s not in cells]
     if missing:
         raise ResultsError(f"the seed-code check needs both scenes at phi = 1.2, f_ext = "
@@ -214,12 +217,14 @@ def seed_code_checks(rep) -> list[tuple[str, bool, str]]:
                            f"{missing}")
     out = []
     for scene, want in (("paper", "arrested"), ("seed_code", "flowing")):
-        r = cells[scene]
-        n, bad = r["finished"], r["failed"] + r["unstable"]
-        out.append((f"phi = 1.2, f_ext = 3e-4, scene {scene}: all {n} runs {want}",
-                    n > 0 and bad == 0 and r[want] == n,
-                    f"{r['flowing']} flowing, {r['undecided']} undecided, "
-                    f"{r['arrested']} arrested, {bad} failed or unstable"))
+        for r in cells[scene]:                       # every cell of the scene
+            n, bad = r["finished"], r["failed"] + r["unstable"]
+            p = r["params"]
+            where = "" if len(cells[scene]) == 1 else f" (delta = {p.delta:g}, N = {p.N})"
+            out.append((f"phi = 1.2, f_ext = 3e-4, scene {scene}{where}: all {n} runs "
+                        f"{want}", n > 0 and bad == 0 and r[want] == n,
+                        f"{r['flowing']} flowing, {r['undecided']} undecided, "
+                        f"{r['arrested']} arrested, {bad} failed or unstable"))
     return out
 
 
@@ -236,8 +241,9 @@ def _fmt_fc(fc) -> str:
 def format_yield_drag(rep) -> str:
     out = []
     for key, line in rep.items():
-        label = ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}"
-                          for k, v in key) or "every cell"
+        from .plot import _line_label
+        label = _line_label(key).replace(r"$\phi$", "phi").replace(r"$\delta$", "delta") \
+            or "every cell"
         out.append(f"### {label}")
         out.append("| f_ext | runs | flowing | undecided | arrested | flow fraction [95%] | "
                    "<t_arrest> | drag F_x | F_x / (N f_ext) | <v_x> / f_ext | E/N |")
@@ -287,7 +293,7 @@ def anisotropy_report(path, lags=(100.0, 300.0, 1200.0), local_bins=None) -> dic
                                          local_bins=local_bins)
             except PlotError as exc:
                 raise ResultsError(str(exc)) from None
-            if table:
+            if any(isinstance(k, float) for per in table.values() for k in per):
                 out[combo] = table
     if not out:
         raise ResultsError(f"{path}: no snapshot pairs at lags {lags} in any steady window "
@@ -300,11 +306,15 @@ def anisotropy_checks(rep) -> list[tuple[str, bool, str]]:
         raise ResultsError("the anisotropy check reads a store that scans delta only")
     (table,) = rep.values()
     deltas = sorted(table)
+    empty = [d for d in deltas if not any(isinstance(k, float) for k in table[d])]
+    if empty:
+        raise ResultsError(f"no flowing run at delta = {empty} (all arrested, undecided or "
+                           "failed): the anisotropy check cannot compare them")
     lo, hi = deltas[0], deltas[-1]
     if not (lo <= 0.01 and hi >= 0.1):
         raise ResultsError(f"the anisotropy check needs delta <= 0.01 and delta >= 0.1; the "
                            f"store has {deltas}")
-    lags = sorted(set(table[lo]) & set(table[hi]))
+    lags = sorted(k for k in set(table[lo]) & set(table[hi]) if isinstance(k, float))
     if not lags:
         raise ResultsError(f"no lag common to delta = {lo} and {hi}")
     lag = lags[0]
@@ -313,8 +323,10 @@ def anisotropy_checks(rep) -> list[tuple[str, bool, str]]:
     # (the paper's other statements, the value ~0.35 and the fall with the lag near
     # delta = 0, are compared in docs/results.md, not checked: pyflow does not
     # reproduce them, see there)
-    return [(f"A-bar(delta = {lo:g}) > A-bar(delta = {hi:g}) at the shortest lag {lag:g}",
-             a > b, f"{a:.3f} +- {ea:.3f} against {b:.3f} +- {eb:.3f}")]
+    margin = 2.0 * math.hypot(ea, eb)            # the difference must be significant
+    return [(f"A-bar(delta = {lo:g}) > A-bar(delta = {hi:g}) at the shortest lag {lag:g} "
+             "by more than 2 standard errors", math.isfinite(margin) and a - b > margin,
+             f"{a:.3f} +- {ea:.3f} against {b:.3f} +- {eb:.3f}")]
 
 
 def format_anisotropy(rep) -> str:
@@ -331,15 +343,16 @@ def format_anisotropy(rep) -> str:
 
 
 def _format_abar(table) -> str:
-    lags = sorted({lag for per in table.values() for lag in per})
+    lags = sorted({k for per in table.values() for k in per if isinstance(k, float)})
     out = ["| delta | " + " | ".join(f"A-bar, lag {lag:g}" for lag in lags) +
            " | flowing runs | runs left out (not flowing) |",
            "| --- | " + " | ".join("---" for _ in lags) + " | --- | --- |"]
     for d in sorted(table):
-        cells = [f"{table[d][lag][0]:.3f} +- {table[d][lag][1]:.3f}" if lag in table[d]
-                 else "" for lag in lags]
-        runs = max(v[3] for v in table[d].values())
-        left = max(v[4] for v in table[d].values())
+        per = table[d]
+        cells = [f"{per[lag][0]:.3f} +- {per[lag][1]:.3f}" if lag in per else ""
+                 for lag in lags]
+        runs = max([per[lag][3] for lag in lags if lag in per] or [0])
+        left = str(per["left"]) + (f" (+ {per['failed']} failed)" if per["failed"] else "")
         out.append(f"| {d:g} | " + " | ".join(cells) + f" | {runs} | {left} |")
     return "\n".join(out)
 
@@ -462,6 +475,10 @@ def main(argv=None) -> int:
                          "paper's A)")
     a = ap.parse_intermixed_args(argv)
     rank = 0
+    if a.config and not a.quick:
+        ap.error("--config goes with --quick (the config of the run to make)")
+    if a.local_bins and (a.study != "anisotropy" or a.check or a.quick):
+        ap.error("--local-bins is an anisotropy diagnostic, without --check/--quick")
     try:
         if a.quick:
             from .ensemble import _comm, run_ensemble
@@ -479,10 +496,6 @@ def main(argv=None) -> int:
             ap.error("give STORE.h5, or --quick")
         if len(a.store) > 1 and a.study not in ("yield-drag", "seed-code"):
             ap.error(f"{a.study} reads one store")
-        if a.config and not a.quick:
-            ap.error("--config goes with --quick (the config of the run to make)")
-        if a.local_bins and (a.study != "anisotropy" or a.check or a.quick):
-            ap.error("--local-bins is an anisotropy diagnostic, without --check/--quick")
         text, checks = report(a.study, a.store if len(a.store) > 1 else a.store[0],
                               a.check, a.local_bins)
     except (ResultsError, store.StoreError, OSError, ValueError) as exc:

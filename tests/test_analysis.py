@@ -180,8 +180,7 @@ def test_local_flow_subtraction_removes_a_shear_profile():
         img[k] = img[k - 1] + (pos[k, :, 0] < pos[k - 1, :, 0] - L_x / 2)
     g, _, _ = analysis.mean_anisotropy(pos, BOX, 1, image=img)
     assert g > 0.99
-    loc, _, A = analysis.mean_anisotropy(pos, BOX, 1, image=img, local_bins=(3, 4))
-    assert np.all(np.isnan(A)) or np.all(np.isfinite(A))      # exactly removed: no motion
+    # (without kicks the local residual is round-off, whose A means nothing: not tested)
     kick = pos + 0.01 * rng.standard_normal(pos.shape)
     m, _, A = analysis.mean_anisotropy(kick, BOX, 2, image=img, local_bins=(3, 4))
     want = []

@@ -194,3 +194,6 @@ def test_line_labels_name_scenes_and_booleans():
     assert plot._line_label(paper) == r"$\phi$ = 1.2, scene = paper"
     one = (("phi", 1.2), ("boundary_substep", True))
     assert plot._line_label(one) == r"$\phi$ = 1.2, boundary_substep = True"
+    # two switches at their defaults do not make "paper" when the third is unknown
+    two = (("pair_image_y", False), ("boundary_substep", False))
+    assert plot._line_label(two) == "pair_image_y = False, boundary_substep = False"
