@@ -11,7 +11,7 @@
 module pyflow_forces
   implicit none
   private
-  public :: compute_forces, measure_state, boundary_substep, nmeas
+  public :: compute_forces, measure_state, sample_state, boundary_substep, nmeas
   integer, parameter :: nmeas = 12
   ! meas(:) layout, filled only when measure /= 0 (see pyflow/simulation.py):
   !  1 e_pair  2 e_wall  3 e_obs  4 drag_x  5 drag_y  6 sum f_x  7 sum f_y
@@ -38,7 +38,8 @@ contains
     integer, intent(out) :: status, bad
     integer :: i, j, k
     real(8) :: dx, dy, r2, r, u, fr, fx, fy, is2, rho, am1, fm2
-    real(8) :: e_wall, e_obs, dragx, dragy, ytop, cx, cy, rad, gap, yi
+    real(8) :: e_wall, e_obs, dragx, dragy, ytop, rad, gap, yi
+    integer :: hit
     real(8), parameter :: tiny_rho = 1d-150   ! rho = 0 only for coincident particles
 
     status = 0
@@ -67,35 +68,11 @@ contains
     end if
 
     if (obstacle /= 0) then
-      cx = 0.5d0 * lx
-      cy = 0.5d0 * ly
       rad = 0.5d0 * sigma_obs
       do i = 1, n
-        dy = x(i, 2) - cy
-        if (pery /= 0) then                 ! nearest image in y too
-          if (dy > cy) then
-            dy = dy - ly
-          else if (dy < -cy) then
-            dy = dy + ly
-          end if
-        end if
-        if (abs(dy) >= rad) cycle
-        dx = x(i, 1) - cx                  ! x is only locally unwrapped: nearest image
-        if (dx > cx) then
-          dx = dx - lx
-        else if (dx < -cx) then
-          dx = dx + lx
-        end if
-        r2 = dx * dx + dy * dy
-        if (r2 >= rad * rad) cycle
-        r = sqrt(r2)
-        gap = r - rad                      ! < 0 inside
-        if (r > 0d0) then
-          fx = -kw * gap * dx / r
-          fy = -kw * gap * dy / r
-        else
-          fx = 0d0                         ! at the centre the direction is undefined
-          fy = 0d0
+        call obstacle_force(x(i, 1), x(i, 2), lx, ly, rad, kw, pery, hit, fx, fy, gap)
+        if (hit == 0) cycle
+        if (hit == 2) then                 ! at the centre the direction is undefined
           status = 5
           bad = i
         end if
@@ -241,15 +218,33 @@ contains
     real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, dtz
     real(8), intent(out) :: f(n, 2), meas(12)
     integer, intent(out) :: status, bad
-    real(8), allocatable :: work(:, :), xt(:, :)
+    real(8), allocatable :: work(:, :)
+    allocate (work(max(1, npairs), 2))
+    call sample_state(n, x, max(1, npairs), npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
+                      sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, split, &
+                      dtz, work, f, meas, status, bad)
+  end subroutine measure_state
+
+  ! measure_state with the caller's scratch work(npmax, 2) (the step loop's sampler:
+  ! no second pair-sized array per sample).
+  subroutine sample_state(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
+                          sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
+                          split, dtz, work, f, meas, status, bad)
+    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, split
+    real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
+    integer, intent(in) :: pi(npmax), pj(npmax)
+    real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, dtz
+    real(8), intent(inout) :: work(npmax, 2)
+    real(8), intent(out) :: f(n, 2), meas(12)
+    integer, intent(out) :: status, bad
+    real(8), allocatable :: xt(:, :)
     real(8) :: scratch(12), cf(3), fm2
     integer :: i
-    allocate (work(max(1, npairs), 2))
-    call compute_forces(n, x, max(1, npairs), npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
+    call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 1, &
                         work, f, meas, status, bad)
     if (split == 0 .or. status /= 0) return
-    call compute_forces(n, x, max(1, npairs), npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
+    call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, 0, 0, pery, 0, &
                         work, f, scratch, status, bad)
     if (status /= 0) return
@@ -268,7 +263,7 @@ contains
       fm2 = max(fm2, f(i, 1)**2 + f(i, 2)**2)
     end do
     meas(8) = sqrt(fm2)
-  end subroutine measure_state
+  end subroutine sample_state
 
   ! The seed authors' boundary scheme (the "seed_code" scene, not the paper's model;
   ! docs/model.md): after the pair step, each particle's wall force is evaluated at
@@ -286,14 +281,12 @@ contains
     real(8), intent(in) :: lx, ly, w, sigma_obs, kw, dtz
     real(8), intent(out) :: cf(3)
     integer, intent(out) :: status, bad
-    integer :: i
-    real(8) :: ytop, cx, cy, rad, dx, dy, r2, r, fy, gap
+    integer :: i, hit
+    real(8) :: ytop, rad, fx, fy, gap
     status = 0
     bad = 0
     cf = 0d0
     ytop = ly - w
-    cx = 0.5d0 * lx
-    cy = 0.5d0 * ly
     rad = 0.5d0 * sigma_obs
     do i = 1, n
       if (walls /= 0) then
@@ -308,29 +301,64 @@ contains
         cf(3) = cf(3) + fy
       end if
       if (obstacle /= 0) then
-        dy = x(i, 2) - cy
-        if (abs(dy) >= rad) cycle
-        dx = x(i, 1) - cx                  ! x is only locally unwrapped: nearest image
-        if (dx > cx) then
-          dx = dx - lx
-        else if (dx < -cx) then
-          dx = dx + lx
-        end if
-        r2 = dx * dx + dy * dy
-        if (r2 >= rad * rad) cycle
-        if (r2 == 0d0) then
+        call obstacle_force(x(i, 1), x(i, 2), lx, ly, rad, kw, 0, hit, fx, fy, gap)
+        if (hit == 2) then
           status = 5
           bad = i
           return
         end if
-        r = sqrt(r2)
-        gap = r - rad
-        x(i, 1) = x(i, 1) - dtz * kw * gap * dx / r
-        x(i, 2) = x(i, 2) - dtz * kw * gap * dy / r
-        cf(1) = cf(1) - kw * gap * dx / r
-        cf(2) = cf(2) - kw * gap * dy / r
+        if (hit == 1) then
+          x(i, 1) = x(i, 1) + dtz * fx
+          x(i, 2) = x(i, 2) + dtz * fy
+          cf(1) = cf(1) + fx
+          cf(2) = cf(2) + fy
+        end if
       end if
     end do
   end subroutine boundary_substep
+
+  ! The harmonic obstacle force on a centre at (px, py) (Eq. for f_i^obs): centre
+  ! (lx/2, ly/2), radius rad, nearest image in x (positions are only locally
+  ! unwrapped) and in y when pery /= 0.  hit: 0 outside, 1 inside, 2 exactly at the
+  ! centre (direction undefined: fx = fy = 0).  gap = r - rad (< 0 inside).
+  pure subroutine obstacle_force(px, py, lx, ly, rad, kw, pery, hit, fx, fy, gap)
+    real(8), intent(in) :: px, py, lx, ly, rad, kw
+    integer, intent(in) :: pery
+    integer, intent(out) :: hit
+    real(8), intent(out) :: fx, fy, gap
+    real(8) :: cx, cy, dx, dy, r2, r
+    hit = 0
+    fx = 0d0
+    fy = 0d0
+    gap = 0d0
+    cx = 0.5d0 * lx
+    cy = 0.5d0 * ly
+    dy = py - cy
+    if (pery /= 0) then
+      if (dy > cy) then
+        dy = dy - ly
+      else if (dy < -cy) then
+        dy = dy + ly
+      end if
+    end if
+    if (abs(dy) >= rad) return
+    dx = px - cx
+    if (dx > cx) then
+      dx = dx - lx
+    else if (dx < -cx) then
+      dx = dx + lx
+    end if
+    r2 = dx * dx + dy * dy
+    if (r2 >= rad * rad) return
+    r = sqrt(r2)
+    gap = r - rad
+    if (r > 0d0) then
+      hit = 1
+      fx = -kw * gap * dx / r
+      fy = -kw * gap * dy / r
+    else
+      hit = 2
+    end if
+  end subroutine obstacle_force
 
 end module pyflow_forces

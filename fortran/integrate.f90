@@ -17,7 +17,7 @@
 ! sampling: measurements use their own force evaluation and never feed the update.
 module pyflow_integrate
   use pyflow_cells, only: wrap_x, build_list
-  use pyflow_forces, only: compute_forces, measure_state, boundary_substep, nmeas
+  use pyflow_forces, only: compute_forces, sample_state, boundary_substep, nmeas
   implicit none
   private
   public :: run_steps, nsq
@@ -128,9 +128,9 @@ contains
             status = 6
             return
           end if
-          call measure_state(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
-                             sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, &
-                             pery, split, dtz, f, meas, status, bad)
+          call sample_state(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
+                            sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, &
+                            pery, split, dtz, work, f, meas, status, bad)
           if (status /= 0) return
           call monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
                        status, bad)

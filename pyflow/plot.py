@@ -128,6 +128,11 @@ class _Scene:
     iy0: np.ndarray | None = None
     iy1: np.ndarray | None = None
 
+    def core(self) -> tuple:
+        """(name, p, box, d, r0, r1, i0, i1, t0, t1): what the particle figures use."""
+        return (self.name, self.p, self.box, self.d, self.r0, self.r1, self.i0, self.i1,
+                self.t0, self.t1)
+
     @property
     def geo(self) -> dict:
         """Keywords for the analysis: the bulk box is periodic in y."""
@@ -224,8 +229,7 @@ def _fig(wide=True):
 def fig_displacement(ens, opt):
     """Displacement arrows over a lag (one task, two snapshots)."""
     sc, fig, ax = _particle_figure(ens, opt)
-    name, p, box, d, r0, r1, i0, i1, t0, t1 = (sc.name, sc.p, sc.box, sc.d, sc.r0, sc.r1,
-                                               sc.i0, sc.i1, sc.t0, sc.t1)
+    name, p, box, d, r0, r1, i0, i1, t0, t1 = sc.core()
     u = analysis.displacements(r0, r1, box, i0, i1, **sc.geo)
     _disks(ax, r0, d, box, colors=["#dde6f0"] * len(d))
     x = np.mod(r0[:, 0], box[0])
@@ -239,8 +243,7 @@ def fig_displacement(ens, opt):
 def fig_d2min(ens, opt):
     """D2min colour map with a colour bar."""
     sc, fig, ax = _particle_figure(ens, opt)
-    name, p, box, d, r0, r1, i0, i1, t0, t1 = (sc.name, sc.p, sc.box, sc.d, sc.r0, sc.r1,
-                                               sc.i0, sc.i1, sc.t0, sc.t1)
+    name, p, box, d, r0, r1, i0, i1, t0, t1 = sc.core()
     rc = _r_min(r0, box, p, opt)
     D = analysis.d2min(r0, r1, box, rc, i0, i1, **sc.geo)
     coll = _disks(ax, r0, d, box, values=np.log10(np.maximum(D, 1e-12)), cmap="magma")
@@ -254,8 +257,7 @@ def fig_d2min(ens, opt):
 def fig_neighbor_change(ens, opt):
     """Neighbour-change map: red changed, blue not."""
     sc, fig, ax = _particle_figure(ens, opt)
-    name, p, box, d, r0, r1, i0, i1, t0, t1 = (sc.name, sc.p, sc.box, sc.d, sc.r0, sc.r1,
-                                               sc.i0, sc.i1, sc.t0, sc.t1)
+    name, p, box, d, r0, r1, i0, i1, t0, t1 = sc.core()
     rm = _r_min(r0, box, p, opt)
     _, _, changed = analysis.neighbor_change(r0, r1, box, rm, opt.dr,
                                              periodic_y=sc.periodic_y)
@@ -355,12 +357,18 @@ def anisotropy_table(ens, lags, select=None, local_bins=None) -> dict:
     return table
 
 
+def varying_keys(params, but: str) -> list[str]:
+    """Sorted parameter names other than `but` whose values differ between the
+    parameter dicts `params` (all keys present, as from _params)."""
+    return sorted(k for k in (params[0] if params else {}) if k != but and
+                  len({json.dumps(p[k]) for p in params}) > 1)
+
+
 def _one_line_but(ens, key, what, names=None):
     """Refuse a store whose tasks (or those named) differ in any parameter but `key`
     (they would be pooled silently)."""
     params = [_params(ens.tasks[n]) for n in (sorted(ens.tasks) if names is None else names)]
-    other = sorted(k for k in (params[0] if params else {}) if k != key and
-                   len({json.dumps(p[k]) for p in params}) > 1)
+    other = varying_keys(params, key)
     if other:
         raise PlotError(f"{ens.path}: {what} pools the runs of one {key} value, but the "
                         f"tasks also differ in {', '.join(other)}; use a store that scans "
@@ -418,8 +426,7 @@ def _cells(ens, select=None):
 
 def _cells_of(groups):
     params = [_params(g) for g in groups]
-    varies = sorted(k for k in (params[0] if params else {}) if k != "f_ext" and
-                    len({json.dumps(p[k]) for p in params}) > 1)
+    varies = varying_keys(params, "f_ext")
     cells: dict = {}
     for g, p in zip(groups, params):
         line = tuple((k, p[k]) for k in (["phi"] + [k for k in varies if k != "phi"]))

@@ -141,9 +141,9 @@ def yield_drag_report(path) -> dict:
         seen[ident] = r
     # one line per combination of every parameter but f_ext that differs between the
     # cells (scanned or fixed, in any of the pooled stores): models are never mixed
-    dicts = [r["params"].to_dict() for r in rows]
-    other = sorted((k for k in dicts[0] if k != "f_ext" and
-                    len({json.dumps(d[k]) for d in dicts}) > 1), key=lambda k: (k != "phi", k))
+    from .plot import varying_keys
+    other = sorted(varying_keys([r["params"].to_dict() for r in rows], "f_ext"),
+                   key=lambda k: (k != "phi", k))
     lines: dict = {}
     for r in rows:
         lines.setdefault(tuple((k, getattr(r["params"], k)) for k in other), []).append(r)
@@ -280,12 +280,11 @@ def anisotropy_report(path, lags=(100.0, 300.0, 1200.0), local_bins=None) -> dic
     line per combination of the parameters other than delta that the store varies
     (usually one line, key ()); pyflow.plot.anisotropy_table; local_bins: see
     analysis.mean_anisotropy."""
-    from .plot import PlotError, _params, anisotropy_table
+    from .plot import PlotError, _params, anisotropy_table, varying_keys
     out = {}
     with store.open_ensemble(path) as ens:
         params = [_params(g) for g in ens.tasks.values()]
-        vary = sorted(k for k in (params[0] if params else {}) if k != "delta" and
-                      len({json.dumps(p[k]) for p in params}) > 1)
+        vary = varying_keys(params, "delta")
         combos = sorted({tuple((k, p[k]) for k in vary) for p in params}, key=str)
         for combo in combos:
             try:
