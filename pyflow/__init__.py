@@ -9,8 +9,9 @@ The names below are imported on first use, so that the command-line entry points
 __version__ = "0.1.0"
 __all__ = ["Params", "Simulation", "Samples", "SimulationError", "__version__"]
 
-_LAZY = {"Params": "params", "Simulation": "simulation", "Samples": "simulation",
-         "SimulationError": "simulation"}
+_LAZY = {"Params": "engine.params", "Simulation": "engine.simulation",
+         "Samples": "engine.simulation",
+         "SimulationError": "engine.simulation"}
 
 
 def __getattr__(name):

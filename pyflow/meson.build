@@ -1,21 +1,13 @@
+# every Python source, by package (meson has no glob: tests/test_layout.py checks this list)
 py.install_sources(
   [
     '__init__.py',
     '_threads.py',
     'accuracy.py',
-    'arrest.py',
     'bench.py',
-    'config.py',
-    'ensemble.py',
-    'geometry.py',
-    'params.py',
-    'plot.py',
-    'results.py',
     'export.py',
-    'simulation.py',
+    'results.py',
     'stability.py',
-    'store.py',
-    'task.py',
   ],
   subdir: 'pyflow',
 )
@@ -31,4 +23,48 @@ py.install_sources(
     'analysis/steady.py',
   ],
   subdir: 'pyflow/analysis',
+)
+py.install_sources(
+  [
+    'engine/__init__.py',
+    'engine/geometry.py',
+    'engine/params.py',
+    'engine/simulation.py',
+    'engine/stability.py',
+  ],
+  subdir: 'pyflow/engine',
+)
+py.install_sources(
+  [
+    'ensemble/__init__.py',
+    'ensemble/__main__.py',
+    'ensemble/arrest.py',
+    'ensemble/config.py',
+    'ensemble/driver.py',
+    'ensemble/task.py',
+  ],
+  subdir: 'pyflow/ensemble',
+)
+py.install_sources(
+  [
+    'plot/__init__.py',
+    'plot/__main__.py',
+  ],
+  subdir: 'pyflow/plot',
+)
+py.install_sources(
+  [
+    'store/__init__.py',
+  ],
+  subdir: 'pyflow/store',
+)
+py.install_sources(
+  [
+    'studies/__init__.py',
+    'studies/accuracy.py',
+    'studies/bench.py',
+    'studies/results.py',
+    'studies/stability.py',
+  ],
+  subdir: 'pyflow/studies',
 )

@@ -7,7 +7,7 @@ import pytest
 
 import pyflow
 from pyflow import _kernels
-from pyflow.geometry import accessible_area
+from pyflow.engine.geometry import accessible_area
 
 from reference import contacts, forces_energy, list_pairs
 
@@ -441,7 +441,7 @@ def test_monitor_energy_jump():
     sim2.run(0, sample_every=5)
 
 def test_stability_matrix_has_no_silent_nan_and_clear_errors():
-    from pyflow.stability import stability_matrix
+    from pyflow.studies.stability import stability_matrix
     rows = {r["cell"]: r for r in stability_matrix(quick=True)}
     assert all(r["outcome"] in ("ok", "refused", "stopped") for r in rows.values())
     assert rows["delta = 0.5"]["outcome"] == "refused" and "delta = 0.5" in \
@@ -462,7 +462,7 @@ def test_stability_matrix_has_no_silent_nan_and_clear_errors():
 
 def test_accuracy_quick_study_shows_first_and_second_order(tmp_path):
     import argparse
-    from pyflow.accuracy import run_study
+    from pyflow.studies.accuracy import run_study
     runs, orders, verdicts = run_study(argparse.Namespace(quick=True, N=300, sigma_obs=6.0,
                                                          realizations=1))
     for scene in orders:

@@ -14,9 +14,9 @@ import pytest
 from scipy.stats import binomtest
 
 from pyflow import store
-from pyflow.arrest import ArrestRule, final_status, first_arrest
-from pyflow.config import ConfigError, DEFAULT_CONFIG, parse_config
-from pyflow.ensemble import dispatch_order, summary_table, wilson_interval
+from pyflow.ensemble.arrest import ArrestRule, final_status, first_arrest
+from pyflow.ensemble.config import ConfigError, DEFAULT_CONFIG, parse_config
+from pyflow.ensemble.driver import dispatch_order, summary_table, wilson_interval
 
 BIN = Path(sys.executable).parent
 MPIRUN = str(BIN / "mpirun")
@@ -126,7 +126,7 @@ def test_seeds_follow_task_identity(tiny_runs):
             assert g.attrs["seed_entropy"] == 11
             assert tuple(g.attrs["seed_spawn_key"]) == t.seed_key
             ss = np.random.SeedSequence(11, spawn_key=tuple(g.attrs["seed_spawn_key"]))
-            from pyflow.geometry import diameters
+            from pyflow.engine.geometry import diameters
             d0 = diameters(t.params.N, t.params.delta, np.random.default_rng(ss))
             assert np.array_equal(d0, g["final/diameters"][()])
     # adding a value to the scan keeps the seeds of the existing cells

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pyflow import results
+from pyflow.studies import results
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import pyflow
-from pyflow.config import ConfigError, parse_config
+from pyflow.ensemble.config import ConfigError, parse_config
 from reference import list_pairs, seed_code_reference
 
 SEED = dict(sigma_obs_force=3.0, pair_image_y=True, boundary_substep=True)
@@ -106,7 +106,7 @@ def test_seed_of_a_paper_cell_is_the_one_from_before_the_switches():
     """The cell hash of a parameter set without switches equals the hash of the
     13-field record that existed before them (computed here without identity())."""
     import hashlib
-    from pyflow.config import _cell_hash
+    from pyflow.ensemble.config import _cell_hash
     old_fields = ["N", "phi", "delta", "gamma", "w", "sigma_obs", "K", "alpha", "f_ext",
                   "dt", "zeta", "eps", "walls"]
     p = pyflow.Params(phi=1.1, f_ext=3e-4)

@@ -13,7 +13,7 @@ the config, so the results are the same bits for any P and any scheduling order.
 """
 from __future__ import annotations
 
-from . import _threads  # noqa: F401  (before numpy: one core per process)
+from .. import _threads  # noqa: F401  (before numpy: one core per process)
 
 import argparse
 import datetime as _dt
@@ -30,9 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, _buildinfo, store
+from .. import __version__, _buildinfo, store
 from .config import ConfigError, EnsembleConfig, load_config
-from .analysis.flow import wilson_interval
+from ..analysis.flow import wilson_interval
 from .task import Stopped, TaskRun
 
 __all__ = ["main", "run_ensemble", "summary_table", "wilson_interval"]
@@ -63,7 +63,7 @@ class _Serial:
         return False
 
 
-def _comm():
+def mpi_world():
     try:
         from mpi4py import MPI
     except ImportError:
@@ -322,7 +322,7 @@ def _guard(comm, size, fn, *args):
 
 def run_ensemble(config: str | None, out: str, force: bool = False,
                  log_every: float = 60.0, quiet: bool = False) -> int:
-    comm, MPI = _comm()
+    comm, MPI = mpi_world()
     rank, size = comm.Get_rank(), comm.Get_size()
     signal.signal(signal.SIGTERM, _on_signal)
     signal.signal(signal.SIGINT, _on_signal)
@@ -357,7 +357,7 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
         print(format_table(rows))
         for line in critical_forces(rows):
             print(line)
-        from .plot import PlotError, render
+        from ..plot import PlotError, render
         try:
             png = render("flow-fraction", out, out.with_name(out.stem + "_flow_fraction.png"))
             print(f"flow-fraction plot: {png}")
@@ -410,7 +410,7 @@ def critical_forces(rows: list[dict]) -> list[str]:
     """One line per value of the other scanned keys: the critical force f_c where the
     flow fraction crosses 1/2 on a log axis, with its Wilson-band interval
     (pyflow.analysis.flow)."""
-    from .analysis.flow import critical_force
+    from ..analysis.flow import critical_force
     if not rows or "f_ext" not in rows[0]:
         return []
     skip = {"f_ext", "realizations", "finished", "flowing", "arrested", "undecided",

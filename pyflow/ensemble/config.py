@@ -2,7 +2,7 @@
 
 [model]   any Params field; a list is a scan over its values (Cartesian product, in
           the order the keys are written).  scene = "paper" | "seed_code" (or a list)
-          sets the three seed-code switches at once (pyflow.params.SCENES).
+          sets the three seed-code switches at once (pyflow.engine.params.SCENES).
 [run]     realizations, t_max, seed, energy_every, snapshot_times | snapshot_every,
           checkpoint_every, skin (all times in t0 units; each must be a whole number
           of steps dt, for every dt of the scan).
@@ -25,8 +25,8 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from .arrest import ArrestRule
-from .geometry import channel_box
-from .params import Params
+from ..engine.geometry import channel_box
+from ..engine.params import Params
 
 __all__ = ["ConfigError", "EnsembleConfig", "Task", "DEFAULT_CONFIG", "load_config",
            "parse_config"]
@@ -174,7 +174,7 @@ def parse_config(text: str) -> EnsembleConfig:
             raise ConfigError(f"the config needs a [{t}] table")
 
     # [model]
-    from .params import SCENES
+    from ..engine.params import SCENES
     known = [f.name for f in fields(Params)] + ["scene"]
     model = data["model"]
     scan, fixed = {}, {}

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import analysis, store
+from .. import analysis, store
 
 __all__ = ["FIGURES", "PlotError", "render", "main"]
 
@@ -50,7 +50,7 @@ class Options:
 def _params(g) -> dict:
     """The task's parameters with every key present (stores leave the seed-code
     switches out at their defaults: Params.identity)."""
-    from .params import SCENE_DEFAULTS
+    from ..engine.params import SCENE_DEFAULTS
     return {**SCENE_DEFAULTS, **json.loads(store._str(g.attrs["params"]))}
 
 
@@ -436,8 +436,8 @@ def _cells_of(groups):
 
 def _line_label(line) -> str:
     """'phi = 1.2, delta = 0.1, ...'; seed-code switches that match a named scene
-    (pyflow.params.SCENES) are shown as that name."""
-    from .params import SCENE_DEFAULTS, SCENES
+    (pyflow.engine.params.SCENES) are shown as that name."""
+    from ..engine.params import SCENE_DEFAULTS, SCENES
     names = {"phi": r"$\phi$", "delta": r"$\delta$"}
     items = list(line)
     sw = {k: v for k, v in items if k in SCENE_DEFAULTS}

@@ -16,7 +16,7 @@ import numpy as np
 
 from .arrest import final_status, first_arrest
 from .config import EnsembleConfig, Task
-from .simulation import Simulation, SimulationError
+from ..engine.simulation import Simulation, SimulationError
 
 __all__ = ["TRACE_KEYS", "TaskRun", "Stopped", "chunk_steps"]
 

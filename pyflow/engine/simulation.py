@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _kernels
+from .. import _kernels
 from .geometry import accessible_area, channel_box, diameters, poisson_positions
 from .params import Params
 from .stability import stability_bound

@@ -1,0 +1,3 @@
+"""The engine: the model's parameters, geometry, the Simulation that drives the Fortran
+kernels, and the stability bound on dt.  Everything above it (store, analysis,
+ensemble, plot, studies) points down to it; it points only to the kernels."""
