@@ -41,6 +41,7 @@ py.install_sources(
     'ensemble/arrest.py',
     'ensemble/config.py',
     'ensemble/driver.py',
+    'ensemble/launch.py',
     'ensemble/task.py',
   ],
   subdir: 'pyflow/ensemble',
@@ -55,6 +56,7 @@ py.install_sources(
 py.install_sources(
   [
     'store/__init__.py',
+    'store/lock.py',
   ],
   subdir: 'pyflow/store',
 )

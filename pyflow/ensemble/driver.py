@@ -33,7 +33,9 @@ import numpy as np
 from .. import __version__, _buildinfo, store
 from .config import ConfigError, EnsembleConfig, load_config
 from ..analysis.flow import wilson_interval
+from . import launch
 from .task import Stopped, TaskRun
+from ..store import lock as store_lock
 
 __all__ = ["main", "run_ensemble", "summary_table", "wilson_interval"]
 
@@ -322,48 +324,66 @@ def _guard(comm, size, fn, *args):
 
 def run_ensemble(config: str | None, out: str, force: bool = False,
                  log_every: float = 60.0, quiet: bool = False) -> int:
+    """Run (or resume) the ensemble of `config` into `out` on every rank of COMM_WORLD;
+    returns the exit code (0, EXIT_CONFIG, EXIT_SIGINT or EXIT_SIGTERM).  SIGINT and
+    SIGTERM stop the run cleanly; the handlers in force before are restored on return."""
     comm, MPI = mpi_world()
     rank, size = comm.Get_rank(), comm.Get_size()
-    signal.signal(signal.SIGTERM, _on_signal)
-    signal.signal(signal.SIGINT, _on_signal)
-    out = Path(out)
-    # every rank parses the config: errors are found before any file is touched
-    err = None
+    _stop_signal["sig"] = 0                 # a signal of an earlier run is not ours
+    previous = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    lock = None
     try:
-        cfg = load_config(config)
-    except ConfigError as exc:
-        err = str(exc)
-    if rank == 0 and err is None:
-        try:
-            finished = _prepare(cfg, out, force, MPI, size)
-        except ConfigError as exc:
-            err = str(exc)
-    if size > 1:                     # any rank's error stops every rank, rank 0 tells
-        err = next((e for e in comm.allgather(err) if e is not None), None)
-    if err is not None:
-        if rank == 0:
-            print(f"pyflow.ensemble: error: {err}", file=sys.stderr)
-        return EXIT_CONFIG
-    if rank != 0:
-        return _guard(comm, size, _worker, comm, MPI, cfg)
-    if not quiet:
-        n = len(cfg.tasks())
-        print(f"pyflow.ensemble: {len(cfg.cells)} parameter cell(s) x {cfg.realizations} "
-              f"realization(s) = {n} tasks on {size} rank(s), {len(finished)} already "
-              f"finished; output {out}", file=sys.stderr, flush=True)
-    code = _guard(comm, size, _root, comm, MPI, cfg, out, finished, log_every)
-    if code == 0 and not quiet:
-        rows = summary_table(out)
-        print(format_table(rows))
-        for line in critical_forces(rows):
-            print(line)
-        from ..plot import PlotError, render
-        try:
-            png = render("flow-fraction", out, out.with_name(out.stem + "_flow_fraction.png"))
-            print(f"flow-fraction plot: {png}")
-        except PlotError as exc:
-            print(f"no flow-fraction plot: {exc}")
-    return code
+        out = Path(out)
+        # every rank parses the config: errors are found before any file is touched
+        err = launch.check_world(size)
+        cfg = None
+        if err is None:
+            try:
+                cfg = load_config(config)
+            except ConfigError as exc:
+                err = str(exc)
+        if rank == 0 and err is None:
+            try:                             # one writer per store, before any change
+                lock = store_lock.acquire(out)
+                finished = _prepare(cfg, out, force, MPI, size)
+            except (ConfigError, store_lock.StoreLocked) as exc:
+                err = str(exc)
+        if size > 1:                 # any rank's error stops every rank, rank 0 tells
+            err = next((e for e in comm.allgather(err) if e is not None), None)
+        if err is not None:
+            if rank == 0:
+                print(f"pyflow.ensemble: error: {err}", file=sys.stderr)
+            return EXIT_CONFIG
+        if rank != 0:
+            return _guard(comm, size, _worker, comm, MPI, cfg)
+        if not quiet:
+            n = len(cfg.tasks())
+            print(f"pyflow.ensemble: {len(cfg.cells)} parameter cell(s) x {cfg.realizations} "
+                  f"realization(s) = {n} tasks on {size} rank(s), {len(finished)} already "
+                  f"finished; output {out}", file=sys.stderr, flush=True)
+        code = _guard(comm, size, _root, comm, MPI, cfg, out, finished, log_every)
+        if code == 0 and not quiet:
+            _closing_report(out)
+        return code
+    finally:
+        if lock is not None:
+            lock.release()
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def _closing_report(out: Path) -> None:
+    """The flow-fraction table, f_c and the flow-fraction plot of a finished run."""
+    rows = summary_table(out)
+    print(format_table(rows))
+    for line in critical_forces(rows):
+        print(line)
+    from ..plot import PlotError, render
+    try:
+        png = render("flow-fraction", out, out.with_name(out.stem + "_flow_fraction.png"))
+        print(f"flow-fraction plot: {png}")
+    except PlotError as exc:
+        print(f"no flow-fraction plot: {exc}")
 
 
 # ---- summary ------------------------------------------------------------------------
