@@ -1,10 +1,14 @@
 """Extended XYZ export for OVITO: ``python -m pyflow.export STORE.h5 TASK [-o OUT.xyz]
-[--snapshots | --final]``.
+[--final]``.
 
-One frame per snapshot (or the final state): the cell as Lattice (L_x, L_y, 1), pbc
-"T F F" (periodic in x only), and per particle the species, the position (z = 0), the
-radius (sigma_i / 2: OVITO draws particles by their Radius property) and the diameter.
-x is wrapped into [0, L_x); the image counts are written too (unwrapped x = x + image L_x).
+One frame per snapshot (or the final state): the cell as Lattice (L_x, L_y, 1), and per
+particle the species, the position (z = 0), the radius (sigma_i / 2: OVITO draws
+particles by their Radius property), the diameter and the periods crossed. The channel
+is periodic in x only: pbc "T F F", x wrapped into [0, L_x), one column `image`
+(unwrapped x = x + image L_x). The bulk box (walls = false) is periodic in y too:
+pbc "T T F", y wrapped into [0, L_y) as well, and a second column `image_y`
+(unwrapped y = y + image_y L_y). OVITO takes the cell as 3D unless told
+(docs/analysis.md, Export). Reads the store through pyflow.store.open only.
 """
 from __future__ import annotations
 
@@ -19,44 +23,63 @@ from . import store
 __all__ = ["write_xyz", "export_task", "main"]
 
 
-def write_xyz(fh, positions, diameters, box, time: float, image=None) -> None:
-    """Append one extended-XYZ frame to an open text file."""
+def _wrap(v: np.ndarray, img: np.ndarray, L: float) -> tuple[np.ndarray, np.ndarray]:
+    """v wrapped into [0, L) and the image count moved by the periods taken off, so
+    that v + img L is unchanged (a no-op, bit for bit, on values already inside)."""
+    k = np.floor(v / L)
+    w = v - k * L
+    up = w >= L                     # v just below 0: v + L rounds to L itself
+    w[up] -= L
+    k[up] += 1
+    return w, img + k.astype(np.int64)
+
+
+def write_xyz(fh, positions, diameters, box, time: float, image=None, image_y=None,
+              periodic_y: bool = False) -> None:
+    """Append one extended-XYZ frame to an open text file. periodic_y (the bulk box):
+    pbc "T T F", y wrapped and an image_y column; else pbc "T F F" (the channel)."""
     pos = np.asarray(positions, dtype=np.float64)
     d = np.asarray(diameters, dtype=np.float64)
     n = len(pos)
     if pos.shape != (n, 2) or d.shape != (n,):
         raise ValueError(f"positions {pos.shape} and diameters {d.shape} do not match")
+    if image_y is not None and not periodic_y:
+        raise ValueError("image_y is given but periodic_y is False: the channel has no "
+                         "periods in y")
     L_x, L_y = (float(v) for v in box)
-    img = np.zeros(n, dtype=np.int64) if image is None else np.asarray(image)
-    x = np.mod(pos[:, 0], L_x)
-    x[x >= L_x] = 0.0
+    zeros = np.zeros(n, dtype=np.int64)
+    x, ix = _wrap(pos[:, 0].copy(), zeros if image is None else np.asarray(image), L_x)
+    y, iy = pos[:, 1], zeros
+    if periodic_y:
+        y, iy = _wrap(pos[:, 1].copy(), zeros if image_y is None else np.asarray(image_y),
+                      L_y)
+    cols = "image:I:1:image_y:I:1" if periodic_y else "image:I:1"
     fh.write(f"{n}\n")
     fh.write(f'Lattice="{L_x!r} 0.0 0.0 0.0 {L_y!r} 0.0 0.0 0.0 1.0" '
-             'Properties=species:S:1:pos:R:3:radius:R:1:diameter:R:1:image:I:1 '
-             f'Time={time!r} pbc="T F F"\n')
-    rows = np.column_stack([x, pos[:, 1], np.zeros(n), 0.5 * d, d])
-    for r, k in zip(rows, img):
-        fh.write(f"A {r[0]:.17g} {r[1]:.17g} 0 {r[3]:.17g} {r[4]:.17g} {int(k)}\n")
+             f'Properties=species:S:1:pos:R:3:radius:R:1:diameter:R:1:{cols} '
+             f'Time={time!r} pbc="{"T T F" if periodic_y else "T F F"}"\n')
+    for xi, yi, di, kx, ky in zip(x, y, d, ix, iy):
+        tail = f" {int(ky)}" if periodic_y else ""
+        fh.write(f"A {xi:.17g} {yi:.17g} 0 {0.5 * di:.17g} {di:.17g} {int(kx)}{tail}\n")
 
 
 def export_task(store_path, task: str, out, final_only: bool = False) -> int:
     """Write a task's snapshots (or its final state) to `out`; returns the frames."""
-    with store.open_ensemble(store_path) as ens:
-        if task not in ens.tasks:
-            raise KeyError(f"task {task!r} is not in {store_path}")
-        g = ens.tasks[task]
-        d, box = g["final/diameters"][()], g["final/box"][()]
+    with store.open(store_path) as ens:
+        rec = ens[task]                 # KeyError naming the store and some task ids
+        fin = rec.final
+        bulk = rec.geometry.periodic_y
         frames = []
         if not final_only:
-            t = g["snapshots/t"][()]
-            frames = [(g["snapshots/positions"][k], g["snapshots/image"][k], t[k])
-                      for k in range(len(t))]
+            s = rec.snapshots
+            frames = [(s.positions[k], s.image[k], s.image_y[k], s.t[k])
+                      for k in range(len(s))]
         if not frames:
-            frames = [(g["final/positions"][()], g["final/image"][()],
-                       float(g.attrs["t_end"]))]
+            frames = [(fin.positions, fin.image, fin.image_y, rec.t_end)]
         with open(out, "w", encoding="ascii") as fh:
-            for pos, img, t in frames:
-                write_xyz(fh, pos, d, box, float(t), img)
+            for pos, img, img_y, t in frames:
+                write_xyz(fh, pos, fin.diameters, fin.box, float(t), img,
+                          img_y if bulk else None, periodic_y=bulk)
         return len(frames)
 
 

@@ -17,6 +17,7 @@ py.install_sources(
     'analysis/_geometry.py',
     'analysis/d2min.py',
     'analysis/displacement.py',
+    'analysis/ensemble.py',
     'analysis/flow.py',
     'analysis/neighbors.py',
     'analysis/rdf.py',
@@ -28,6 +29,7 @@ py.install_sources(
   [
     'engine/__init__.py',
     'engine/geometry.py',
+    'engine/observables.py',
     'engine/params.py',
     'engine/simulation.py',
     'engine/stability.py',
@@ -42,6 +44,8 @@ py.install_sources(
     'ensemble/config.py',
     'ensemble/driver.py',
     'ensemble/launch.py',
+    'ensemble/progress.py',
+    'ensemble/summary.py',
     'ensemble/task.py',
   ],
   subdir: 'pyflow/ensemble',
@@ -50,13 +54,21 @@ py.install_sources(
   [
     'plot/__init__.py',
     'plot/__main__.py',
+    'plot/cli.py',
+    'plot/draw.py',
+    'plot/ensemble_figs.py',
+    'plot/errors.py',
+    'plot/particles.py',
   ],
   subdir: 'pyflow/plot',
 )
 py.install_sources(
   [
     'store/__init__.py',
+    'store/layout.py',
     'store/lock.py',
+    'store/reader.py',
+    'store/writer.py',
   ],
   subdir: 'pyflow/store',
 )
@@ -65,8 +77,10 @@ py.install_sources(
     'studies/__init__.py',
     'studies/accuracy.py',
     'studies/bench.py',
+    'studies/bench_store.py',
     'studies/results.py',
     'studies/stability.py',
+    'studies/wake.py',
   ],
   subdir: 'pyflow/studies',
 )

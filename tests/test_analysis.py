@@ -274,5 +274,5 @@ def test_bulk_box_analysis_uses_the_y_image():
     np.testing.assert_allclose(u, np.tile([0.4, 5.5], (len(r0), 1)), atol=1e-12)
     L = (40.0, 40.0)
     pts = np.random.default_rng(23).uniform(0, 40.0, (8000, 2))
-    c, g = analysis.rdf(pts, L, r_max=3.0, bin_width=0.1, sigma_obs=0.0, periodic_y=True)
+    c, g = analysis.rdf(pts, L, r_max=3.0, bin_width=0.1, w=0.0, sigma_obs=0.0, periodic_y=True)
     assert abs(g[5:].mean() - 1) < 0.01

@@ -2,6 +2,7 @@
 SIGKILL, config errors, and the pieces (arrest rule, Wilson interval, store)."""
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -67,16 +68,28 @@ def run_cli(args, np_=None, cwd=None, **kw):
 def task_arrays(path):
     """{task/path: array} for every dataset, and the attrs except wall-clock time."""
     out = {}
-    with store.open_ensemble(path) as ens:
-        for name, g in ens.tasks.items():
-            def visit(sub, obj, name=name):
-                if isinstance(obj, h5py.Dataset):
-                    out[f"{name}/{sub}"] = obj[()]
-            g.visititems(visit)
-            for k, v in g.attrs.items():
-                if k != "wall_seconds":
-                    out[f"{name}@{k}"] = v
+    with store.open(path) as ens:
+        for rec in ens:
+            name = rec.task_id
+            out.update({f"{name}/{k}": v for k, v in rec.arrays().items()})
+            for k in ("status", "error", "arrest_time", "detect_time", "t_end", "steps",
+                      "n_builds", "cell", "realization", "task_index", "seed_entropy",
+                      "seed_spawn_key"):
+                out[f"{name}@{k}"] = getattr(rec, k)
+            out[f"{name}@params"] = rec.params.identity()
     return out
+
+
+def copy_store(src, dst):
+    """A store is its index and its parts folder."""
+    shutil.copyfile(src, dst)
+    shutil.copytree(store.parts_dir(src), store.parts_dir(dst))
+
+
+def store_bytes(path):
+    """{relative name: bytes} of every file of a store (index and parts)."""
+    files = [path] + sorted(store.parts_dir(path).glob("*"))
+    return {f.name.replace(path.name, "OUT"): f.read_bytes() for f in files}
 
 
 def assert_same(a, b):
@@ -105,30 +118,33 @@ def test_one_and_two_ranks_give_identical_tasks(tiny_runs):
     a, b = task_arrays(d / "one.h5"), task_arrays(d / "two.h5")
     assert len([k for k in a if k.endswith("/traces/t")]) == 6
     assert_same(a, b)
+    with store.open(d / "two.h5") as ens:
+        pv = ens.provenance
+        assert pv["mpi_size"] == 2 and "MPICH" in pv["mpi_library"]
+        assert ens.schema_version == store.SCHEMA_VERSION
+        assert pv["finished"] and ens.config_text.strip() == TINY.strip()
+        s = ens["c0001_r0002"].snapshots
+        assert list(s.t) == [0.0, 100.0, 400.0]
+        assert s.positions.shape == (3, 80, 2) and s.positions.dtype == np.float64
+        assert ens.checkpoints == []
+    # the index links every task file (h5py follows the links: a plain reader works)
     with h5py.File(d / "two.h5") as fh:
-        assert fh.attrs["mpi_size"] == 2 and "MPICH" in fh.attrs["mpi_library"]
-        assert fh.attrs["schema_version"] == store.SCHEMA_VERSION
-        assert fh.attrs["finished"] and fh["config"][()].decode().strip() == TINY.strip()
-        g = fh["tasks/c0001_r0002"]
-        assert list(g["snapshots/t"][()]) == [0.0, 100.0, 400.0]
-        assert g["snapshots/positions"].shape == (3, 80, 2)
-        assert g["snapshots/positions"].dtype == np.float64
-    assert not store.parts_dir(d / "two.h5").exists()
+        assert sorted(fh["tasks"]) == [t.task_id for t in parse_config(TINY).tasks()]
     assert "flow_frac" in r2.stdout and (d / "two_flow_fraction.png").stat().st_size > 10_000
 
 
 def test_seeds_follow_task_identity(tiny_runs):
     d, _, _ = tiny_runs
     cfg = parse_config(TINY)
-    with store.open_ensemble(d / "one.h5") as ens:
+    with store.open(d / "one.h5") as ens:
         for t in cfg.tasks():
-            g = ens.tasks[t.task_id]
-            assert g.attrs["seed_entropy"] == 11
-            assert tuple(g.attrs["seed_spawn_key"]) == t.seed_key
-            ss = np.random.SeedSequence(11, spawn_key=tuple(g.attrs["seed_spawn_key"]))
+            rec = ens[t.task_id]
+            assert rec.seed_entropy == 11
+            assert rec.seed_spawn_key == t.seed_key
+            ss = np.random.SeedSequence(11, spawn_key=rec.seed_spawn_key)
             from pyflow.engine.geometry import diameters
             d0 = diameters(t.params.N, t.params.delta, np.random.default_rng(ss))
-            assert np.array_equal(d0, g["final/diameters"][()])
+            assert np.array_equal(d0, rec.final.diameters)
     # adding a value to the scan keeps the seeds of the existing cells
     more = parse_config(TINY.replace("[1e-4, 1e-2]", "[1e-4, 3e-3, 1e-2]"))
     keys = {t.params.f_ext: t.seed_key for t in cfg.tasks() if t.realization == 1}
@@ -180,11 +196,11 @@ def test_bad_config_fails_cleanly_and_touches_nothing(tiny_runs, tmp_path, edit,
     assert not store.parts_dir(tmp_path / "new.h5").exists()
     # an existing file is left byte for byte as it was
     target = tmp_path / "old.h5"
-    target.write_bytes((d / "one.h5").read_bytes())
+    copy_store(d / "one.h5", target)
     stamp = target.stat().st_mtime_ns
     r = run_cli([str(bad), "-o", str(target)], np_=2)
     assert r.returncode == 2 and key in r.stderr
-    assert target.read_bytes() == (d / "one.h5").read_bytes()
+    assert store_bytes(target) == store_bytes(d / "one.h5")
     assert target.stat().st_mtime_ns == stamp
 
 
@@ -193,14 +209,14 @@ def test_different_config_on_existing_file_is_an_error(tiny_runs, tmp_path):
     other = tmp_path / "other.toml"
     other.write_text(TINY.replace("seed = 11", "seed = 12"))
     target = tmp_path / "x.h5"
-    target.write_bytes((d / "one.h5").read_bytes())
+    copy_store(d / "one.h5", target)
     r = run_cli([str(other), "-o", str(target)])
     assert r.returncode == 2 and "different configuration" in r.stderr
-    assert target.read_bytes() == (d / "one.h5").read_bytes()
+    assert store_bytes(target) == store_bytes(d / "one.h5")
     r = run_cli([str(other), "-o", str(target), "--force"])
     assert r.returncode == 0, r.stderr
-    with h5py.File(target) as fh:
-        assert all(g.attrs["seed_entropy"] == 12 for g in fh["tasks"].values())
+    with store.open(target) as ens:
+        assert len(ens) and all(rec.seed_entropy == 12 for rec in ens)
 
 
 # ---- interruption -------------------------------------------------------------------
@@ -238,9 +254,9 @@ def test_signal_checkpoints_and_resume_is_bit_identical(long_reference, sig, nam
     _, err = p.communicate(timeout=120)
     assert p.returncode != 0
     assert f"stopped by {name}" in err and "Rerun the same command to resume" in err, err
-    with store.open_ensemble(d / out) as ens:              # opens, partial
-        n_done = len(ens.tasks)
-        assert ens.attrs["finished"] == ""
+    with store.open(d / out) as ens:              # opens, partial
+        n_done = len(ens)
+        assert ens.provenance["finished"] == ""
     assert 1 <= n_done < 6
     r = run_cli(["long.toml", "-o", out], np_=2, cwd=d)
     assert r.returncode == 0, r.stderr
@@ -254,8 +270,8 @@ def test_sigkill_loses_only_work_since_checkpoint(long_reference):
     time.sleep(0.3)
     os.killpg(p.pid, signal.SIGKILL)
     p.communicate(timeout=60)
-    with store.open_ensemble(d / "kill.h5") as ens:       # the file still opens
-        finished = len(ens.tasks)
+    with store.open(d / "kill.h5") as ens:       # the file still opens
+        finished = len(ens)
         ckpts = len(ens.checkpoints)
     assert finished >= 1 and ckpts >= 1
     r = run_cli(["long.toml", "-o", "kill.h5"], np_=1, cwd=d)
@@ -275,17 +291,17 @@ def test_unstable_task_is_recorded_and_others_go_on(tmp_path):
     (tmp_path / "u.toml").write_text(cfg)
     r = run_cli(["u.toml", "-o", "u.h5"], np_=2, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    with store.open_ensemble(tmp_path / "u.h5") as ens:
-        st = {k: g.attrs["status"] for k, g in ens.tasks.items()}
+    with store.open(tmp_path / "u.h5") as ens:
+        st = {rec.task_id: rec.status for rec in ens}
         assert all(st[f"c0000_r000{i}"] in ("flowing", "arrested", "undecided") for i in range(3))
         for i in range(3):
-            g = ens.tasks[f"c0001_r000{i}"]
-            assert g.attrs["status"] == "unstable"
-            err = g.attrs["error"]
+            g = ens[f"c0001_r000{i}"]
+            assert g.status == "unstable"
+            err = g.error
             # caught by a monitor (wall, obstacle, energy jump) or as NaN, with the step
             assert err.startswith("step ") and ("beyond a wall" in err or "NaN" in err or
                                                 "obstacle" in err or "energy rose" in err)
-            assert np.all(np.isfinite(g["final/positions"][()]))   # the last good state
+            assert np.all(np.isfinite(g.final.positions))   # the last good state
 
 
 # ---- pieces -------------------------------------------------------------------------
@@ -332,16 +348,16 @@ def test_config_rejects_what_every_task_would_fail_on(edit, key):
 
 def test_stored_images_match_stored_positions(tiny_runs):
     d, _, _ = tiny_runs
-    with store.open_ensemble(d / "one.h5") as ens:
-        for g in ens.tasks.values():
-            pos, img = g["snapshots/positions"][()], g["snapshots/image"][()]
-            L_x = g["final/box"][0]
+    with store.open(d / "one.h5") as ens:
+        for g in ens:
+            pos, img = g.snapshots.positions, g.snapshots.image
+            L_x = g.box[0]
             assert np.all((pos[..., 0] >= 0) & (pos[..., 0] < L_x))
             # consecutive snapshots move a disk by a few diameters (< L_x / 2), so a wrong
             # image count would show as a jump of about L_x
             un = pos[..., 0] + img * L_x
             assert np.all(np.abs(np.diff(un, axis=0)) < L_x / 2)
-            assert g["traces/contacts"].dtype == np.int64
+            assert g.traces["contacts"].dtype == np.int64
 
 
 def test_default_config_parses():

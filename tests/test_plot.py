@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 
 from pyflow import plot, store
+from pyflow.plot.draw import line_label
+from pyflow.plot.ensemble_figs import store_lines
 from pyflow.export import export_task
 
 CFG = """
@@ -83,10 +85,10 @@ def test_extended_xyz_export_round_trip(tiny):
     out = tiny / "t.xyz"
     n = export_task(tiny / "s.h5", "c0001_r0001", out)
     lines = out.read_text().splitlines()
-    with h5py.File(tiny / "s.h5") as fh:
-        g = fh["tasks/c0001_r0001"]
-        pos, img, t = g["snapshots/positions"][()], g["snapshots/image"][()], g["snapshots/t"][()]
-        d, box = g["final/diameters"][()], g["final/box"][()]
+    with store.open(tiny / "s.h5") as ens:
+        g = ens["c0001_r0001"]
+        pos, img, t = g.snapshots.positions, g.snapshots.image, g.snapshots.t
+        d, box = g.final.diameters, g.final.box
     assert n == len(t)
     N = pos.shape[1]
     assert len(lines) == n * (N + 2)
@@ -108,11 +110,11 @@ def test_bulk_box_ensemble_and_figures(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "b.toml", "-o", "b.h5"],
                        cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    with h5py.File(tmp_path / "b.h5") as fh:
-        g = fh["tasks/c0000_r0000"]
-        assert g["snapshots/image_y"].shape == g["snapshots/image"].shape
-        y = g["snapshots/positions"][()][..., 1]
-        assert np.all((y >= 0) & (y < g["final/box"][1]))
+    with store.open(tmp_path / "b.h5") as ens:
+        s = ens["c0000_r0000"].snapshots
+        assert s.image_y.shape == s.image.shape
+        y = s.positions[..., 1]
+        assert np.all((y >= 0) & (y < ens["c0000_r0000"].box[1]))
     for fig in ("d2min", "neighbor-change", "displacement"):
         out = plot.render(fig, tmp_path / "b.h5", tmp_path / f"{fig}.png", lag=100.0)
         assert out.stat().st_size > 15_000
@@ -140,11 +142,13 @@ def test_select_and_pool(tiny):
     with pytest.raises(plot.PlotError, match="--select phix: no such parameter"):
         plot.render("drag", tiny / "s.h5", out, select={"phix": [1.0]})
     # pooling a store with itself doubles every cell's runs but keeps one line per phi
-    with store.open_ensemble(tiny / "s.h5") as ens:
-        one = plot._cells(ens)
-        two = plot._cells_of(list(ens.tasks.values()) * 2)
+    with store.open(tiny / "s.h5") as ens:
+        [(_, one)] = store_lines([ens], plot.Options())
+        [(_, two)] = store_lines([ens, ens], plot.Options(pool=True))
     assert one.keys() == two.keys()
-    assert all(len(two[k]) == 2 * len(one[k]) for k in one)
+    for k in one:
+        assert [2 * c.finished for c in one[k]] == [c.finished for c in two[k]]
+        assert [c.drag[0] for c in one[k]] == pytest.approx([c.drag[0] for c in two[k]])
     plot.render("drag-velocity", [tiny / "s.h5", tiny / "s.h5"], out, pool=True)
 
 
@@ -156,11 +160,11 @@ def test_stores_mixing_switch_settings_keep_their_lines(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "m.toml", "-o", "m.h5"],
                        cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    with store.open_ensemble(tmp_path / "m.h5") as ens:
-        lines = {k[0] for k in plot._cells(ens)}
+    with store.open(tmp_path / "m.h5") as ens:
+        [(_, lines)] = store_lines([ens], plot.Options())
         assert len(lines) == 2
         assert {dict(ln)["boundary_substep"] for ln in lines} == {False, True}
-        only = {k[0] for k in plot._cells(ens, {"boundary_substep": [True]})}
+        [(_, only)] = store_lines([ens], plot.Options(select={"boundary_substep": [True]}))
         assert len(only) == 1
     for fig in ("flow-fraction", "drag-velocity"):
         plot.render(fig, tmp_path / "m.h5", tmp_path / f"{fig}.png",
@@ -188,12 +192,12 @@ def test_dpi_sets_the_png_size(tiny):
 def test_line_labels_name_scenes_and_booleans():
     seed = (("phi", 1.2), ("sigma_obs_force", 5.0), ("pair_image_y", True),
             ("boundary_substep", True))
-    assert plot._line_label(seed) == r"$\phi$ = 1.2, scene = seed-code"
+    assert line_label(seed) == r"$\phi$ = 1.2, scene = seed-code"
     paper = (("phi", 1.2), ("sigma_obs_force", None), ("pair_image_y", False),
              ("boundary_substep", False))
-    assert plot._line_label(paper) == r"$\phi$ = 1.2, scene = paper"
+    assert line_label(paper) == r"$\phi$ = 1.2, scene = paper"
     one = (("phi", 1.2), ("boundary_substep", True))
-    assert plot._line_label(one) == r"$\phi$ = 1.2, boundary_substep = True"
+    assert line_label(one) == r"$\phi$ = 1.2, boundary_substep = true"
     # two switches at their defaults do not make "paper" when the third is unknown
     two = (("pair_image_y", False), ("boundary_substep", False))
-    assert plot._line_label(two) == "pair_image_y = False, boundary_substep = False"
+    assert line_label(two) == "pair_image_y = false, boundary_substep = false"

@@ -90,7 +90,7 @@ def test_checks_refuse_a_store_without_the_cells_they_need(tmp_path):
     assert r.returncode == 0, r.stderr
     rep = results.yield_drag_report([tmp_path / "s.h5", tmp_path / "d.h5"])
     (line,) = rep.values()
-    assert [r["f_ext"] for r in line["rows"]] == [1e-3, 3e-3, 1e-2]
+    assert [c.params.f_ext for c in line["cells"]] == [1e-3, 3e-3, 1e-2]
     with pytest.raises(results.ResultsError, match="same cell twice"):
         results.yield_drag_report([tmp_path / "s.h5", tmp_path / "s.h5"])
     # a store of another model (here N) at the same drives is its own line, never mixed
@@ -100,22 +100,24 @@ def test_checks_refuse_a_store_without_the_cells_they_need(tmp_path):
     assert r.returncode == 0, r.stderr
     rep = results.yield_drag_report([tmp_path / "s.h5", tmp_path / "n.h5"])
     assert sorted(dict(k)["N"] for k in rep) == [100, 120]
-    assert all(len(line["rows"]) == 2 for line in rep.values())
+    assert all(len(line["cells"]) == 2 for line in rep.values())
 
 
 def _row(scene_kw, flowing, arrested, delta=0.15):
     import pyflow
+    from pyflow.analysis.ensemble import CellSummary
     p = pyflow.Params(phi=1.2, f_ext=3e-4, delta=delta, **scene_kw)
-    return {"params": p, "f_ext": 3e-4, "finished": flowing + arrested, "flowing": flowing,
-            "undecided": 0, "arrested": arrested, "failed": 0, "unstable": 0}
+    return CellSummary(p, counts={"flowing": flowing, "undecided": 0, "arrested": arrested,
+                                  "failed": 0, "unstable": 0},
+                       flowing=flowing, decided=flowing + arrested)
 
 
 def test_seed_code_check_reads_every_cell_of_each_scene():
     seed = dict(sigma_obs_force=5.0, pair_image_y=True, boundary_substep=True)
-    good = {("a",): {"rows": [_row({}, 0, 3)]}, ("b",): {"rows": [_row(seed, 3, 0)]}}
+    good = {("a",): {"cells": [_row({}, 0, 3)]}, ("b",): {"cells": [_row(seed, 3, 0)]}}
     assert all(ok for _, ok, _ in results.seed_code_checks(good))
     # a second paper cell (another delta) that flows must fail the check
-    bad = dict(good, c={"rows": [_row({}, 3, 0, delta=0.1)]})
+    bad = dict(good, c={"cells": [_row({}, 3, 0, delta=0.1)]})
     assert not all(ok for _, ok, _ in results.seed_code_checks(bad))
     with pytest.raises(results.ResultsError, match="missing"):
-        results.seed_code_checks({("a",): {"rows": [_row({}, 0, 3)]}})
+        results.seed_code_checks({("a",): {"cells": [_row({}, 0, 3)]}})

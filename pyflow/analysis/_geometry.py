@@ -15,7 +15,21 @@ def as_positions(r, name="r") -> np.ndarray:
     return r
 
 
+def resolve(box, periodic_y: bool | None = False):
+    """(box tuple, periodic_y) from a Geometry record (pyflow.engine.geometry) or a
+    plain (L_x, L_y) with the periodic_y flag; a flag that contradicts the record is
+    an error."""
+    geo = getattr(box, "box", None)
+    if geo is None:
+        return as_box(box), bool(periodic_y)
+    if periodic_y and not box.periodic_y:
+        raise ValueError("periodic_y = True contradicts the Geometry (a walled channel)")
+    return as_box(geo), bool(box.periodic_y)
+
+
 def as_box(box) -> tuple[float, float]:
+    if hasattr(box, "box"):                    # a Geometry record
+        box = box.box
     L_x, L_y = (float(v) for v in box)
     if not (L_x > 0 and L_y > 0):
         raise ValueError(f"box must be (L_x, L_y) > 0, got {box!r}")

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._geometry import as_box, as_positions, pairs_within, separations
+from ._geometry import as_box, as_positions, pairs_within, resolve, separations
 from .displacement import displacements
 
 __all__ = ["d2min"]
@@ -22,6 +22,7 @@ __all__ = ["d2min"]
 def d2min(r0, r1, box, r_cut: float, image0=None, image1=None,
           periodic_y: bool = False, image0_y=None, image1_y=None) -> np.ndarray:
     r0, r1 = as_positions(r0, "r0"), as_positions(r1, "r1")
+    box, periodic_y = resolve(box, periodic_y)
     as_box(box)
     n = len(r0)
     pairs = pairs_within(r0, box, r_cut, periodic_y)

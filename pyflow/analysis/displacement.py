@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._geometry import as_box, as_positions, min_image
+from ._geometry import as_box, as_positions, min_image, resolve
 
 __all__ = ["displacements", "nonaffine", "anisotropy", "anisotropy_tensor", "mean_anisotropy"]
 
@@ -17,6 +17,7 @@ def displacements(r0, r1, box, image0=None, image1=None, periodic_y: bool = Fals
     displacement is exact whatever its size; without them it is correct while every
     component is below half the periodic side.
     """
+    box, periodic_y = resolve(box, periodic_y)
     r0, r1 = as_positions(r0, "r0"), as_positions(r1, "r1")
     if r0.shape != r1.shape:
         raise ValueError(f"r0 and r1 differ in shape: {r0.shape} and {r1.shape}")
@@ -72,6 +73,7 @@ def mean_anisotropy(positions, box, lag: int, image=None, start: int = 0,
     that start in the same cell of an nx x ny grid over the box (a coarse-grained
     local flow), which removes the spread of the streamwise displacement.
     """
+    box, periodic_y = resolve(box, periodic_y)
     pos = np.asarray(positions, dtype=np.float64)
     if pos.ndim != 3 or pos.shape[2] != 2:
         raise ValueError(f"positions must have shape (S, N, 2), got {pos.shape}")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._geometry import as_positions, pairs_within, separations
+from ._geometry import as_positions, pairs_within, resolve, separations
 
 __all__ = ["neighbor_change"]
 
@@ -25,6 +25,7 @@ def _broken(ra, rb, box, r_in, r_out, periodic_y) -> np.ndarray:
 
 def neighbor_change(r0, r1, box, r_min: float, dr: float = 0.2, periodic_y: bool = False):
     """(broken, formed, changed): boolean (N,) arrays."""
+    box, periodic_y = resolve(box, periodic_y)
     r0, r1 = as_positions(r0, "r0"), as_positions(r1, "r1")
     if r0.shape != r1.shape:
         raise ValueError(f"r0 and r1 differ in shape: {r0.shape} and {r1.shape}")

@@ -12,16 +12,30 @@ import math
 
 import numpy as np
 
-from ._geometry import as_box, as_positions, pairs_within, separations
+from ._geometry import as_box, as_positions, pairs_within, resolve, separations
 
 __all__ = ["rdf", "first_minimum"]
 
 
-def rdf(r, box, r_max: float = 3.0, bin_width: float = 0.02, *, w: float = 0.5,
-        sigma_obs: float = 10.0, diameters=None, scaled: bool = False,
+# A little over 60 lines: the Geometry/keyword resolution sits beside the estimator.
+def rdf(r, box, r_max: float = 3.0, bin_width: float = 0.02, *, w: float | None = None,
+        sigma_obs: float | None = None, diameters=None, scaled: bool = False,
         periodic_y: bool = False):
     """(r_centres, g).  With scaled=True (needs diameters) the distance is r_ij / s_ij
-    and g is normalised by the ideal-gas expectation of that scaled distance."""
+    and g is normalised by the ideal-gas expectation of that scaled distance.
+
+    box: a Geometry record (pyflow.engine.geometry: walls, obstacle force diameter and
+    periodicity from the run), or (L_x, L_y) with w and sigma_obs given explicitly."""
+    geo = box if hasattr(box, "box") else None
+    if geo is not None:
+        if w is not None or sigma_obs is not None:
+            raise ValueError("rdf: give w and sigma_obs only with a plain (L_x, L_y) box; "
+                             "a Geometry carries them")
+        w, sigma_obs = geo.w, geo.sigma_obs
+    elif w is None or sigma_obs is None:
+        raise ValueError("rdf needs the walls and the obstacle: pass a Geometry "
+                         "(TaskRecord.geometry) or w= and sigma_obs= (0 for none)")
+    box, periodic_y = resolve(box, periodic_y)
     r = as_positions(r)
     L_x, L_y = as_box(box)
     if not (r_max > 0 and bin_width > 0 and bin_width < r_max):

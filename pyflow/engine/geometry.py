@@ -7,12 +7,51 @@ with L_x = gamma L_y.  This is a quadratic in L_y, solved exactly below.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from .params import Params
 
-__all__ = ["diameters", "channel_box", "accessible_area", "poisson_positions"]
+__all__ = ["Geometry", "diameters", "channel_box", "accessible_area", "poisson_positions"]
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Everything an analysis needs to know of the box, as one record.
+
+    box: (L_x, L_y); periodic_y: the bulk box (walls = False) is periodic in y too;
+    w: wall thickness (0 without walls); centre: the obstacle's centre (L_x/2, L_y/2);
+    sigma_obs: the diameter the obstacle's force acts on (sigma_obs_force in the
+    seed-code scene, else sigma_obs; 0: no obstacle).  Build it with of(params, box).
+    """
+
+    box: tuple[float, float]
+    periodic_y: bool = False
+    w: float = 0.0
+    sigma_obs: float = 0.0
+
+    def __post_init__(self):
+        L_x, L_y = (float(v) for v in self.box)
+        if not (math.isfinite(L_x) and math.isfinite(L_y) and L_x > 0 and L_y > 0):
+            raise ValueError(f"box = {self.box!r}: allowed range L_x > 0, L_y > 0")
+        object.__setattr__(self, "box", (L_x, L_y))
+        if not (0.0 <= self.w < L_y / 2):
+            raise ValueError(f"w = {self.w!r}: allowed range 0 <= w < L_y / 2")
+        if not (0.0 <= self.sigma_obs < min(L_x, L_y)):
+            raise ValueError(f"sigma_obs = {self.sigma_obs!r}: allowed range 0 <= sigma_obs "
+                             "< min(L_x, L_y)")
+
+    @classmethod
+    def of(cls, p: Params, box) -> "Geometry":
+        """The geometry of a run of parameters p in its box (L_x, L_y)."""
+        walls = bool(p.walls)
+        return cls(tuple(box), periodic_y=not walls, w=p.w if walls else 0.0,
+                   sigma_obs=p.sigma_obs_eff if p.K > 0 else 0.0)
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        return (self.box[0] / 2, self.box[1] / 2)
 
 
 def diameters(N: int, delta: float, rng: np.random.Generator) -> np.ndarray:

@@ -7,8 +7,8 @@
           checkpoint_every, skin (all times in t0 units; each must be a whole number
           of steps dt, for every dt of the scan).
           method ('euler' | 'heun'), stability ('error' | 'warn' | 'off').
-[arrest]  window, energy_rtol, disp_tol, flow_vfrac (see pyflow/arrest.py).
-[monitor] wall_tol, obstacle_tol, energy_jump (run-time monitors, pyflow/simulation.py).
+[arrest]  window, energy_rtol, disp_tol, flow_vfrac (see pyflow/ensemble/arrest.py).
+[monitor] wall_tol, obstacle_tol, energy_jump (run-time monitors, pyflow/engine/simulation.py).
 
 Unknown keys, wrong types and invalid values raise ConfigError naming the key; the
 check runs before anything is written.
@@ -27,6 +27,7 @@ import numpy as np
 from .arrest import ArrestRule
 from ..engine.geometry import channel_box
 from ..engine.params import Params
+from ..store.layout import task_id
 
 __all__ = ["ConfigError", "EnsembleConfig", "Task", "DEFAULT_CONFIG", "load_config",
            "parse_config"]
@@ -86,7 +87,7 @@ class Task:
 
     @property
     def task_id(self) -> str:
-        return f"c{self.cell:04d}_r{self.realization:04d}"
+        return task_id(self.cell, self.realization)
 
     def seed_sequence(self) -> np.random.SeedSequence:
         return np.random.SeedSequence(self.seed_entropy, spawn_key=self.seed_key)
@@ -160,6 +161,8 @@ def _multiple_of_dt(key: str, t: float, cells, allow_zero=False) -> None:
                               f"dt = {p.dt!r}")
 
 
+# Long on purpose: one block per table and key, read top to bottom as the config's
+# specification (every check names its key); splitting it would hide that order.
 def parse_config(text: str) -> EnsembleConfig:
     try:
         data = tomllib.loads(text)

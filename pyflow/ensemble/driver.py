@@ -34,6 +34,9 @@ from .. import __version__, _buildinfo, store
 from .config import ConfigError, EnsembleConfig, load_config
 from ..analysis.flow import wilson_interval
 from . import launch
+from .summary import (cell_summaries, critical_forces, format_table, summary_rows,
+                      summary_table)
+from .progress import Progress
 from .task import Stopped, TaskRun
 from ..store import lock as store_lock
 
@@ -99,13 +102,12 @@ def _now() -> str:
 
 
 def provenance(MPI, size: int) -> dict:
-    import h5py
     return {"package": "pyflow", "package_version": __version__, "git_commit": _git_commit(),
             "compiler": _buildinfo.FC, "buildtype": _buildinfo.BUILDTYPE,
             "compiler_flags": f"-O{_buildinfo.OPTIMIZATION} {_buildinfo.FFLAGS}".strip(),
             "march_native": _buildinfo.NATIVE, "mpi_library": _mpi_library(MPI),
             "mpi_size": size, "host": platform.node(), "python": platform.python_version(),
-            "numpy": np.__version__, "h5py": h5py.__version__, "started": _now(),
+            "numpy": np.__version__, "h5py": store.H5PY_VERSION, "started": _now(),
             "finished": ""}
 
 
@@ -120,42 +122,6 @@ def canonical(cfg: EnsembleConfig) -> str:
                        "stability": cfg.stability, "monitor": cfg.monitor}, sort_keys=True)
 
 
-# ---- progress -----------------------------------------------------------------------
-
-class Progress:
-    """tqdm bar on a terminal, one log line per interval otherwise (batch jobs)."""
-
-    def __init__(self, total: int, done: int, log_every: float):
-        self.total, self.done, self.failed, self.running = total, done, 0, 0
-        self.t0, self.d0, self.last, self.log_every = time.time(), done, 0.0, log_every
-        self.bar = None
-        if sys.stderr.isatty():
-            from tqdm import tqdm
-            self.bar = tqdm(total=total, initial=done, unit="task", dynamic_ncols=True)
-
-    def update(self, done=0, failed=0, running=None):
-        self.done += done
-        self.failed += failed
-        if running is not None:
-            self.running = running
-        if self.bar is not None:
-            self.bar.update(done)
-            self.bar.set_postfix(running=self.running, failed=self.failed)
-            return
-        now = time.time()
-        if now - self.last >= self.log_every or self.done == self.total:
-            self.last = now
-            rate = (self.done - self.d0) / max(now - self.t0, 1e-9)
-            eta = (self.total - self.done) / rate if rate > 0 else float("inf")
-            eta_s = f"{eta / 60:.1f} min" if math.isfinite(eta) else "unknown"
-            print(f"[{_now()}] tasks {self.done}/{self.total} done, {self.running} running, "
-                  f"{self.failed} failed, ETA {eta_s}", file=sys.stderr, flush=True)
-
-    def close(self):
-        if self.bar is not None:
-            self.bar.close()
-
-
 # ---- the run ------------------------------------------------------------------------
 
 def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int):
@@ -165,9 +131,9 @@ def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int):
     parts = store.parts_dir(out)
     if out.exists():
         try:
-            with store.open_ensemble(out) as ens:
-                stored = str(ens.attrs.get("config_canonical", ""))
-                finished = set(ens.tasks)
+            with store.open(out) as ens:
+                stored = str(ens.provenance.get("config_canonical", ""))
+                finished = set(ens.task_ids)
         except (OSError, store.StoreError) as exc:
             raise ConfigError(f"{out} exists but is not a readable pyflow ensemble ({exc}); "
                               "use --force to overwrite it or choose another -o") from None
@@ -177,7 +143,8 @@ def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int):
                               f"{out} --config prints it), or use --force or a new -o")
         return finished
     if parts.exists() and any(parts.iterdir()):
-        raise ConfigError(f"{parts} exists without {out}: use --force to start over")
+        raise ConfigError(f"{parts} exists without {out}: the parts of another store's "
+                          "run; use --force to start over")
     prov = provenance(MPI, size)
     prov["config_canonical"] = canonical(cfg)
     store.create(out, cfg.text, prov)
@@ -191,6 +158,8 @@ def dispatch_order(tasks, finished) -> list:
                   key=lambda t: (t.realization, t.cell))
 
 
+# Long on purpose: the scheduler's event loop; its small closures share the loop's
+# state (queue, busy ranks, own task, stopping), which splitting would scatter.
 def _root(comm, MPI, cfg, out, finished, log_every) -> int:
     tasks = cfg.tasks()
     todo = deque(dispatch_order(tasks, finished))
@@ -217,7 +186,11 @@ def _root(comm, MPI, cfg, out, finished, log_every) -> int:
     def finish(task, result):
         store.write_task(out, task, result)
         bad = result["status"] in ("failed", "unstable")
-        prog.update(done=1, failed=int(bad), running=len(busy) + (own is not None))
+        # ranks computing from now on: those in flight plus those about to take one of
+        # the tasks left (a worker whose result just arrived asks for the next at once)
+        left = len(todo) if not stopping else 0
+        prog.update(done=1, failed=int(bad),
+                    running=min(size, len(busy) + int(own is not None) + left))
 
     def serve():
         nonlocal stopping
@@ -374,9 +347,9 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
 
 def _closing_report(out: Path) -> None:
     """The flow-fraction table, f_c and the flow-fraction plot of a finished run."""
-    rows = summary_table(out)
-    print(format_table(rows))
-    for line in critical_forces(rows):
+    cells = cell_summaries(out)
+    print(format_table(summary_rows(*cells)))
+    for line in critical_forces(cells[0]):
         print(line)
     from ..plot import PlotError, render
     try:
@@ -384,99 +357,6 @@ def _closing_report(out: Path) -> None:
         print(f"flow-fraction plot: {png}")
     except PlotError as exc:
         print(f"no flow-fraction plot: {exc}")
-
-
-# ---- summary ------------------------------------------------------------------------
-
-def summary_table(path) -> list[dict]:
-    """One row per parameter cell of an ensemble file (see the module docstring)."""
-    from .config import parse_config
-    with store.open_ensemble(path) as ens:
-        cfg = parse_config(ens.config_text)
-        rows = []
-        for c, p in enumerate(cfg.cells):
-            row = {k: getattr(p, k) for k in cfg.scan} or {"cell": c}
-            counts = dict(flowing=0, arrested=0, undecided=0, unstable=0, failed=0)
-            arrest_t, drag, vel = [], [], []
-            for r in range(cfg.realizations):
-                g = ens.tasks.get(f"c{c:04d}_r{r:04d}")
-                if g is None:
-                    continue
-                st = store._str(g.attrs["status"])
-                counts[st] = counts.get(st, 0) + 1
-                if st == "arrested":
-                    arrest_t.append(float(g.attrs["arrest_time"]))
-                tr = g["traces"]
-                n = len(tr["t"])
-                if n and st not in ("failed",):
-                    half = slice(n // 2, None)          # second half of the run
-                    drag.append(float(np.mean(tr["drag_x"][half])))
-                    vel.append(float(np.mean(tr["v_x"][half])))
-            finished = sum(counts.values())
-            decided = counts["flowing"] + counts["undecided"] + counts["arrested"]
-            k = counts["flowing"] + counts["undecided"]
-            lo, hi = wilson_interval(k, decided)
-            row.update(realizations=cfg.realizations, finished=finished, **counts,
-                       flow_fraction=k / decided if decided else float("nan"),
-                       ff_low=lo, ff_high=hi,
-                       mean_arrest_time=float(np.mean(arrest_t)) if arrest_t else float("nan"),
-                       mean_drag=float(np.mean(drag)) if drag else float("nan"),
-                       mean_velocity=float(np.mean(vel)) if vel else float("nan"))
-            rows.append(row)
-        return rows
-
-
-def critical_forces(rows: list[dict]) -> list[str]:
-    """One line per value of the other scanned keys: the critical force f_c where the
-    flow fraction crosses 1/2 on a log axis, with its Wilson-band interval
-    (pyflow.analysis.flow)."""
-    from ..analysis.flow import critical_force
-    if not rows or "f_ext" not in rows[0]:
-        return []
-    skip = {"f_ext", "realizations", "finished", "flowing", "arrested", "undecided",
-            "unstable", "failed", "flow_fraction", "ff_low", "ff_high", "mean_arrest_time",
-            "mean_drag", "mean_velocity", "cell"}
-    other = [k for k in rows[0] if k not in skip]
-    groups: dict = {}
-    for r in rows:
-        groups.setdefault(tuple(r[k] for k in other), []).append(r)
-    out = []
-    for key, rs in groups.items():
-        if any(r["f_ext"] <= 0 for r in rs):
-            continue
-        k = [r["flowing"] + r["undecided"] for r in rs]
-        n = [r["flowing"] + r["undecided"] + r["arrested"] for r in rs]
-        fc = critical_force([r["f_ext"] for r in rs], k, n)
-        where = ", ".join(f"{a} = {v:g}" for a, v in zip(other, key)) or "all"
-        if fc["below_range"]:
-            text = f"below the scanned range (flow fraction >= 1/2 at f_ext = {min(r['f_ext'] for r in rs):g})"
-        elif math.isnan(fc["f_c"]):
-            text = "not in the scanned range (the flow fraction never reaches 1/2)"
-        else:
-            text = f"{fc['f_c']:.3g} (95% interval {fc['low']:.3g} to {fc['high']:.3g})"
-        out.append(f"critical force f_c [{where}]: {text}")
-    return out
-
-
-def format_table(rows: list[dict]) -> str:
-    if not rows:
-        return "(no cells)"
-    keys = list(rows[0])
-    head = {"realizations": "real", "finished": "fin", "flowing": "flow", "arrested": "arr",
-            "undecided": "und", "unstable": "unst", "failed": "fail",
-            "flow_fraction": "flow_frac", "ff_low": "95%_low", "ff_high": "95%_high",
-            "mean_arrest_time": "<t_arrest>", "mean_drag": "<drag_x>",
-            "mean_velocity": "<v_x>"}
-
-    def fmt(v):
-        if isinstance(v, float):
-            return f"{v:.4g}"
-        return str(v)
-    cols = [[head.get(k, k)] + [fmt(r[k]) for r in rows] for k in keys]
-    widths = [max(len(x) for x in col) for col in cols]
-    lines = ["  ".join(col[i].rjust(w) for col, w in zip(cols, widths))
-             for i in range(len(rows) + 1)]
-    return "\n".join(lines)
 
 
 # ---- command line -------------------------------------------------------------------
@@ -494,15 +374,16 @@ def main(argv=None) -> int:
             if a.config:
                 print(store.stored_config(a.store))
                 return 0
-            rows = summary_table(a.store)
-        except (OSError, store.StoreError) as exc:
+            cells = cell_summaries(a.store)
+            rows = summary_rows(*cells)
+        except (OSError, store.StoreError, ConfigError) as exc:
             print(f"pyflow.ensemble summary: error: {exc}", file=sys.stderr)
             return EXIT_CONFIG
         if a.json:
             print(json.dumps(rows, indent=1))
         else:
             print(format_table(rows))
-            for line in critical_forces(rows):
+            for line in critical_forces(cells[0]):
                 print(line)
         return 0
     ap = argparse.ArgumentParser(prog="python -m pyflow.ensemble", description=__doc__,

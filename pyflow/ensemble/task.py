@@ -16,6 +16,7 @@ import numpy as np
 
 from .arrest import final_status, first_arrest
 from .config import EnsembleConfig, Task
+from ..engine.observables import total_energy
 from ..engine.simulation import Simulation, SimulationError
 
 __all__ = ["TRACE_KEYS", "TaskRun", "Stopped", "chunk_steps"]
@@ -23,6 +24,36 @@ __all__ = ["TRACE_KEYS", "TaskRun", "Stopped", "chunk_steps"]
 #: per-sample traces kept for every task
 TRACE_KEYS = ("t", "e_pair", "e_wall", "e_obs", "drag_x", "drag_y", "v_x", "v_y",
               "max_disp", "f_max", "contacts")
+
+
+class TraceBuffer:
+    """Per-sample traces in arrays that grow by doubling: appending a chunk costs its
+    own length (amortised), so a run's traces cost O(run length) in all."""
+
+    def __init__(self, capacity: int = 64):
+        self.n = 0
+        self._a = {k: np.zeros(max(1, capacity), np.int64 if k == "contacts" else np.float64)
+                   for k in TRACE_KEYS}
+
+    def append(self, new: dict) -> None:
+        m = len(new["t"])
+        cap = len(self._a["t"])
+        if self.n + m > cap:
+            cap = max(2 * cap, self.n + m)
+            for k, a in self._a.items():
+                b = np.zeros(cap, a.dtype)
+                b[:self.n] = a[:self.n]
+                self._a[k] = b
+        for k in TRACE_KEYS:
+            self._a[k][self.n:self.n + m] = new[k]
+        self.n += m
+
+    def view(self, start: int = 0) -> dict:
+        """{name: samples start .. n} (views, no copy)."""
+        return {k: a[start:self.n] for k, a in self._a.items()}
+
+    def __len__(self) -> int:
+        return self.n
 
 
 class Stopped(Exception):
@@ -44,7 +75,7 @@ class TaskRun:
     cfg: EnsembleConfig
     task: Task
     sim: Simulation = field(init=False)
-    traces: dict = field(init=False)
+    buffer: TraceBuffer = field(init=False)
     snap_t: list = field(default_factory=list)
     snap_pos: list = field(default_factory=list)
     snap_img: list = field(default_factory=list)
@@ -55,11 +86,13 @@ class TaskRun:
     detect_time: float = float("nan")
     wall_seconds: float = 0.0
     _checked: int = 0
+    _seq: int = 0              # next checkpoint segment
+    _ck_samples: int = 0       # samples and snapshots already in earlier segments
+    _ck_snaps: int = 0
 
     def __post_init__(self):
         p = self.task.params
-        self.traces = {k: np.zeros(0, np.int64 if k == "contacts" else np.float64)
-                       for k in TRACE_KEYS}
+        self.buffer = TraceBuffer(int(self.cfg.t_max / self.cfg.energy_every) + 2)
         try:
             self.sim = Simulation(p, seed=self.task.seed_sequence(), skin=self.cfg.skin,
                                   method=self.cfg.method, stability=self.cfg.stability,
@@ -81,25 +114,42 @@ class TaskRun:
         return self.sim.step if self.sim is not None else 0
 
     @property
+    def traces(self) -> dict:
+        """{name: sampled values so far} (views into the buffer)."""
+        return self.buffer.view()
+
+    @property
     def done(self) -> bool:
         return self.status != "running"
 
     def checkpoint(self) -> dict:
-        """Everything needed to continue this task exactly (see Simulation.get_state)."""
-        return {"state": self.sim.get_state(), "traces": dict(self.traces),
-                "snap_t": list(self.snap_t), "snap_pos": list(self.snap_pos),
-                "snap_img": list(self.snap_img), "snap_img_y": list(self.snap_img_y),
-                "checked": self._checked,
-                "wall_seconds": self.wall_seconds}
+        """The next checkpoint segment: the samples and snapshots since the previous
+        segment and everything needed to continue exactly (Simulation.get_state);
+        store.read_checkpoint joins the segments again.  Each call starts a new
+        segment, so the checkpoints of a run cost O(run length) in all."""
+        i, j = self._ck_samples, self._ck_snaps
+        ck = {"state": self.sim.get_state(),
+              "traces": {k: v.copy() for k, v in self.buffer.view(i).items()},
+              "trace_start": i, "snap_start": j, "seq": self._seq,
+              "snap_t": self.snap_t[j:], "snap_pos": self.snap_pos[j:],
+              "snap_img": self.snap_img[j:], "snap_img_y": self.snap_img_y[j:],
+              "checked": self._checked, "wall_seconds": self.wall_seconds}
+        self._seq += 1
+        self._ck_samples, self._ck_snaps = len(self.buffer), len(self.snap_t)
+        return ck
 
     def restore(self, ck: dict) -> None:
+        """Continue from store.read_checkpoint's joined record."""
         self.sim.set_state(ck["state"])
-        self.traces = {k: np.asarray(v) for k, v in ck["traces"].items()}
+        self.buffer = TraceBuffer(len(ck["traces"]["t"]) + self._end // self._k + 2)
+        self.buffer.append({k: np.asarray(v) for k, v in ck["traces"].items()})
         self.snap_t, self.snap_pos, self.snap_img = (list(ck["snap_t"]), list(ck["snap_pos"]),
                                                      list(ck["snap_img"]))
         self.snap_img_y = list(ck["snap_img_y"])
         self._checked = int(ck["checked"])
         self.wall_seconds = float(ck["wall_seconds"])
+        self._seq = int(ck["seq"])
+        self._ck_samples, self._ck_snaps = len(self.buffer), len(self.snap_t)
         self._good = self.sim.get_state()
 
     # ---- running -----------------------------------------------------------------
@@ -140,8 +190,7 @@ class TaskRun:
         new = {"t": s.t, "e_pair": s.e_pair, "e_wall": s.e_wall, "e_obs": s.e_obs,
                "drag_x": s.drag_x, "drag_y": s.drag_y, "v_x": s.v_x, "v_y": s.v_y,
                "max_disp": s.max_disp, "f_max": s.f_max, "contacts": s.contacts}
-        for k in TRACE_KEYS:
-            self.traces[k] = np.concatenate([self.traces[k], new[k]])
+        self.buffer.append(new)
 
     def _snapshot(self) -> None:
         pos, img = self.sim.wrapped_with_images()
@@ -151,8 +200,7 @@ class TaskRun:
         self.snap_img_y.append(img[:, 1])                  # in y (bulk box only)
 
     def energy(self) -> np.ndarray:
-        tr = self.traces
-        return tr["e_pair"] + tr["e_wall"] + tr["e_obs"]
+        return total_energy(self.traces)
 
     def _classify(self) -> None:
         rule, p = self.cfg.arrest, self.task.params
@@ -197,7 +245,7 @@ class TaskRun:
             "arrest_time": self.arrest_time, "detect_time": self.detect_time,
             "t_end": self.sim.time, "steps": self.step, "n_builds": self.sim.n_builds,
             "wall_seconds": self.wall_seconds,
-            "traces": {k: np.asarray(v) for k, v in self.traces.items()},
+            "traces": {k: v.copy() for k, v in self.traces.items()},
             "snapshots": {"t": np.asarray(self.snap_t, dtype=np.float64),
                           "positions": np.asarray(self.snap_pos, dtype=np.float64).reshape(
                               -1, self.task.params.N, 2),

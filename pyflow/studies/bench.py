@@ -18,6 +18,7 @@ import resource
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -87,7 +88,7 @@ def ensemble_efficiency(tasks: int = 8, t_max: float = 20000.0, ranks: int = 2) 
     ((T_1 - sum of the tasks' own compute time) / tasks)."""
     import tempfile
     from pathlib import Path
-    from ..store import open_ensemble
+    from .. import store
     mpirun = str(Path(sys.executable).parent / "mpirun")
     out, compute = {}, {}
     with tempfile.TemporaryDirectory() as d:
@@ -99,9 +100,9 @@ def ensemble_efficiency(tasks: int = 8, t_max: float = 20000.0, ranks: int = 2) 
             subprocess.run([mpirun, "-n", str(p), sys.executable, "-m", "pyflow.ensemble",
                             str(cfg), "-o", str(h5)], check=True, capture_output=True)
             out[p] = time.perf_counter() - t0
-            with open_ensemble(h5) as ens:
-                compute[p] = sum(float(g.attrs["wall_seconds"]) for g in ens.tasks.values())
-                statuses = sorted({str(g.attrs["status"]) for g in ens.tasks.values()})
+            with store.open(h5) as ens:
+                compute[p] = sum(rec.wall_seconds for rec in ens)
+                statuses = sorted({rec.status for rec in ens})
     return {"tasks": tasks, "steps_per_task": int(t_max / 0.1), "T1": out[1],
             f"T{ranks}": out[ranks], "efficiency": out[1] / (ranks * out[ranks]),
             # the tasks' own compute time on P ranks against 1: < 1 when the cores
@@ -223,6 +224,7 @@ checkpoint_every = {t_max}
     return rows
 
 
+# Long on purpose: the command line's dispatch to each measurement and its printing.
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pyflow.bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -236,10 +238,19 @@ def main(argv=None) -> int:
                     help="measure the analysis instead: D2min, neighbour change, A-bar")
     ap.add_argument("--scenes", action="store_true",
                     help="cost of each scene and option against the full model")
+    ap.add_argument("--store", metavar="DIR",
+                    help="measure the store instead: a synthetic store of "
+                         "runs/yield_drag_full.toml in DIR (about 4.5 GB), its merge and a "
+                         "resume (pyflow.studies.bench_store)")
     ap.add_argument("--_child", nargs=2, type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args._child:
         _peak_memory_child(*args._child)
+        return 0
+    if args.store:
+        from .bench_store import store_costs
+        row = store_costs(Path(args.store))
+        print(json.dumps(row, indent=1))
         return 0
     if args.scenes:
         print("N = 900, phi = 1.2, delta = 0.15, f_ext = 1e-3, dt = 0.1, 7 interleaved "

@@ -21,7 +21,6 @@ missing cell is an error, never a pass.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
@@ -31,6 +30,9 @@ from .. import _threads  # noqa: F401  (before numpy: one core per process)
 import numpy as np
 
 from .. import store
+from ..analysis import ensemble as red
+from ..plot.draw import line_label
+from .wake import format_wake, wake_checks, wake_density, wake_report  # noqa: F401
 
 __all__ = ["PAPER", "yield_drag_report", "anisotropy_report", "wake_report", "main"]
 
@@ -51,31 +53,6 @@ class ResultsError(ValueError):
 
 
 # ---- yield drag ----------------------------------------------------------------------
-
-def _rows(path) -> list[dict]:
-    from ..ensemble import summary_table
-    rows = summary_table(path)
-    if not rows:
-        raise ResultsError(f"{path}: no parameter cell")
-    return rows
-
-
-def _mean_energy(ens, c, realizations, N) -> float:
-    """Mean over the cell's runs of E/N: the second-half mean of a run that did not
-    arrest, the arrested state's value for one that did."""
-    vals = []
-    for r in range(realizations):
-        g = ens.tasks.get(f"c{c:04d}_r{r:04d}")
-        if g is None or store._str(g.attrs["status"]) in ("failed", "unstable"):
-            continue
-        tr = g["traces"]
-        e = tr["e_pair"][()] + tr["e_wall"][()] + tr["e_obs"][()]
-        if len(e) == 0:
-            continue
-        h = len(e) - 1 if store._str(g.attrs["status"]) == "arrested" else len(e) // 2
-        vals.append(float(e[h:].mean()) / N)
-    return float(np.mean(vals)) if vals else math.nan
-
 
 def yield_drag_fit(v, drag, drag_err=None) -> dict:
     """Herschel-Bulkley form of the drag-velocity curve, drag = D_0 + a v^n, fitted to
@@ -108,81 +85,74 @@ def yield_drag_fit(v, drag, drag_err=None) -> dict:
             "n": float(popt[2]), "points": int(len(v))}
 
 
-def _store_rows(path) -> list[dict]:
-    from ..ensemble.config import parse_config
-    rows = _rows(path)
-    cfg = parse_config(store.stored_config(path))
-    with store.open_ensemble(path) as ens:
-        for c, (r, p) in enumerate(zip(rows, cfg.cells)):
-            r.pop("cell", None)
-            r.setdefault("f_ext", p.f_ext)    # a store at one drive
-            r["N"] = p.N
-            r["params"] = p                  # the cell's full parameters (scanned or not)
-            r["energy"] = _mean_energy(ens, c, cfg.realizations, p.N)
-    return rows
+def _store_cells(paths) -> list:
+    """The CellSummaries of every store (pyflow.analysis.ensemble), pooled; the same
+    cell in two stores is an error (pool stores of different drives only)."""
+    cells, seen = [], set()
+    for path in paths:
+        with store.open(path) as ens:
+            for c in red.cells_of(ens):
+                key = red.cell_key(c.params)
+                if key in seen:
+                    raise ResultsError(f"the stores hold the same cell twice (f_ext = "
+                                       f"{c.params.f_ext:g}, phi = {c.params.phi:g}): pool "
+                                       "stores of different drives only")
+                seen.add(key)
+                cells.append(c)
+    if not cells:
+        raise ResultsError(f"{', '.join(map(str, paths))}: no parameter cell")
+    return cells
+
+
+def _line_report(cs) -> dict:
+    """f_c (also strict), the paper's value, drag bounds and the drag fit of a line."""
+    phi = cs[0].params.phi
+    flowing = [c for c in cs if c.counts["arrested"] == 0 and c.counts["flowing"] > 0]
+    fit = yield_drag_fit([c.velocity[0] for c in flowing], [c.drag[0] for c in flowing])
+    # model-free bounds: an arrested run holds F_x = N f_ext statically (force
+    # balance), so the static yield drag is at least the largest such drag; the
+    # smallest drag of a cell where every run moves bounds the dynamic one (the
+    # v -> 0 end of the flowing branch) from above if the branch rises with v
+    held = [c.params.N * c.params.f_ext for c in cs if c.counts["arrested"] > 0]
+    moving = [c.drag[0] for c in flowing if c.flowing > 0]
+    return {"cells": cs, "f_c": red.line_critical_force(cs),
+            # undecided runs (not arrested, v < flow_vfrac f_ext / zeta) counted as not
+            # flowing: the two bracket what a binary criterion could give
+            "f_c_strict": red.line_critical_force(cs, strict=True),
+            "paper_f_c": PAPER["f_c"].get(phi), "paper_all_flow": phi in PAPER["all_flow_phi"],
+            "drag_fit": fit, "static_drag_max": max(held) if held else 0.0,
+            "flowing_drag_min": min(moving) if moving else math.nan}
 
 
 def yield_drag_report(path) -> dict:
-    """Per phi (and any other scanned key but f_ext): the flow-fraction rows, f_c with
-    its interval, the paper's value, and the drag fit.  Rows are those of
-    `pyflow.ensemble summary` (drag and velocity: second half of each run).  `path`
-    may be a list of stores of one model scanned at different drives: their cells are
-    pooled (a cell present in two of them is an error)."""
-    from ..analysis.flow import critical_force
+    """{line key: report} per phi (and any other parameter but f_ext that differs
+    between the cells, scanned or fixed, in any of the pooled stores: models are never
+    mixed).  `path` may be a list of stores of one model at different drives."""
     paths = list(path) if isinstance(path, (list, tuple)) else [path]
-    rows = [r for p in paths for r in _store_rows(p)]
-    seen = {}
-    for r in rows:
-        ident = json.dumps(r["params"].identity(), sort_keys=True)
-        if ident in seen:
-            raise ResultsError(f"the stores hold the same cell twice (f_ext = {r['f_ext']:g}"
-                               f", phi = {r['params'].phi:g}): pool stores of different "
-                               "drives only")
-        seen[ident] = r
-    # one line per combination of every parameter but f_ext that differs between the
-    # cells (scanned or fixed, in any of the pooled stores): models are never mixed
-    from ..plot import varying_keys
-    other = sorted(varying_keys([r["params"].to_dict() for r in rows], "f_ext"),
-                   key=lambda k: (k != "phi", k))
-    lines: dict = {}
-    for r in rows:
-        lines.setdefault(tuple((k, getattr(r["params"], k)) for k in other), []).append(r)
-    out = {}
-    for key, rs in lines.items():
-        rs.sort(key=lambda r: r["f_ext"])
-        k = [r["flowing"] + r["undecided"] for r in rs]
-        n = [r["flowing"] + r["undecided"] + r["arrested"] for r in rs]
-        fc = critical_force([r["f_ext"] for r in rs], k, n)
-        # the same with undecided runs (not arrested, but v < flow_vfrac f_ext / zeta)
-        # counted as not flowing: the two bracket what a binary criterion could give
-        fc_strict = critical_force([r["f_ext"] for r in rs], [r["flowing"] for r in rs], n)
-        phi = rs[0]["params"].phi
-        flowing = [r for r in rs if r["arrested"] == 0 and r["flowing"] > 0]
-        fit = yield_drag_fit([r["mean_velocity"] for r in flowing],
-                             [r["mean_drag"] for r in flowing])
-        # model-free bounds: an arrested run holds F_x = N f_ext statically (force
-        # balance), so the static yield drag is at least the largest such drag; the
-        # smallest drag of a cell where every run moves bounds the dynamic one (the
-        # v -> 0 end of the flowing branch) from above if the branch rises with v
-        held = [r["N"] * r["f_ext"] for r in rs if r["arrested"] > 0]
-        moving = [r["mean_drag"] for r in flowing if r["flowing"] + r["undecided"] > 0]
-        out[key] = {"rows": rs, "f_c": fc, "f_c_strict": fc_strict,
-                    "paper_f_c": PAPER["f_c"].get(phi),
-                    "paper_all_flow": phi in PAPER["all_flow_phi"], "drag_fit": fit,
-                    "static_drag_max": max(held) if held else 0.0,
-                    "flowing_drag_min": min(moving) if moving else math.nan}
-    return out
+    return {key: _line_report(cs)
+            for key, cs in red.lines(_store_cells(paths), "f_ext").items()}
 
 
-def _cells_at(rep, phi, f_ext) -> list[dict]:
+def _cells_at(rep, phi, f_ext) -> list:
     """Every cell (one per line of the store) at this phi and f_ext; an error if none."""
-    out = [r for line in rep.values() for r in line["rows"]
-           if math.isclose(r["params"].phi, phi) and
-           math.isclose(r["f_ext"], f_ext, rel_tol=1e-9)]
+    out = [c for line in rep.values() for c in line["cells"]
+           if math.isclose(c.params.phi, phi) and
+           math.isclose(c.params.f_ext, f_ext, rel_tol=1e-9)]
     if not out:
         raise ResultsError(f"no cell phi = {phi:g}, f_ext = {f_ext:g} in the store: the "
                            "check needs it")
     return out
+
+
+def _counts_text(c) -> str:
+    n = c.counts
+    return (f"{n['flowing']} flowing, {n['undecided']} undecided, {n['arrested']} arrested, "
+            f"{n['failed'] + n['unstable']} failed or unstable")
+
+
+def _all_runs(c, want: str) -> bool:
+    """Every run of the cell has the verdict `want` (a failed or unstable run fails)."""
+    return c.finished > 0 and c.counts[want] == c.finished
 
 
 def yield_drag_checks(rep) -> list[tuple[str, bool, str]]:
@@ -191,16 +161,12 @@ def yield_drag_checks(rep) -> list[tuple[str, bool, str]]:
     run at f_ext = 1e-5 arrests; a failed or unstable run fails the check."""
     out = []
     for f, want in ((1e-3, "flowing"), (1e-5, "arrested")):
-        for r in _cells_at(rep, 1.2, f):
-            n = r["finished"]
-            bad = r["failed"] + r["unstable"]
-            ok = n > 0 and bad == 0 and r[want] == n
-            where = ", ".join(f"{k} = {v}" for k, v in r["params"].identity().items()
-                              if k not in ("phi", "f_ext", "N") and k in r)
+        cells = _cells_at(rep, 1.2, f)
+        other = red.varying_keys([c.params for c in cells])
+        for c in cells:
+            where = ", ".join(f"{k} = {getattr(c.params, k)}" for k in other)
             out.append((f"phi = 1.2, f_ext = {f:g}{', ' + where if where else ''}: all "
-                        f"{n} runs {want}", ok,
-                        f"{r['flowing']} flowing, {r['undecided']} undecided, "
-                        f"{r['arrested']} arrested, {bad} failed or unstable"))
+                        f"{c.finished} runs {want}", _all_runs(c, want), _counts_text(c)))
     return out
 
 
@@ -208,8 +174,8 @@ def seed_code_checks(rep) -> list[tuple[str, bool, str]]:
     """At phi = 1.2, f_ext = 3e-4: the paper's model arrests every run (its f_c is
     above), the seed-code scene flows every run (its f_c is below, as the paper's)."""
     cells: dict = {}
-    for r in _cells_at(rep, 1.2, 3e-4):
-        cells.setdefault(r["params"].scene, []).append(r)
+    for c in _cells_at(rep, 1.2, 3e-4):
+        cells.setdefault(c.params.scene, []).append(c)
     missing = [s for s in ("paper", "seed_code") if s not in cells]
     if missing:
         raise ResultsError(f"the seed-code check needs both scenes at phi = 1.2, f_ext = "
@@ -217,14 +183,11 @@ def seed_code_checks(rep) -> list[tuple[str, bool, str]]:
                            f"{missing}")
     out = []
     for scene, want in (("paper", "arrested"), ("seed_code", "flowing")):
-        for r in cells[scene]:                       # every cell of the scene
-            n, bad = r["finished"], r["failed"] + r["unstable"]
-            p = r["params"]
+        for c in cells[scene]:                       # every cell of the scene
+            p = c.params
             where = "" if len(cells[scene]) == 1 else f" (delta = {p.delta:g}, N = {p.N})"
-            out.append((f"phi = 1.2, f_ext = 3e-4, scene {scene}{where}: all {n} runs "
-                        f"{want}", n > 0 and bad == 0 and r[want] == n,
-                        f"{r['flowing']} flowing, {r['undecided']} undecided, "
-                        f"{r['arrested']} arrested, {bad} failed or unstable"))
+            out.append((f"phi = 1.2, f_ext = 3e-4, scene {scene}{where}: all {c.finished} "
+                        f"runs {want}", _all_runs(c, want), _counts_text(c)))
     return out
 
 
@@ -233,30 +196,29 @@ def _fmt_fc(fc) -> str:
         return "below the scanned range"
     if math.isnan(fc["f_c"]):
         return "above the scanned range"
-    lo = "?" if math.isnan(fc["low"]) else f"{fc['low']:.2g}"
-    hi = "?" if math.isnan(fc["high"]) else f"{fc['high']:.2g}"
+    lo = "open" if math.isnan(fc["low"]) else f"{fc['low']:.2g}"
+    hi = "open" if math.isnan(fc["high"]) else f"{fc['high']:.2g}"
     return f"{fc['f_c']:.2g} [{lo}, {hi}]"
+
+
+def _row(c) -> str:
+    p = c.params
+    ta = "" if c.mean_arrest_time is None else f"{c.mean_arrest_time:.3g}"
+    return (f"| {p.f_ext:g} | {c.decided} | {c.counts['flowing']} | {c.counts['undecided']} | "
+            f"{c.counts['arrested']} | {c.flow_fraction:.2f} [{c.ff_low:.2f}, {c.ff_high:.2f}]"
+            f" | {ta} | {c.drag[0]:.4g} | {c.drag[0] / (p.N * p.f_ext):.3f} | "
+            f"{c.velocity[0] / p.f_ext:.3f} | {c.energy[0]:.3g} |")
 
 
 def format_yield_drag(rep) -> str:
     out = []
     for key, line in rep.items():
-        from ..plot import _line_label
-        label = _line_label(key).replace(r"$\phi$", "phi").replace(r"$\delta$", "delta") \
-            or "every cell"
+        label = line_label(key, tex=False) or "every cell"
         out.append(f"### {label}")
         out.append("| f_ext | runs | flowing | undecided | arrested | flow fraction [95%] | "
                    "<t_arrest> | drag F_x | F_x / (N f_ext) | <v_x> / f_ext | E/N |")
         out.append("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
-        for r in line["rows"]:
-            nf = r["flowing"] + r["undecided"] + r["arrested"]
-            ta = "" if math.isnan(r["mean_arrest_time"]) else f"{r['mean_arrest_time']:.3g}"
-            N = r["N"]
-            out.append(f"| {r['f_ext']:g} | {nf} | {r['flowing']} | {r['undecided']} | "
-                       f"{r['arrested']} | {r['flow_fraction']:.2f} [{r['ff_low']:.2f}, "
-                       f"{r['ff_high']:.2f}] | {ta} | {r['mean_drag']:.4g} | "
-                       f"{r['mean_drag'] / (N * r['f_ext']):.3f} | "
-                       f"{r['mean_velocity'] / r['f_ext']:.3f} | {r['energy']:.3g} |")
+        out.extend(_row(c) for c in line["cells"])
         pf = line["paper_f_c"]
         paper = (f"paper: f_c ~ {pf:g}" if pf else
                  "paper: every run flows down to 1e-5" if line["paper_all_flow"] else
@@ -276,21 +238,21 @@ def format_yield_drag(rep) -> str:
 # ---- anisotropy ----------------------------------------------------------------------
 
 def anisotropy_report(path, lags=(100.0, 300.0, 1200.0), local_bins=None) -> dict:
-    """{line: {delta: {lag: (A-bar, standard error, pairs, runs, runs left out)}}}, one
+    """{line: {delta: {lag: (A-bar, error over runs, pairs, runs, runs left out)}}}, one
     line per combination of the parameters other than delta that the store varies
-    (usually one line, key ()); pyflow.plot.anisotropy_table; local_bins: see
+    (usually one line, key ()); pyflow.analysis.ensemble.abar_table; local_bins: see
     analysis.mean_anisotropy."""
-    from ..plot import PlotError, _params, anisotropy_table, varying_keys
     out = {}
-    with store.open_ensemble(path) as ens:
-        params = [_params(g) for g in ens.tasks.values()]
-        vary = varying_keys(params, "delta")
-        combos = sorted({tuple((k, p[k]) for k in vary) for p in params}, key=str)
-        for combo in combos:
+    with store.open(path) as ens:
+        recs = list(ens)
+        vary = red.other_varying(recs, "delta")
+        combos: dict = {}
+        for r in recs:
+            combos.setdefault(tuple((k, getattr(r.params, k)) for k in vary), []).append(r)
+        for combo, rs in sorted(combos.items(), key=lambda kv: str(kv[0])):
             try:
-                table = anisotropy_table(ens, lags, select={k: [v] for k, v in combo},
-                                         local_bins=local_bins)
-            except PlotError as exc:
+                table = red.abar_table(rs, lags, "delta", local_bins)
+            except ValueError as exc:
                 raise ResultsError(str(exc)) from None
             if any(isinstance(k, float) for per in table.values() for k in per):
                 out[combo] = table
@@ -317,6 +279,10 @@ def anisotropy_checks(rep) -> list[tuple[str, bool, str]]:
     if not lags:
         raise ResultsError(f"no lag common to delta = {lo} and {hi}")
     lag = lags[0]
+    few = [d for d in (lo, hi) if table[d][lag][3] < 2]
+    if few:
+        raise ResultsError(f"the anisotropy check needs at least 2 flowing runs per delta "
+                           f"(its error is over runs); delta = {few} has fewer")
     a, ea = table[lo][lag][:2]
     b, eb = table[hi][lag][:2]
     # (the paper's other statements, the value ~0.35 and the fall with the lag near
@@ -329,11 +295,10 @@ def anisotropy_checks(rep) -> list[tuple[str, bool, str]]:
 
 
 def format_anisotropy(rep) -> str:
-    from ..plot import _line_label
     parts = []
     for combo, table in rep.items():
         if combo:
-            parts.append(f"### {_line_label(combo)}")
+            parts.append(f"### {line_label(combo, tex=False)}")
         parts.append(_format_abar(table))
     parts.append(f"\npaper: A-bar ~ {PAPER['abar_short_lag_delta0']} near delta = 0 at short "
                  f"lag, decreasing to a plateau for delta >~ {PAPER['abar_plateau_delta']}, "
@@ -348,90 +313,12 @@ def _format_abar(table) -> str:
            "| --- | " + " | ".join("---" for _ in lags) + " | --- | --- |"]
     for d in sorted(table):
         per = table[d]
-        cells = [f"{per[lag][0]:.3f} +- {per[lag][1]:.3f}" if lag in per else ""
+        cells = [("" if lag not in per else f"{per[lag][0]:.3f} +- {per[lag][1]:.3f}"
+                  if math.isfinite(per[lag][1]) else f"{per[lag][0]:.3f} (1 run: no error)")
                  for lag in lags]
         runs = max([per[lag][3] for lag in lags if lag in per] or [0])
         left = str(per["left"]) + (f" (+ {per['failed']} failed)" if per["failed"] else "")
         out.append(f"| {d:g} | " + " | ".join(cells) + f" | {runs} | {left} |")
-    return "\n".join(out)
-
-
-# ---- the wake behind the obstacle ----------------------------------------------------
-
-def wake_density(positions, box, sigma_obs, depth=2.0) -> tuple[float, float, int]:
-    """Number densities of centres (wake, upstream) in two boxes of height R (|y - c_y|
-    < R/2) and length `depth`, just downstream (x in [c_x + R, c_x + R + depth]) and
-    just upstream of the obstacle, averaged over the snapshots, and N.
-    positions: (S, N, 2) wrapped snapshots; box (L_x, L_y)."""
-    L_x, L_y = box
-    R = sigma_obs / 2
-    cx, cy = L_x / 2, L_y / 2
-    pos = np.asarray(positions, dtype=np.float64).reshape(-1, np.shape(positions)[-2], 2)
-    n = pos.shape[1]
-    dx = (pos[..., 0] - cx + L_x / 2) % L_x - L_x / 2
-    band = np.abs(pos[..., 1] - cy) < R / 2
-    area = depth * R
-    return (float(np.mean(np.sum(band & (dx > R) & (dx < R + depth), axis=1))) / area,
-            float(np.mean(np.sum(band & (dx < -R) & (dx > -R - depth), axis=1))) / area,
-            n)
-
-
-def wake_report(path, depth=2.0) -> dict:
-    """{f_ext: (wake / mean density, upstream / mean density, snapshots)} over the
-    snapshots in each run's steady window, runs pooled."""
-    from ..analysis import steady_window
-    from ..engine.geometry import accessible_area
-    from ..engine.params import Params
-    from ..plot import PlotError, _one_line_but
-    out: dict = {}
-    with store.open_ensemble(path) as ens:
-        try:
-            _one_line_but(ens, "f_ext", "the wake table")
-        except PlotError as exc:
-            raise ResultsError(str(exc)) from None
-        for name in sorted(ens.tasks):
-            g = ens.tasks[name]
-            t = g["snapshots/t"][()]
-            if len(t) < 1:
-                continue
-            p = Params.from_dict(json.loads(store._str(g.attrs["params"])))
-            tr = g["traces"]
-            w = steady_window(tr["t"][()], tr["e_pair"][()] + tr["e_wall"][()] +
-                              tr["e_obs"][()])
-            keep = np.flatnonzero(t >= w["t_start"])
-            if len(keep) == 0:
-                continue
-            box = tuple(g["final/box"][()])
-            wake, up, n = wake_density(g["snapshots/positions"][keep[0]:], box,
-                                       p.sigma_obs_eff, depth)
-            # the area the forces leave open (sigma_obs_force in the seed-code scene)
-            mean = n / accessible_area(p.replace(sigma_obs=p.sigma_obs_eff,
-                                                 sigma_obs_force=None), *box)
-            out.setdefault(p.f_ext, []).append((wake / mean, up / mean, len(keep)))
-    if not out:
-        raise ResultsError(f"{path}: no task with snapshots in its steady window "
-                           "(set [run] snapshot_every)")
-    return {f: (float(np.mean([a for a, _, _ in v])), float(np.mean([b for _, b, _ in v])),
-                int(sum(c for _, _, c in v))) for f, v in sorted(out.items())}
-
-
-def wake_checks(rep) -> list[tuple[str, bool, str]]:
-    fs = sorted(rep)
-    if not (fs[0] <= 1e-3 and fs[-1] >= 1e-1):
-        raise ResultsError(f"the wake check needs f_ext <= 1e-3 and >= 1e-1; the store has "
-                           f"{fs}")
-    lo, hi = rep[fs[0]], rep[fs[-1]]
-    return [(f"an empty region downstream of the obstacle at f_ext = {fs[-1]:g} (wake "
-             "density below half the mean)", hi[0] < 0.5, f"wake/mean = {hi[0]:.2f}"),
-            (f"no such region at f_ext = {fs[0]:g} (wake density above half the mean)",
-             lo[0] > 0.5, f"wake/mean = {lo[0]:.2f}")]
-
-
-def format_wake(rep) -> str:
-    out = ["| f_ext | wake density / mean | upstream density / mean | snapshots |",
-           "| --- | --- | --- | --- |"]
-    for f, (a, b, c) in rep.items():
-        out.append(f"| {f:g} | {a:.2f} | {b:.2f} | {c} |")
     return "\n".join(out)
 
 

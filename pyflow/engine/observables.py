@@ -1,0 +1,13 @@
+"""Definitions shared by every layer that reports a sampled quantity."""
+from __future__ import annotations
+
+__all__ = ["ENERGY_PARTS", "total_energy"]
+
+#: the parts of the potential energy (paper, Eq. of the pair potential; walls; obstacle)
+ENERGY_PARTS = ("e_pair", "e_wall", "e_obs")
+
+
+def total_energy(parts):
+    """The total potential energy from its parts (a mapping with ENERGY_PARTS: arrays or
+    floats): the one place where e_pair + e_wall + e_obs is written."""
+    return parts["e_pair"] + parts["e_wall"] + parts["e_obs"]

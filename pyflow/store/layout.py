@@ -1,0 +1,88 @@
+"""The HDF5 layout of an ensemble store (docs/store.md): names, paths, atomic files.
+
+Schema "pyflow.ensemble", version 2:
+
+    OUT.h5                     the index: attrs schema, schema_version, provenance;
+                               dataset config (the TOML text); group tasks/ with one
+                               external link per finished task -> its file below
+    OUT.h5.parts/
+      task_<id>.h5             one finished task, group /task (written once, never
+                               rewritten: attrs, traces/, snapshots/, final/)
+      ckpt_<id>.<seq>.h5       checkpoint segments of a task in flight: each holds the
+                               samples and snapshots taken since the previous segment
+                               and the full (O(N)) state to continue from
+
+Version 1 (pyflow 0.1 before this layout) embedded every task group in OUT.h5 and
+kept one whole-history checkpoint file ckpt_<id>.h5; both are still read.
+
+Every file is written under a temporary name, fsynced and renamed into place, so a
+kill at any moment leaves each file as it was or complete.
+"""
+from __future__ import annotations
+
+import os
+import re
+from contextlib import contextmanager
+from pathlib import Path
+
+import h5py
+
+SCHEMA = "pyflow.ensemble"
+SCHEMA_VERSION = 2
+READABLE_VERSIONS = (1, 2)
+H5PY_VERSION = h5py.__version__          # for the provenance of every store
+TASK_ID = re.compile(r"^c(\d{4,})_r(\d{4,})$")
+
+__all__ = ["SCHEMA", "SCHEMA_VERSION", "READABLE_VERSIONS", "StoreError", "task_id",
+           "parts_dir", "task_file", "segment_file", "atomic", "text"]
+
+
+class StoreError(RuntimeError):
+    """A file that is not a readable pyflow store, or a store that is inconsistent."""
+
+
+def task_id(cell: int, realization: int) -> str:
+    """The one spelling of a task's id: c<cell>_r<realization>, four digits at least."""
+    return f"c{cell:04d}_r{realization:04d}"
+
+
+def parts_dir(path) -> Path:
+    return Path(str(path) + ".parts")
+
+
+def task_file(path, tid: str) -> Path:
+    return parts_dir(path) / f"task_{tid}.h5"
+
+
+def segment_file(path, tid: str, seq: int) -> Path:
+    return parts_dir(path) / f"ckpt_{tid}.{seq:06d}.h5"
+
+
+def text(value) -> str:
+    """An HDF5 string attribute or dataset value as str."""
+    return value.decode() if isinstance(value, bytes) else str(value)
+
+
+def _fsync_path(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextmanager
+def atomic(path):
+    """Open an HDF5 file for writing under a temporary name; fsync and rename into
+    place on success (the rename made durable too); remove the temporary on failure."""
+    path = Path(path)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    try:
+        with h5py.File(tmp, "w") as fh:
+            yield fh
+        _fsync_path(tmp)
+        os.replace(tmp, path)
+        _fsync_path(path.parent)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
