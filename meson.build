@@ -26,14 +26,19 @@ incdir_numpy = incdirs[0]
 incdir_f2py = incdirs[1]
 inc_np = include_directories(incdir_numpy, incdir_f2py)
 
-kernel_sources = files('fortran/cells.f90', 'fortran/forces.f90', 'fortran/integrate.f90')
+kernel_sources = files('fortran/layout.f90', 'fortran/cells.f90', 'fortran/forces.f90',
+                       'fortran/integrate.f90')
+
+# Python sees only the entry points pyflow/engine/kernels.py calls; their sizes and
+# scratch arrays are hidden by the !f2py lines beside each declaration
+kernel_entry_points = ['kernel_layout', 'wrap_x', 'build_list', 'sample_state', 'run_steps']
 
 kernels_wrapper = custom_target(
   'kernels-f2py',
   input: kernel_sources,
   output: ['_kernelsmodule.c', '_kernels-f2pywrappers2.f90'],
   command: [py, '-m', 'numpy.f2py', '@INPUT@', '-m', '_kernels', '--lower',
-            '--build-dir', '@OUTDIR@'],
+            '--build-dir', '@OUTDIR@', 'only:'] + kernel_entry_points + [':'],
 )
 
 py.extension_module(

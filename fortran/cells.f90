@@ -12,6 +12,7 @@
 ! no division by s_ij and no gather of the diameters).  No state is kept between
 ! calls.
 module pyflow_cells
+  use pyflow_layout, only: st_ok, st_capacity, st_nonfinite, st_box, st_range, wrap_log2
   implicit none
   private
   public :: wrap_x, build_list
@@ -20,20 +21,54 @@ contains
 
   ! Wrap x into [0, lx) (and y into [0, ly) when pery /= 0), counting the periods
   ! crossed in img (unwrapped x = x + img(:,1) lx, y = y + img(:,2) ly).
-  subroutine wrap_x(n, x, img, lx, ly, pery)
+  ! status: 0 ok; 2 a non-finite coordinate (bad = particle); 13 a coordinate
+  ! 2^wrap_log2 periods or more from the box (its period count would overflow).  Both
+  ! are checked before any floor(), undefined there; nothing is changed then.
+  subroutine wrap_x(n, x, img, lx, ly, pery, status, bad)
     integer, intent(in) :: n, pery
     real(8), intent(inout) :: x(n, 2)
     integer, intent(inout) :: img(n, 2)
     real(8), intent(in) :: lx, ly
-    integer :: i, a
+    integer, intent(out) :: status, bad
+!f2py integer intent(hide), depend(x) :: n = shape(x, 0)
+    integer :: i, a, na
     real(8) :: per(2)
     per = [lx, ly]
-    do a = 1, merge(2, 1, pery /= 0)
+    na = merge(2, 1, pery /= 0)
+    call check_range(n, x, lx, ly, status, bad)
+    if (status /= st_ok) return
+    do a = 1, na
       do i = 1, n
         call wrap1(x(i, a), img(i, a), per(a))
       end do
     end do
   end subroutine wrap_x
+
+  ! status 2 (non-finite) or 13 (beyond 2^wrap_log2 periods, lx in x, ly in y) for
+  ! the first such particle bad; 0 if every coordinate is fine
+  pure subroutine check_range(n, x, lx, ly, status, bad)
+    integer, intent(in) :: n
+    real(8), intent(in) :: x(n, 2), lx, ly
+    integer, intent(out) :: status, bad
+    integer :: i, a
+    real(8) :: lim(2)
+    lim = 2d0**wrap_log2 * [lx, ly]
+    status = st_ok
+    bad = 0
+    do i = 1, n
+      do a = 1, 2
+        if (.not. (abs(x(i, a)) <= huge(1d0))) then
+          status = st_nonfinite
+        else if (.not. (abs(x(i, a)) < lim(a))) then
+          status = st_range
+        end if
+        if (status /= st_ok) then
+          bad = i
+          return
+        end if
+      end do
+    end do
+  end subroutine check_range
 
   pure subroutine wrap1(v, k, per)
     real(8), intent(inout) :: v
@@ -62,9 +97,10 @@ contains
   ! Pairs come out grouped by i in ascending order (pj may be smaller than pi).
   ! Forward in x matches the column-wise labels of the initial state (geometry.py):
   ! most partners then have j > i, which measured 25% faster in the force kernel.
-  ! status: 0 ok; 1 list capacity maxpairs too small (npairs returns the size
-  ! needed, nothing is truncated silently); 2 non-finite position (bad = particle);
-  ! 3 box too short in x for the minimum image (lx < 2 (sigma_max + skin)).
+  ! status (pyflow_layout): 0 ok; 1 list capacity maxpairs too small (npairs returns
+  ! the size needed, nothing is truncated silently); 2 non-finite position (bad =
+  ! particle); 3 box too short in x for the minimum image (lx < 2 (sigma_max + skin));
+  ! 13 a coordinate too far from the box for the cell index (as wrap_x).
   subroutine build_list(n, xb, d, lx, ly, skin, pery, maxpairs, pi, pj, shx, shy, ivs, &
                         npairs, status, bad)
     integer, intent(in) :: n, maxpairs, pery
@@ -72,27 +108,24 @@ contains
     integer, intent(inout) :: pi(maxpairs), pj(maxpairs)
     real(8), intent(inout) :: shx(maxpairs), shy(maxpairs), ivs(maxpairs)
     integer, intent(out) :: npairs, status, bad
+!f2py integer intent(hide), depend(xb) :: n = shape(xb, 0)
+!f2py integer intent(hide), depend(pi) :: maxpairs = len(pi)
     integer, parameter :: sx(5) = [0, 0, 1, 1, 1], sy(5) = [0, 1, -1, 0, 1]
     integer :: ncx, ncy, nc, i, j, k, cx, cy, jx, jy, c, s, k0, k1
     real(8) :: rc, wx, wy, dmax, xi, yi, di, dx, dy, cut, shift, shiftv
     integer, allocatable :: icell(:), cstart(:), perm(:), rank(:)
     real(8), allocatable :: cxs(:), cys(:), cds(:)
 
-    status = 0
+    status = st_ok
     bad = 0
     npairs = 0
     if (n < 1) return
-    do i = 1, n
-      if (.not. (abs(xb(i, 1)) <= huge(1d0) .and. abs(xb(i, 2)) <= huge(1d0))) then
-        status = 2
-        bad = i
-        return
-      end if
-    end do
+    call check_range(n, xb, lx, ly, status, bad)
+    if (status /= st_ok) return
     dmax = maxval(d)
     rc = dmax + skin                       ! largest pair cutoff of this sample
     if (lx < 2d0 * rc .or. (pery /= 0 .and. ly < 2d0 * rc)) then
-      status = 3
+      status = st_box
       return
     end if
     ncx = max(2, int(lx / rc))             ! >= 2 and lx >= 2 rc: one image at most
@@ -182,7 +215,7 @@ contains
         end do
       end do
     end do
-    if (npairs > maxpairs) status = 1
+    if (npairs > maxpairs) status = st_capacity
     deallocate (icell, cstart, perm, rank, cxs, cys, cds)
   end subroutine build_list
 

@@ -9,13 +9,15 @@
 ! case split reads): a particle pushed past y = 0 is still pushed back instead of
 ! escaping; docs/model.md discusses it.  No state is kept between calls.
 module pyflow_forces
+  use pyflow_layout, only: st_ok, st_coincident, st_obstacle_centre, st_layout, nmeas, &
+    m_e_pair, m_e_wall, m_e_obs, m_drag_x, m_drag_y, m_sum_fx, m_sum_fy, m_f_max, &
+    m_w_xx, m_w_xy, m_w_yy, m_contacts
   implicit none
   private
-  public :: compute_forces, measure_state, sample_state, boundary_substep, nmeas
-  integer, parameter :: nmeas = 12
-  ! meas(:) layout, filled only when measure /= 0 (see pyflow/simulation.py):
-  !  1 e_pair  2 e_wall  3 e_obs  4 drag_x  5 drag_y  6 sum f_x  7 sum f_y
-  !  8 max |f_i|  9 W_xx  10 W_xy  11 W_yy  12 number of contacts (pairs r < s_ij)
+  public :: compute_forces, sample_state, boundary_substep
+  ! meas(nmeas) (slots m_* of pyflow_layout), filled only when measure /= 0: the
+  ! energies e_pair, e_wall, e_obs; the drag (force on the obstacle); sum f; max |f_i|;
+  ! the pair virial W_xx, W_xy, W_yy; the number of contacts (pairs r < s_ij)
 
 contains
 
@@ -24,8 +26,8 @@ contains
   ! walls, obstacle: 0 leaves that term out (a scene without it); pery /= 0: periodic
   ! in y as well (the bulk box; shy holds the pairs' y offsets).
   ! work(npmax, 2): scratch for the pair forces.
-  ! status: 0 ok; 4 two particles at the same point (measure only; bad = the first);
-  ! 5 a particle exactly at the obstacle centre (bad = particle).
+  ! status (pyflow_layout): 0 ok; 4 two particles at the same point (measure only; bad
+  ! = the first); 5 a particle exactly at the obstacle centre (bad = particle).
   subroutine compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                             sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
                             measure, work, f, meas, status, bad)
@@ -34,7 +36,7 @@ contains
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
     real(8), intent(inout) :: work(npmax, 2)
-    real(8), intent(out) :: f(n, 2), meas(12)   ! 12 = nmeas (f2py needs a literal)
+    real(8), intent(out) :: f(n, 2), meas(nmeas)
     integer, intent(out) :: status, bad
     integer :: i, j, k
     real(8) :: dx, dy, r2, r, u, fr, fx, fy, is2, rho, am1, fm2
@@ -42,7 +44,7 @@ contains
     integer :: hit
     real(8), parameter :: tiny_rho = 1d-150   ! rho = 0 only for coincident particles
 
-    status = 0
+    status = st_ok
     bad = 0
     meas = 0d0
     e_wall = 0d0; e_obs = 0d0; dragx = 0d0; dragy = 0d0
@@ -73,7 +75,7 @@ contains
         call obstacle_force(x(i, 1), x(i, 2), lx, ly, rad, kw, pery, hit, fx, fy, gap)
         if (hit == 0) cycle
         if (hit == 2) then                 ! at the centre the direction is undefined
-          status = 5
+          status = st_obstacle_centre
           bad = i
         end if
         f(i, 1) = f(i, 1) + fx
@@ -149,24 +151,25 @@ contains
       do i = 1, n
         fm2 = max(fm2, f(i, 1)**2 + f(i, 2)**2)
       end do
-      meas(2) = e_wall
-      meas(3) = e_obs
-      meas(4) = dragx
-      meas(5) = dragy
-      meas(6) = sum(f(:, 1))
-      meas(7) = sum(f(:, 2))
-      meas(8) = sqrt(fm2)
+      meas(m_e_wall) = e_wall
+      meas(m_e_obs) = e_obs
+      meas(m_drag_x) = dragx
+      meas(m_drag_y) = dragy
+      meas(m_sum_fx) = sum(f(:, 1))
+      meas(m_sum_fy) = sum(f(:, 2))
+      meas(m_f_max) = sqrt(fm2)
     end if
   end subroutine compute_forces
 
-  ! Pair energy, virial and contact count from the pair forces in work (meas 1, 9-12).
+  ! Pair energy, virial and contact count from the pair forces in work (meas e_pair,
+  ! W_xx, W_xy, W_yy, contacts).
   subroutine pair_measure(n, x, npmax, npairs, pi, pj, shx, shy, ivs, alpha, eps, mode, &
                           work, meas, status, bad)
     integer, intent(in) :: n, npmax, npairs, mode
     real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax), alpha, eps
     real(8), intent(in) :: work(npmax, 2)
     integer, intent(in) :: pi(npmax), pj(npmax)
-    real(8), intent(inout) :: meas(12)
+    real(8), intent(inout) :: meas(nmeas)
     integer, intent(inout) :: status, bad
     integer :: i, j, k
     real(8) :: dx, dy, r2, u, e, wxx, wxy, wyy, nc
@@ -178,8 +181,8 @@ contains
       dy = x(i, 2) - x(j, 2) + shy(k)
       r2 = dx * dx + dy * dy
       if (r2 * ivs(k)**2 >= 1d0) cycle
-      if (r2 == 0d0 .and. status == 0) then
-        status = 4
+      if (r2 == 0d0 .and. status == st_ok) then
+        status = st_coincident
         bad = i
       end if
       u = 1d0 - sqrt(r2) * ivs(k)
@@ -196,37 +199,22 @@ contains
       wyy = wyy + dy * work(k, 2)
       nc = nc + 1d0
     end do
-    meas(1) = e
-    meas(9) = wxx
-    meas(10) = wxy
-    meas(11) = wyy
-    meas(12) = nc
+    meas(m_e_pair) = e
+    meas(m_w_xx) = wxx
+    meas(m_w_xy) = wxy
+    meas(m_w_yy) = wyy
+    meas(m_contacts) = nc
   end subroutine pair_measure
 
-  ! Forces and measurements of one state (also the step loop's sampler).
+  ! Forces and measurements of one state: Simulation.forces/energy/... and the step
+  ! loop's sampler (which passes its own scratch work(npmax, 2); from Python the f2py
+  ! wrapper allocates it).
   ! split /= 0 (the seed-code scene, see boundary_substep): energies, virial and
   ! contacts are those of the state x; f returns the effective force of the next
-  ! step, zeta (r(t+dt) - r(t)) / dt, and drag (meas 4-5) and sum f (meas 6-8) are
-  ! taken from it, so the obstacle drag is the constraint force the sub-step applies
-  ! (the soft obstacle force at a projected state is ~0 and would read as no drag).
-  subroutine measure_state(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
-                           sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                           split, dtz, f, meas, status, bad)
-    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, split
-    real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
-    integer, intent(in) :: pi(npmax), pj(npmax)
-    real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, dtz
-    real(8), intent(out) :: f(n, 2), meas(12)
-    integer, intent(out) :: status, bad
-    real(8), allocatable :: work(:, :)
-    allocate (work(max(1, npairs), 2))
-    call sample_state(n, x, max(1, npairs), npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
-                      sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, split, &
-                      dtz, work, f, meas, status, bad)
-  end subroutine measure_state
-
-  ! measure_state with the caller's scratch work(npmax, 2) (the step loop's sampler:
-  ! no second pair-sized array per sample).
+  ! step, zeta (r(t+dt) - r(t)) / dt, and drag and sum f (and max |f_i|) are taken
+  ! from it, so the obstacle drag is the constraint force the sub-step applies (the
+  ! soft obstacle force at a projected state is ~0 and would read as no drag).
+  ! meas(:) must have nmeas slots (status 12 otherwise: nothing is computed).
   subroutine sample_state(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                           sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
                           split, dtz, work, f, meas, status, bad)
@@ -235,11 +223,20 @@ contains
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, dtz
     real(8), intent(inout) :: work(npmax, 2)
-    real(8), intent(out) :: f(n, 2), meas(12)
+    real(8), intent(out) :: f(n, 2)
+    real(8), intent(inout) :: meas(:)
     integer, intent(out) :: status, bad
+!f2py integer intent(hide), depend(x) :: n = shape(x, 0)
+!f2py integer intent(hide), depend(pi) :: npmax = len(pi)
+!f2py intent(hide) :: work
     real(8), allocatable :: xt(:, :)
-    real(8) :: scratch(12), cf(3), fm2
+    real(8) :: scratch(nmeas), cf(3), fm2
     integer :: i
+    if (size(meas) /= nmeas) then
+      status = st_layout
+      bad = 0
+      return
+    end if
     call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 1, &
                         work, f, meas, status, bad)
@@ -254,15 +251,15 @@ contains
                           status, bad)
     if (status /= 0) return
     f = (xt - x) / dtz
-    meas(4) = -cf(1)
-    meas(5) = -cf(2)
-    meas(6) = sum(f(:, 1))
-    meas(7) = sum(f(:, 2))
+    meas(m_drag_x) = -cf(1)
+    meas(m_drag_y) = -cf(2)
+    meas(m_sum_fx) = sum(f(:, 1))
+    meas(m_sum_fy) = sum(f(:, 2))
     fm2 = 0d0
     do i = 1, n
       fm2 = max(fm2, f(i, 1)**2 + f(i, 2)**2)
     end do
-    meas(8) = sqrt(fm2)
+    meas(m_f_max) = sqrt(fm2)
   end subroutine sample_state
 
   ! The seed authors' boundary scheme (the "seed_code" scene, not the paper's model;
@@ -283,7 +280,7 @@ contains
     integer, intent(out) :: status, bad
     integer :: i, hit
     real(8) :: ytop, rad, fx, fy, gap
-    status = 0
+    status = st_ok
     bad = 0
     cf = 0d0
     ytop = ly - w
@@ -303,7 +300,7 @@ contains
       if (obstacle /= 0) then
         call obstacle_force(x(i, 1), x(i, 2), lx, ly, rad, kw, 0, hit, fx, fy, gap)
         if (hit == 2) then
-          status = 5
+          status = st_obstacle_centre
           bad = i
           return
         end if

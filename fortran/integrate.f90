@@ -1,9 +1,10 @@
 ! Integration of the overdamped dynamics (paper, Eq. overdamped_dynamics) by explicit
 ! Euler, the paper's method,
 !   r_i(t + dt) = r_i(t) + (dt / zeta) f_i(t),
-! or by Heun's second-order method (for the accuracy study), many steps per call, with the Verlet list rebuilt inside the loop whenever the
-! largest displacement since the last build exceeds skin/2, and the requested
-! measurements taken every sample_every steps.
+! or by Heun's second-order method (for the accuracy study), many steps per call, with
+! the Verlet list rebuilt inside the loop whenever the largest displacement since the
+! last build exceeds skin/2, and the requested measurements taken every sample_every
+! steps.
 !
 ! All state lives in the caller's arrays (nothing is kept between calls):
 !   x(n,2)     positions, x only locally unwrapped (wrapped into [0, lx) at each build)
@@ -11,37 +12,34 @@
 !              in the y-periodic bulk box only)
 !   xref(n,2)  positions at the last build (the list is a function of xref alone)
 !   xs(n,2)    unwrapped positions at the last sample
-!   ctr(5)     1 step count, 2 step of the last sample (-1: none), 3 build needed (0/1),
-!              4 number of builds so far, 5 pairs in the current list
+!   ctr, est   the packed counters and estimates (slots c_* and e_* of pyflow_layout)
 ! The trajectory does not depend on how the steps are split into calls nor on the
 ! sampling: measurements use their own force evaluation and never feed the update.
 module pyflow_integrate
+  use pyflow_layout
   use pyflow_cells, only: wrap_x, build_list
-  use pyflow_forces, only: compute_forces, sample_state, boundary_substep, nmeas
+  use pyflow_forces, only: compute_forces, sample_state, boundary_substep
   implicit none
   private
-  public :: run_steps, nsq
-
-  ! samples(:, k) layout: 1 step, 2 largest displacement since the previous sample,
-  ! 3..14 the measurements of pyflow_forces (meas(1:12)).
-  integer, parameter :: nsq = 2 + nmeas
+  public :: run_steps
 
 contains
 
-  ! status: 0 done; 1 list capacity too small (npairs = size needed; the state is
-  ! consistent, grow the list and call again for the remaining steps); 2 non-finite
-  ! position (bad = particle); 3 box too short for the list cutoff; 4 coincident
-  ! particles; 5 particle at the obstacle centre; 6 sample capacity too small;
-  ! 8 a particle beyond a wall's outer face by more than mon(1); 9 a particle deeper
-  ! than mon(2) inside the obstacle; 10 the energy rose by more than mon(3) per particle
-  ! between two samples.  For 8-10 bad = particle (0 for 10), and the sampled state
-  ! is the state at the step ctr(1).  11: split /= 0 with method /= 1 (refused).
+  ! status (st_* of pyflow_layout): 0 done; 1 list capacity too small (npairs = size
+  ! needed; the state is consistent, grow the list and call again for the remaining
+  ! steps); 2 non-finite position (bad = particle); 3 box too short for the list
+  ! cutoff; 4 coincident particles; 5 particle at the obstacle centre; 6 sample
+  ! capacity (columns of samples) too small; 8 a particle beyond a wall's outer face by
+  ! more than mon(o_wall_tol); 9 a particle deeper than mon(o_obstacle_tol) inside the
+  ! obstacle; 10 the energy rose by more than mon(o_energy_jump) per particle between
+  ! two samples.  For 8-10 bad = particle (0 for 10), and the sampled state is the
+  ! state at the step ctr(c_step).  11: split /= 0 with method /= 1 (refused).
+  ! 12: a packed array (ctr, est, mon, samples' rows) of the wrong size (nothing done).
+  ! 13: a coordinate 2^wrap_log2 periods or more from the box (bad = particle).
   ! method: 1 explicit Euler, 2 Heun (explicit trapezoid, second order):
   !   r* = r + dt f(r)/zeta,  r(t+dt) = r + dt (f(r) + f(r*)) / (2 zeta).
-  ! mon(1:3): the monitor tolerances (<= 0 switches one off); est(1): the energy of the
-  ! previous sample (NaN: none); est(2): the skin in force when a Heun predictor
-  ! outran a fresh list (0: the nominal skin); est(3): 1 while a build with that
-  ! enlarged skin is pending (it survives a list-growth retry); all kept by the caller.
+  ! est(e_skin) > 0 is the skin in force; est(e_pending) /= 0 survives a list-growth
+  ! retry; all kept by the caller.
   ! (In the transient from a Poisson start one predictor step can move a disk farther
   ! than skin/2; the list is then rebuilt with a skin 2.5 times that move, and the next
   ! ordinary rebuild returns to the nominal skin.)
@@ -51,42 +49,51 @@ contains
   ! steps_done counts the steps taken in this call.
   subroutine run_steps(n, x, img, xref, xs, d, lx, ly, w, sigma_obs, kw, alpha, eps, &
                        f_ext, zeta, dt, skin, mode, walls, obstacle, pery, pairy, split, &
-                       method, mon, est, maxpairs, pi, pj, shx, shy, ivs, ctr, nsteps, sample_every, &
-                       nsmp, f, samples, nsampled, steps_done, npairs, status, bad)
+                       method, mon, est, maxpairs, pi, pj, shx, shy, ivs, ctr, nsteps, &
+                       sample_every, f, samples, nsampled, steps_done, npairs, status, bad)
     integer, intent(in) :: n, maxpairs, mode, walls, obstacle, pery, pairy, split, method
-    integer, intent(in) :: nsmp
     real(8), intent(inout) :: x(n, 2), xref(n, 2), xs(n, 2)
     integer, intent(inout) :: img(n, 2)
     real(8), intent(in) :: d(n), lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, zeta, dt, skin
-    real(8), intent(in) :: mon(3)
-    real(8), intent(inout) :: est(3)
+    real(8), intent(in) :: mon(:)
+    real(8), intent(inout) :: est(:)
     integer, intent(inout) :: pi(maxpairs), pj(maxpairs)
     real(8), intent(inout) :: shx(maxpairs), shy(maxpairs), ivs(maxpairs)
-    integer(8), intent(inout) :: ctr(5)
+    integer(8), intent(inout) :: ctr(:)
     integer(8), intent(in) :: nsteps, sample_every
     real(8), intent(inout) :: f(n, 2)
-    real(8), intent(out) :: samples(14, nsmp)   ! 14 = nsq (f2py needs a literal)
+    ! samples(nsq, nsmp): column k the k-th sample of this call (columns past
+    ! nsampled are left as they were)
+    real(8), intent(inout) :: samples(:, :)
     integer, intent(out) :: nsampled, npairs, status, bad
     integer(8), intent(out) :: steps_done
+!f2py integer intent(hide), depend(x) :: n = shape(x, 0)
+!f2py integer intent(hide), depend(pi) :: maxpairs = len(pi)
     real(8) :: meas(nmeas), dtz, half2, dmax2, d2, ddx, ddy, x1, x2, ux, uy, sk
     real(8) :: cf(3)
-    integer :: i, np, perl, wstep, ostep
+    integer :: i, np, perl, wstep, ostep, nsmp
     logical :: fresh, enlarge
     real(8), allocatable :: work(:, :), xp(:, :), fp(:, :)
 
-    status = 0
+    status = st_ok
     bad = 0
     nsampled = 0
     steps_done = 0
-    np = int(ctr(5))
-    npairs = np
-    samples = 0d0
-    allocate (work(maxpairs, 2))
-    if (method == 2) allocate (xp(n, 2), fp(n, 2))
-    if (split /= 0 .and. method /= 1) then
-      status = 11
+    npairs = 0
+    if (size(ctr) /= nctr .or. size(est) /= nest .or. size(mon) /= nmon .or. &
+        size(samples, 1) /= nsq) then
+      status = st_layout
       return
     end if
+    nsmp = size(samples, 2)
+    np = int(ctr(c_pairs))
+    npairs = np
+    if (split /= 0 .and. method /= 1) then
+      status = st_method
+      return
+    end if
+    allocate (work(maxpairs, 2))
+    if (method == 2) allocate (xp(n, 2), fp(n, 2))
     dtz = dt / zeta
     perl = max(pery, pairy)            ! the list sees the y images
     wstep = walls                      ! walls and obstacle in the force of the step
@@ -96,45 +103,46 @@ contains
       ostep = 0
     end if
     sk = skin
-    if (est(2) > 0d0) sk = est(2)
+    if (est(e_skin) > 0d0) sk = est(e_skin)
     half2 = (0.5d0 * sk)**2
     fresh = .false.
-    enlarge = est(3) /= 0d0
+    enlarge = est(e_pending) /= 0d0
 
     do
-      if (ctr(3) /= 0) then
-        if (.not. enlarge .and. est(2) > 0d0) then   ! back to the nominal skin
-          est(2) = 0d0
+      if (ctr(c_rebuild) /= 0) then
+        if (.not. enlarge .and. est(e_skin) > 0d0) then   ! back to the nominal skin
+          est(e_skin) = 0d0
           sk = skin
           half2 = (0.5d0 * sk)**2
         end if
-        call wrap_x(n, x, img, lx, ly, pery)
+        call wrap_x(n, x, img, lx, ly, pery, status, bad)
+        if (status /= st_ok) return
         xref = x
         call build_list(n, xref, d, lx, ly, sk, perl, maxpairs, pi, pj, shx, shy, ivs, &
                         npairs, status, bad)
-        if (status /= 0) return          ! (est(3) still says which skin to retry with)
+        if (status /= st_ok) return        ! (est(e_pending) keeps the skin to retry with)
         enlarge = .false.
-        est(3) = 0d0
+        est(e_pending) = 0d0
         np = npairs
-        ctr(5) = np
-        ctr(3) = 0
-        ctr(4) = ctr(4) + 1
+        ctr(c_pairs) = np
+        ctr(c_rebuild) = 0
+        ctr(c_builds) = ctr(c_builds) + 1
         fresh = .true.
       end if
 
       if (sample_every > 0) then
-        if (mod(ctr(1), sample_every) == 0 .and. ctr(1) /= ctr(2)) then
+        if (mod(ctr(c_step), sample_every) == 0 .and. ctr(c_step) /= ctr(c_sampled)) then
           if (nsampled >= nsmp) then
-            status = 6
+            status = st_samples
             return
           end if
           call sample_state(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
                             sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, &
                             pery, split, dtz, work, f, meas, status, bad)
-          if (status /= 0) return
+          if (status /= st_ok) return
           call monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
                        status, bad)
-          if (status /= 0) return
+          if (status /= st_ok) return
           dmax2 = 0d0
           do i = 1, n
             ux = x(i, 1) + img(i, 1) * lx
@@ -145,10 +153,10 @@ contains
             xs(i, 2) = uy
           end do
           nsampled = nsampled + 1
-          samples(1, nsampled) = real(ctr(1), 8)
-          samples(2, nsampled) = sqrt(dmax2)
-          samples(3:nsq, nsampled) = meas
-          ctr(2) = ctr(1)
+          samples(s_step, nsampled) = real(ctr(c_step), 8)
+          samples(s_max_disp, nsampled) = sqrt(dmax2)
+          samples(s_meas:s_meas + nmeas - 1, nsampled) = meas
+          ctr(c_sampled) = ctr(c_step)
         end if
       end if
 
@@ -157,7 +165,7 @@ contains
       call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, sigma_obs, &
                           kw, alpha, eps, f_ext, mode, wstep, ostep, pery, 0, work, f, &
                           meas, status, bad)
-      if (status /= 0) return
+      if (status /= st_ok) return
       if (method == 2) then
         ! predictor; its forces need the list valid at r*, so a predictor that leaves
         ! the skin triggers a rebuild first (and is an error right after one)
@@ -170,24 +178,24 @@ contains
           if (.not. (d2 <= huge(1d0))) bad = i
         end do
         if (bad /= 0) then
-          status = 2
+          status = st_nonfinite
           return
         end if
         if (dmax2 > half2) then
           if (fresh) then
-            est(2) = max(skin, 2.5d0 * sqrt(dmax2))
-            sk = est(2)
+            est(e_skin) = max(skin, 2.5d0 * sqrt(dmax2))
+            sk = est(e_skin)
             half2 = (0.5d0 * sk)**2
             enlarge = .true.
-            est(3) = 1d0
+            est(e_pending) = 1d0
           end if
-          ctr(3) = 1
+          ctr(c_rebuild) = 1
           cycle
         end if
         call compute_forces(n, xp, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
                             sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
                             0, work, fp, meas, status, bad)
-        if (status /= 0) return
+        if (status /= st_ok) return
         do i = 1, n
           f(i, 1) = 0.5d0 * (f(i, 1) + fp(i, 1))
           f(i, 2) = 0.5d0 * (f(i, 2) + fp(i, 2))
@@ -208,21 +216,21 @@ contains
       if (split /= 0 .and. bad == 0) then
         call boundary_substep(n, x, lx, ly, w, sigma_obs, kw, dtz, walls, obstacle, cf, &
                               status, bad)
-        if (status /= 0) return
+        if (status /= st_ok) return
         dmax2 = 0d0
         do i = 1, n
           d2 = (x(i, 1) - xref(i, 1))**2 + (x(i, 2) - xref(i, 2))**2
           if (d2 > dmax2) dmax2 = d2
         end do
       end if
-      ctr(1) = ctr(1) + 1
+      ctr(c_step) = ctr(c_step) + 1
       steps_done = steps_done + 1
       fresh = .false.
       if (bad /= 0) then
-        status = 2
+        status = st_nonfinite
         return
       end if
-      if (dmax2 > half2) ctr(3) = 1
+      if (dmax2 > half2) ctr(c_rebuild) = 1
     end do
   end subroutine run_steps
 
@@ -230,22 +238,23 @@ contains
   subroutine monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
                      status, bad)
     integer, intent(in) :: n, walls, obstacle, pery
-    real(8), intent(in) :: x(n, 2), lx, ly, sigma_obs, mon(3), meas(nmeas)
-    real(8), intent(inout) :: est(1)
+    real(8), intent(in) :: x(n, 2), lx, ly, sigma_obs, mon(nmon), meas(nmeas)
+    real(8), intent(inout) :: est(nest)
     integer, intent(inout) :: status, bad
     integer :: i
     real(8) :: dx, dy, r2, lim, e
-    if (walls /= 0 .and. mon(1) > 0d0) then
+    if (walls /= 0 .and. mon(o_wall_tol) > 0d0) then
       do i = 1, n
-        if (x(i, 2) < -mon(1) .or. x(i, 2) > ly + mon(1)) then
-          status = 8
+        if (x(i, 2) < -mon(o_wall_tol) .or. x(i, 2) > ly + mon(o_wall_tol)) then
+          status = st_wall
           bad = i
           return
         end if
       end do
     end if
-    if (obstacle /= 0 .and. mon(2) > 0d0 .and. mon(2) < 0.5d0 * sigma_obs) then
-      lim = (0.5d0 * sigma_obs - mon(2))**2
+    if (obstacle /= 0 .and. mon(o_obstacle_tol) > 0d0 .and. &
+        mon(o_obstacle_tol) < 0.5d0 * sigma_obs) then
+      lim = (0.5d0 * sigma_obs - mon(o_obstacle_tol))**2
       do i = 1, n
         dy = x(i, 2) - 0.5d0 * ly
         if (pery /= 0 .and. dy > 0.5d0 * ly) dy = dy - ly
@@ -255,21 +264,22 @@ contains
         if (dx < -0.5d0 * lx) dx = dx + lx
         r2 = dx * dx + dy * dy
         if (r2 < lim) then
-          status = 9
+          status = st_obstacle
           bad = i
           return
         end if
       end do
     end if
-    e = meas(1) + meas(2) + meas(3)
-    if (mon(3) > 0d0 .and. est(1) == est(1)) then     ! est(1) is NaN before the first sample
-      if ((e - est(1)) / n > mon(3)) then
-        status = 10
+    e = meas(m_e_pair) + meas(m_e_wall) + meas(m_e_obs)
+    ! est(e_energy) is NaN before the first sample
+    if (mon(o_energy_jump) > 0d0 .and. est(e_energy) == est(e_energy)) then
+      if ((e - est(e_energy)) / n > mon(o_energy_jump)) then
+        status = st_energy_jump
         bad = 0
         return
       end if
     end if
-    est(1) = e
+    est(e_energy) = e
   end subroutine monitor
 
 end module pyflow_integrate

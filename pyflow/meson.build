@@ -28,6 +28,7 @@ py.install_sources(
   [
     'engine/__init__.py',
     'engine/geometry.py',
+    'engine/kernels.py',
     'engine/params.py',
     'engine/simulation.py',
     'engine/stability.py',

@@ -8,6 +8,7 @@ import pytest
 import pyflow
 from pyflow import _kernels
 from pyflow.engine.geometry import accessible_area
+from pyflow.engine.kernels import EST
 
 from reference import contacts, forces_energy, list_pairs
 
@@ -346,7 +347,7 @@ def test_checkpoint_state_continues_bit_for_bit(method, at):
     a.run(at)                  # heun at step 1: the list was built with an enlarged skin
     state = a.get_state()
     if method == "heun":
-        assert state["est"][1] > a.skin
+        assert state["est"][EST.index["skin"]] > a.skin
     b = pyflow.Simulation(p, seed=999, method=method, skin=skin)   # another start
     b.set_state(state)
     sa = a.run(400, sample_every=10)
@@ -554,8 +555,8 @@ def test_heun_enlarged_skin_survives_a_list_growth_retry():
     a = pyflow.Simulation(p, seed=31, method="heun", skin=0.05)
     b = pyflow.Simulation(p, seed=31, method="heun", skin=0.05)
     b._grow(10)                                     # tiny capacity: growth mid-call
-    b._ctr[2] = 1
-    a._ctr[2] = 1
+    b._ctr.rebuild = 1
+    a._ctr.rebuild = 1
     a.run(50)
     b.run(50)
     assert np.array_equal(a.unwrapped_positions, b.unwrapped_positions)

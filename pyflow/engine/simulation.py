@@ -3,96 +3,37 @@
 No physics is computed here: forces, energies and the Euler steps are the kernels'
 (fortran/forces.f90, fortran/integrate.f90); this class validates input, keeps the
 arrays the kernels work on, grows the neighbour list when the kernels ask for it,
-and turns the kernels' status codes into clear errors.
+and turns the kernels' status codes into clear errors.  The interface to the kernels
+(status codes, measurement columns, packed arrays, checkpoint arrays) is defined once
+in pyflow/engine/kernels.py.
 """
 from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
 
 import numpy as np
 
-from .. import _kernels
 from .geometry import accessible_area, channel_box, diameters, poisson_positions
+from .kernels import (CTR, EST, MEAS, MON, SAMPLE, SAMPLE_COLUMNS, Samples, Status,
+                      cells, check_positions, check_state, forces, integrate)
 from .params import Params
 from .stability import stability_bound
 
 __all__ = ["Simulation", "Samples", "SimulationError", "SAMPLE_COLUMNS"]
-
-_K = _kernels.pyflow_integrate
-_C = _kernels.pyflow_cells
-_F = _kernels.pyflow_forces
-
-#: columns of the kernels' sample records (fortran/integrate.f90, forces.f90)
-SAMPLE_COLUMNS = ("step", "max_disp", "e_pair", "e_wall", "e_obs", "drag_x", "drag_y",
-                  "sum_fx", "sum_fy", "f_max", "W_xx", "W_xy", "W_yy", "contacts")
-_MEAS = SAMPLE_COLUMNS[2:]
 
 
 class SimulationError(RuntimeError):
     """The dynamics cannot go on (non-finite state, coincident particles, ...).
 
     Attributes: step (the step at which it was detected), particle (0-based index
-    or None), cause (short code).
+    or None), cause (short code: the kernels' Status name in lower case).
     """
 
     def __init__(self, message: str, step: int, particle: int | None, cause: str):
         super().__init__(message)
         self.step, self.particle, self.cause = step, particle, cause
 
-
-@dataclass
-class Samples:
-    """Measurements at sampled steps, one entry per sample (arrays of equal length).
-
-    t: time; step; max_disp: largest particle displacement since the previous sample;
-    e_pair, e_wall, e_obs: potential energy parts (total: energy); drag_x, drag_y:
-    force of the particles on the obstacle; v_x, v_y: mean particle velocity
-    (sum of forces / (N zeta)); f_max: largest |f_i|; W_xx, W_xy, W_yy: pair virial
-    sum_{i<j} r_ij,a f_ij,b (stress = -W/A; pressure (W_xx + W_yy)/(2A)); contacts:
-    number of overlapping pairs.
-    """
-
-    t: np.ndarray
-    step: np.ndarray
-    max_disp: np.ndarray
-    e_pair: np.ndarray
-    e_wall: np.ndarray
-    e_obs: np.ndarray
-    drag_x: np.ndarray
-    drag_y: np.ndarray
-    v_x: np.ndarray
-    v_y: np.ndarray
-    f_max: np.ndarray
-    W_xx: np.ndarray
-    W_xy: np.ndarray
-    W_yy: np.ndarray
-    contacts: np.ndarray
-
-    @property
-    def energy(self) -> np.ndarray:
-        return self.e_pair + self.e_wall + self.e_obs
-
-    def __len__(self) -> int:
-        return len(self.t)
-
-
-_STATUS = {
-    2: ("nonfinite", "a position became NaN or infinite (the step is unstable: lower dt)"),
-    3: ("box", "the box is too short in x for the neighbour cutoff"),
-    4: ("coincident", "two particles sit at the same point (force direction undefined)"),
-    5: ("obstacle_centre", "a particle sits at the obstacle centre (force direction "
-                           "undefined)"),
-    6: ("samples", "internal: sample buffer too small"),
-    8: ("wall", "a particle is beyond a wall's outer face by more than wall_tol (the wall "
-                "could not hold it: K too small for the drive, or an unstable dt)"),
-    9: ("obstacle", "a particle is deeper than obstacle_tol inside the obstacle (K too small "
-                    "for f_ext, or an unstable dt)"),
-    10: ("energy_jump", "the potential energy rose by more than energy_jump per particle "
-                        "between two samples (an instability)"),
-    11: ("method", "boundary_substep needs method = 'euler'"),
-}
 
 #: run-time monitor defaults (mean diameters; eps per particle); 0 switches one off
 MONITOR_DEFAULTS = {"wall_tol": 0.25, "obstacle_tol": 1.0, "energy_jump": 1.0}
@@ -123,28 +64,36 @@ class Simulation:
                  stability: str = "error", monitor: dict | None = None):
         if not isinstance(params, Params):
             raise TypeError(f"params must be a pyflow.Params, got {type(params).__name__}")
-        if not (isinstance(skin, (int, float)) and math.isfinite(skin) and skin > 0):
-            raise ValueError(f"skin = {skin!r} is invalid: allowed range skin > 0")
-        if method not in METHODS:
-            raise ValueError(f"method = {method!r}: allowed {sorted(METHODS)}")
-        if stability not in ("error", "warn", "off"):
-            raise ValueError(f"stability = {stability!r}: allowed 'error', 'warn', 'off'")
-        mon = {**MONITOR_DEFAULTS, **(monitor or {})}
-        for k, v in mon.items():
-            if k not in MONITOR_DEFAULTS:
-                raise ValueError(f"monitor key {k!r}: allowed {sorted(MONITOR_DEFAULTS)}")
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"monitor {k} = {v!r}: allowed range >= 0 (0: off)")
+        mon = _check_options(skin, method, stability, monitor)
         self.params = params
         self.skin = float(skin)
         self.method = method
         self.monitor = mon
-        self._mon = np.array([mon["wall_tol"], mon["obstacle_tol"], mon["energy_jump"]])
-        # previous sampled energy, Heun skin in force, enlarged build pending
-        self._est = np.array([np.nan, 0.0, 0.0])
+        self._mon = MON.new(**mon)
+        self._est = EST.new(energy=np.nan)        # no previous sample yet
         rng = np.random.default_rng(seed)
         self._d = diameters(params.N, params.delta, rng)
         self._box = channel_box(params, self._d)
+        self._set_switches()
+        self.stability = stability_bound(params, self._d, bool(self._walls),
+                                         bool(self._obstacle))
+        if stability != "off":
+            self._check_dt(stability)
+        n = params.N
+        # kernel state, Fortran-ordered (N, 2): column 0 all x, column 1 all y
+        self._x = np.asfortranarray(poisson_positions(params, self._box, rng))
+        self._img = np.zeros((n, 2), dtype=np.int32, order="F")   # periods in x, y
+        self._xref = np.zeros((n, 2), order="F")
+        self._xs = self._x.copy(order="F")
+        self._f = np.zeros((n, 2), order="F")
+        self._ctr = CTR.new(sampled=-1, rebuild=1)
+        self._grow(4 * n)
+        self._ensure_list()
+
+    def _set_switches(self) -> None:
+        """The kernels' scene switches from the params, checking that the box holds
+        the minimum image wherever it is periodic."""
+        params, mon = self.params, self.monitor
         L_x, L_y = self._box
         need = 2.0 * (float(self._d.max()) + self.skin)
         if L_x < need or (not params.walls and L_y < need):
@@ -159,8 +108,8 @@ class Simulation:
         # seed-code scene switches (docs/model.md): the list sees y images; split step
         self._pairy = 1 if (params.pair_image_y and params.walls) else 0
         self._split = 1 if params.boundary_substep else 0
-        if self._split and method != "euler":
-            raise ValueError(f"method = {method!r} with boundary_substep = True: the "
+        if self._split and self.method != "euler":
+            raise ValueError(f"method = {self.method!r} with boundary_substep = True: the "
                              "seed-code sub-step scheme is defined for method = 'euler' only")
         if self._pairy and L_y < need:
             raise ValueError(f"pair_image_y = True needs L_y >= 2 (sigma_max + skin) = "
@@ -168,22 +117,7 @@ class Simulation:
         if self._obstacle and mon["obstacle_tol"] >= sig_f / 2:
             warnings.warn(f"monitor obstacle_tol = {mon['obstacle_tol']!r} is not below the "
                           f"obstacle radius {sig_f / 2!r}: the obstacle-depth "
-                          "monitor is off", RuntimeWarning, stacklevel=2)
-        self.stability = stability_bound(params, self._d, bool(self._walls),
-                                         bool(self._obstacle))
-        if stability != "off":
-            self._check_dt(stability)
-        n = params.N
-        # kernel state, Fortran-ordered (N, 2): column 0 all x, column 1 all y
-        self._x = np.asfortranarray(poisson_positions(params, self._box, rng))
-        self._img = np.zeros((n, 2), dtype=np.int32, order="F")   # periods in x, y
-        self._xref = np.zeros((n, 2), order="F")
-        self._xs = self._x.copy(order="F")
-        self._f = np.zeros((n, 2), order="F")
-        # step, last sampled step, build needed, builds so far, pairs in the list
-        self._ctr = np.array([0, -1, 1, 0, 0], dtype=np.int64)
-        self._grow(4 * n)
-        self._ensure_list()
+                          "monitor is off", RuntimeWarning, stacklevel=3)
 
     def _check_dt(self, mode: str) -> None:
         p, b = self.params, self.stability
@@ -247,21 +181,22 @@ class Simulation:
 
     @positions.setter
     def positions(self, pos) -> None:
-        pos = np.array(pos, dtype=np.float64)
+        raw = np.asarray(pos)
+        if raw.dtype.kind not in "fiu":
+            raise ValueError(f"positions must be a real (N, 2) array, got dtype {raw.dtype}")
+        pos = np.array(raw, dtype=np.float64)
         if pos.shape != (self.N, 2):
             raise ValueError(f"positions must have shape ({self.N}, 2), got {pos.shape}")
-        if not np.all(np.isfinite(pos)):
-            bad = int(np.argwhere(~np.isfinite(pos))[0, 0])
-            raise ValueError(f"positions must be finite: particle {bad} is {pos[bad]}")
+        check_positions("positions", pos, self._box)     # before the floor() below
         self._x[:] = pos
         self._img[:] = 0
         for a in range(2 if self._pery else 1):
             self._img[:, a] = np.floor(self._x[:, a] / self._box[a]).astype(np.int32)
             self._x[:, a] -= self._img[:, a] * self._box[a]
         self._xs[:] = self.unwrapped_positions
-        self._ctr[2] = 1                      # positions changed: rebuild the list
-        self._ctr[1] = -1
-        self._est[0] = np.nan                 # no energy reference for the jump monitor
+        self._ctr.rebuild = 1                 # positions changed: rebuild the list
+        self._ctr.sampled = -1
+        self._est.energy = np.nan             # no energy reference for the jump monitor
         self._ensure_list()
 
     def wrapped_with_images(self) -> tuple[np.ndarray, np.ndarray]:
@@ -284,7 +219,7 @@ class Simulation:
 
     @property
     def step(self) -> int:
-        return int(self._ctr[0])
+        return self._ctr.step
 
     @property
     def time(self) -> float:
@@ -293,12 +228,12 @@ class Simulation:
     @property
     def n_builds(self) -> int:
         """Neighbour-list builds so far (a diagnostic of the skin)."""
-        return int(self._ctr[3])
+        return self._ctr.builds
 
     @property
     def n_pairs(self) -> int:
         """Pairs in the current Verlet list."""
-        return int(self._ctr[4])
+        return self._ctr.pairs
 
     def neighbour_pairs(self) -> np.ndarray:
         """(M, 2) 0-based pairs of the current Verlet half list, each as (min, max)."""
@@ -315,54 +250,60 @@ class Simulation:
         bits as one never interrupted.
         """
         return {"x": np.array(self._x), "img": self._img.copy(), "xref": np.array(self._xref),
-                "xs": np.array(self._xs), "ctr": self._ctr.copy(), "est": self._est.copy(),
-                "diameters": self._d.copy()}
+                "xs": np.array(self._xs), "ctr": self._ctr.array.copy(),
+                "est": self._est.array.copy(), "diameters": self._d.copy()}
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
-        """Restore a state from get_state (same Params, same skin)."""
-        n = self.N
-        d = np.asarray(state["diameters"], dtype=np.float64)
-        if d.shape != (n,):
-            raise ValueError(f"state has {d.shape[0]} particles, this simulation {n}")
-        self._d = d.copy()
-        self._box = channel_box(self.params, self._d)
-        for name in ("x", "xref", "xs"):
-            getattr(self, "_" + name)[:] = np.asarray(state[name], dtype=np.float64)
-        img = np.asarray(state["img"], dtype=np.int32)
-        if img.ndim == 1:                      # x periods only
-            self._img[:, 0], self._img[:, 1] = img, 0
-        else:
-            self._img[:] = img
-        self._ctr[:] = np.asarray(state["ctr"], dtype=np.int64)
-        est = np.asarray(state.get("est", [np.nan, 0.0, 0.0]), dtype=np.float64)
-        self._est[:] = np.concatenate([est, np.zeros(3 - len(est))])
-        if self._ctr[2] == 0:               # the list in force was built from xref
+        """Restore a state from get_state (same Params, same skin).
+
+        Every array is checked first (kernels.STATE: shape and dtype; positions finite
+        and within range), with a ValueError naming the key and what is expected;
+        nothing changes unless all pass.
+        """
+        st = check_state(state, self.N)
+        box = channel_box(self.params, st["diameters"])
+        for key in ("x", "xref", "xs"):
+            check_positions(f"state[{key!r}]", st[key], box)
+        self._d, self._box = st["diameters"], box
+        for key in ("x", "xref", "xs", "img"):
+            getattr(self, "_" + key)[:] = st[key]
+        self._ctr.array[:] = st["ctr"]
+        self._est.array[:] = st["est"]
+        if self._ctr.rebuild == 0:          # the list in force was built from xref
             self._build_from_xref()
 
     def _build_from_xref(self) -> None:
-        L_x, L_y = self._box
         while True:
-            skin = self._est[1] if self._est[1] > 0 else self.skin   # as the kernel built it
-            npairs, status, bad = _C.build_list(
-                xb=self._xref, d=self._d, lx=L_x, ly=L_y, skin=skin,
+            skin = self._est.skin if self._est.skin > 0 else self.skin   # as the kernel built it
+            npairs, status, bad = cells.build_list(
+                xb=self._xref, d=self._d, lx=self._box[0], ly=self._box[1], skin=skin,
                 pery=max(self._pery, self._pairy),
                 pi=self._pi, pj=self._pj, shx=self._shx, shy=self._shy, ivs=self._ivs)
-            if status == 1:
+            if status == Status.CAPACITY:
                 self._grow(int(npairs))
                 continue
-            if status != 0:
+            if status != Status.OK:
                 self._raise(int(status), int(bad))
-            self._ctr[4] = npairs
+            self._ctr.pairs = npairs
             return
 
     # ---- kernels -----------------------------------------------------------------
-    def _kernel_args(self):
+    def _model(self) -> dict:
+        """The model's arguments to run_steps and sample_state."""
         p = self.params
-        L_x, L_y = self._box
-        return (L_x, L_y, p.w, p.sigma_obs_eff, p.K, p.alpha, p.eps, p.f_ext)
+        return dict(lx=self._box[0], ly=self._box[1], w=p.w, sigma_obs=p.sigma_obs_eff,
+                    kw=p.K, alpha=p.alpha, eps=p.eps, f_ext=p.f_ext, mode=p.mode,
+                    walls=self._walls, obstacle=self._obstacle, pery=self._pery)
+
+    def _list(self) -> dict:
+        return dict(pi=self._pi, pj=self._pj, shx=self._shx, shy=self._shy, ivs=self._ivs)
 
     def _raise(self, status: int, bad: int) -> None:
-        cause, text = _STATUS.get(status, ("unknown", f"kernel status {status}"))
+        try:
+            st = Status(status)
+            cause, text = st.cause, st.message
+        except ValueError:
+            cause, text = "unknown", f"kernel status {status}"
         particle = bad - 1 if bad > 0 else None
         where = f" (particle {particle})" if particle is not None else ""
         raise SimulationError(f"step {self.step}: {text}{where}", self.step, particle, cause)
@@ -379,43 +320,39 @@ class Simulation:
         """Run zero steps: builds the list if needed (growing it until it fits)."""
         self._call(0, 0)
 
-    def _call(self, nsteps: int, sample_every: int, nsmp: int = 1):
+    def _call(self, nsteps: int, sample_every: int, nsmp: int = 1) -> list[np.ndarray]:
         p = self.params
-        L_x, L_y, w, sigma_obs, K, alpha, eps, f_ext = self._kernel_args()
+        samples = np.zeros((SAMPLE.size, nsmp), order="F")
         rows, left = [], int(nsteps)
         while True:
-            samples, nsampled, done, npairs, status, bad = _K.run_steps(
+            nsampled, done, npairs, status, bad = integrate.run_steps(
                 x=self._x, img=self._img, xref=self._xref, xs=self._xs, d=self._d,
-                lx=L_x, ly=L_y, w=w, sigma_obs=sigma_obs, kw=K, alpha=alpha, eps=eps,
-                f_ext=f_ext, zeta=p.zeta, dt=p.dt, skin=self.skin, mode=p.mode,
-                walls=self._walls, obstacle=self._obstacle, pery=self._pery,
-                pairy=self._pairy, split=self._split, method=METHODS[self.method], mon=self._mon, est=self._est, pi=self._pi,
-                pj=self._pj, shx=self._shx, shy=self._shy, ivs=self._ivs, ctr=self._ctr,
-                nsteps=left,
-                sample_every=sample_every, nsmp=nsmp, f=self._f)
+                zeta=p.zeta, dt=p.dt, skin=self.skin, pairy=self._pairy,
+                split=self._split, method=METHODS[self.method], mon=self._mon.array,
+                est=self._est.array, ctr=self._ctr.array, nsteps=left,
+                sample_every=sample_every, f=self._f, samples=samples, **self._model(),
+                **self._list())
             if nsampled:
                 rows.append(samples[:, :nsampled].copy())
             left -= int(done)
-            if status == 1:
+            if status == Status.CAPACITY:
                 self._grow(int(npairs))
                 continue
-            if status != 0:
+            if status != Status.OK:
                 self._raise(int(status), int(bad))
             return rows
 
-    def _measure(self) -> np.ndarray:
-        """Forces and measurements of the current state (one kernel call)."""
-        L_x, L_y, w, sigma_obs, K, alpha, eps, f_ext = self._kernel_args()
+    def _measure(self) -> tuple[np.ndarray, dict[str, float]]:
+        """Forces and measurements (by MEAS name) of the current state."""
         self._ensure_list()
-        f, meas, status, bad = _F.measure_state(
-            x=self._x, npairs=self.n_pairs, pi=self._pi, pj=self._pj, shx=self._shx,
-            shy=self._shy, ivs=self._ivs, lx=L_x, ly=L_y, w=w, sigma_obs=sigma_obs, kw=K,
-            alpha=alpha, eps=eps, f_ext=f_ext, mode=self.params.mode, walls=self._walls,
-            obstacle=self._obstacle, pery=self._pery, split=self._split,
-            dtz=self.params.dt / self.params.zeta)
-        if status != 0:
+        meas = np.zeros(MEAS.size)
+        f, status, bad = forces.sample_state(
+            x=self._x, npairs=self.n_pairs, split=self._split,
+            dtz=self.params.dt / self.params.zeta, meas=meas, **self._model(),
+            **self._list())
+        if status != Status.OK:
             self._raise(int(status), int(bad))
-        return f, meas
+        return f, dict(zip(MEAS.names, meas.tolist()))
 
     def forces(self) -> np.ndarray:
         """(N, 2) total force on each particle: pairs + walls + obstacle + (f_ext, 0).
@@ -426,22 +363,23 @@ class Simulation:
     def energy(self) -> float:
         """Total potential energy (pairs + walls + obstacle; not per particle)."""
         m = self._measure()[1]
-        return float(m[0] + m[1] + m[2])
+        return m["e_pair"] + m["e_wall"] + m["e_obs"]
 
     def energy_parts(self) -> dict[str, float]:
         """{'pair', 'wall', 'obstacle'} parts of the potential energy."""
         m = self._measure()[1]
-        return {"pair": float(m[0]), "wall": float(m[1]), "obstacle": float(m[2])}
+        return {"pair": m["e_pair"], "wall": m["e_wall"], "obstacle": m["e_obs"]}
 
     def drag(self) -> np.ndarray:
         """(2,) total force the particles exert on the obstacle (with boundary_substep:
         minus the constraint force the next step's obstacle sub-step applies)."""
-        return self._measure()[1][3:5].copy()
+        m = self._measure()[1]
+        return np.array([m["drag_x"], m["drag_y"]])
 
     def virial(self) -> np.ndarray:
         """(2, 2) pair virial W_ab = sum_{i<j} r_ij,a f_ij,b (stress tensor -W/A)."""
         m = self._measure()[1]
-        return np.array([[m[8], m[9]], [m[9], m[10]]])
+        return np.array([[m["W_xx"], m["W_xy"]], [m["W_xy"], m["W_yy"]]])
 
     def stress(self) -> np.ndarray:
         """(2, 2) pair (virial) stress -W / A over the accessible area A."""
@@ -460,23 +398,31 @@ class Simulation:
             self._call(nsteps, 0)
             return None
         s0 = self.step
-        first = s0 if (s0 % k == 0 and self._ctr[1] != s0) else (s0 // k + 1) * k
+        first = s0 if (s0 % k == 0 and self._ctr.sampled != s0) else (s0 // k + 1) * k
         nsmp = max(1, (s0 + nsteps - first) // k + 1) if first <= s0 + nsteps else 1
         rows = self._call(nsteps, k, nsmp)
-        data = np.concatenate(rows, axis=1) if rows else np.zeros((len(SAMPLE_COLUMNS), 0))
-        cols = dict(zip(SAMPLE_COLUMNS, data))
-        step = cols["step"].astype(np.int64)
-        scale = 1.0 / (self.N * self.params.zeta)
-        return Samples(t=step * self.params.dt, step=step, max_disp=cols["max_disp"],
-                       e_pair=cols["e_pair"], e_wall=cols["e_wall"], e_obs=cols["e_obs"],
-                       drag_x=cols["drag_x"], drag_y=cols["drag_y"],
-                       v_x=cols["sum_fx"] * scale, v_y=cols["sum_fy"] * scale,
-                       f_max=cols["f_max"], W_xx=cols["W_xx"], W_xy=cols["W_xy"],
-                       W_yy=cols["W_yy"], contacts=cols["contacts"].astype(np.int64))
+        return Samples.from_records(rows, self.N, self.params.zeta, self.params.dt)
 
     def __repr__(self) -> str:
         return (f"Simulation(N={self.N}, phi={self.params.phi}, delta={self.params.delta}, "
                 f"f_ext={self.params.f_ext}, t={self.time:g})")
+
+
+def _check_options(skin, method, stability, monitor) -> dict:
+    """Validate Simulation's numerical options; returns the monitor tolerances."""
+    if not (isinstance(skin, (int, float)) and math.isfinite(skin) and skin > 0):
+        raise ValueError(f"skin = {skin!r} is invalid: allowed range skin > 0")
+    if method not in METHODS:
+        raise ValueError(f"method = {method!r}: allowed {sorted(METHODS)}")
+    if stability not in ("error", "warn", "off"):
+        raise ValueError(f"stability = {stability!r}: allowed 'error', 'warn', 'off'")
+    mon = {**MONITOR_DEFAULTS, **(monitor or {})}
+    for k, v in mon.items():
+        if k not in MONITOR_DEFAULTS:
+            raise ValueError(f"monitor key {k!r}: allowed {sorted(MONITOR_DEFAULTS)}")
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise ValueError(f"monitor {k} = {v!r}: allowed range >= 0 (0: off)")
+    return mon
 
 
 def _count(name: str, value, minimum: int) -> int:

@@ -1,0 +1,310 @@
+"""The kernel interface, defined once on the Python side (issue 10).
+
+fortran/layout.f90 defines the same constants once on the Fortran side.  When this
+module is imported it compares the two, name by name, through the kernels' own listing
+(kernel_layout) and refuses to load on any difference: a measurement added, moved or
+renamed on one side only is an ImportError here, never shifted numbers.
+
+- Status: the kernels' status codes, the message beside each code.
+- MEAS (the measurements of one state), SAMPLE (one sample record: step, max_disp,
+  then MEAS), CTR, EST, MON (the packed arrays the caller keeps between kernel calls):
+  Layout tables; Packed gives named access to one such array.
+- STATE and check_state: the arrays of a checkpoint (Simulation.get_state), their
+  shapes and dtypes, validated before anything reaches the kernels.
+- Samples: the sample records as named arrays.
+
+Sizes (n, maxpairs, npmax) and scratch arrays are hidden from the Python signatures by
+!f2py lines beside the Fortran declarations; f2py then checks every array's shape.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from enum import IntEnum
+
+import numpy as np
+
+from .. import _kernels
+
+__all__ = ["Status", "Layout", "Packed", "MEAS", "SAMPLE", "SAMPLE_COLUMNS", "CTR", "EST",
+           "MON", "STATE", "Samples", "check_layout", "check_state", "check_positions",
+           "cells", "forces", "integrate"]
+
+cells = _kernels.pyflow_cells            # wrap_x, build_list
+forces = _kernels.pyflow_forces          # sample_state
+integrate = _kernels.pyflow_integrate    # run_steps
+
+
+class Status(IntEnum):
+    """Status codes of the kernels (st_* of fortran/layout.f90) with their messages.
+
+    The member name in lower case is SimulationError.cause.
+    """
+
+    def __new__(cls, code: int, message: str):
+        member = int.__new__(cls, code)
+        member._value_ = code
+        member.message = message
+        return member
+
+    OK = 0, "no error"
+    CAPACITY = 1, "internal: the neighbour list is full (it is grown and the call repeated)"
+    NONFINITE = 2, "a position became NaN or infinite (the step is unstable: lower dt)"
+    BOX = 3, "the box is too short in x for the neighbour cutoff"
+    COINCIDENT = 4, "two particles sit at the same point (force direction undefined)"
+    OBSTACLE_CENTRE = 5, ("a particle sits at the obstacle centre (force direction "
+                          "undefined)")
+    SAMPLES = 6, "internal: sample buffer too small"
+    WALL = 8, ("a particle is beyond a wall's outer face by more than wall_tol (the wall "
+               "could not hold it: K too small for the drive, or an unstable dt)")
+    OBSTACLE = 9, ("a particle is deeper than obstacle_tol inside the obstacle (K too "
+                   "small for f_ext, or an unstable dt)")
+    ENERGY_JUMP = 10, ("the potential energy rose by more than energy_jump per particle "
+                       "between two samples (an instability)")
+    METHOD = 11, "boundary_substep needs method = 'euler'"
+    LAYOUT = 12, "internal: a packed array has the wrong size for the kernels"
+    RANGE = 13, ("a position is 2^30 or more box lengths from the box (its period count "
+                 "would overflow)")
+
+    @property
+    def cause(self) -> str:
+        return self.name.lower()
+
+
+class Layout:
+    """The named slots of one packed kernel array, in the kernels' order (0-based
+    here; the Fortran slot is index + 1)."""
+
+    def __init__(self, name: str, names, dtype=np.float64):
+        self.name, self.names, self.dtype = name, tuple(names), np.dtype(dtype)
+        self.index = {k: i for i, k in enumerate(self.names)}
+        if len(self.index) != len(self.names):
+            raise ValueError(f"layout {name}: repeated slot names {self.names}")
+
+    @property
+    def size(self) -> int:
+        return len(self.names)
+
+    def new(self, **values) -> "Packed":
+        return Packed(self, **values)
+
+    def __repr__(self) -> str:
+        return f"Layout({self.name!r}, {self.names})"
+
+
+class Packed:
+    """One packed array the kernels read and update in place (ctr, est, mon), its
+    slots by name: `ctr.step` reads slot 'step', `ctr.step = 3` writes it, and
+    `ctr.array` is what the kernels get."""
+
+    __slots__ = ("layout", "array")
+
+    def __init__(self, layout: Layout, **values):
+        object.__setattr__(self, "layout", layout)
+        object.__setattr__(self, "array", np.zeros(layout.size, layout.dtype))
+        for k, v in values.items():
+            setattr(self, k, v)
+
+    def _slot(self, name: str) -> int:
+        try:
+            return self.layout.index[name]
+        except KeyError:
+            raise AttributeError(f"{self.layout.name} has no slot {name!r}; its slots are "
+                                 f"{list(self.layout.names)}") from None
+
+    def __getattr__(self, name: str):
+        return self.array[self._slot(name)].item()
+
+    def __setattr__(self, name: str, value) -> None:
+        self.array[self._slot(name)] = value
+
+    def __repr__(self) -> str:
+        items = ", ".join(f"{k}={v!r}" for k, v in zip(self.layout.names, self.array.tolist()))
+        return f"{self.layout.name}({items})"
+
+
+#: the measurements of one state (meas of fortran/forces.f90): potential energy parts,
+#: force on the obstacle, sum of the forces, largest |f_i|, pair virial, contacts
+MEAS = Layout("meas", ("e_pair", "e_wall", "e_obs", "drag_x", "drag_y", "sum_fx", "sum_fy",
+                       "f_max", "W_xx", "W_xy", "W_yy", "contacts"))
+#: one sample record (a column of run_steps' samples): the step, the largest
+#: displacement since the previous sample, then the measurements
+SAMPLE = Layout("sample", ("step", "max_disp") + MEAS.names)
+SAMPLE_COLUMNS = SAMPLE.names
+#: counters: step, step of the last sample (-1: none), list build needed (0/1),
+#: builds so far, pairs in the current list
+CTR = Layout("ctr", ("step", "sampled", "rebuild", "builds", "pairs"), np.int64)
+#: estimates: energy of the previous sample (NaN: none), the skin in force after a Heun
+#: predictor outran a fresh list (0: the nominal skin), an enlarged build pending (0/1)
+EST = Layout("est", ("energy", "skin", "pending"))
+#: the run-time monitor tolerances (0 switches one off)
+MON = Layout("mon", ("wall_tol", "obstacle_tol", "energy_jump"))
+#: coordinates this many powers of 2 of box lengths from the box are refused (st_range)
+_WRAP_LOG2 = 30
+
+
+def _python_listing() -> dict[str, int]:
+    """The constants as kernel_layout lists them, from the tables above."""
+    out = {f"status.{s.cause}": int(s) for s in Status}
+    for lay in (MEAS, CTR, EST, MON):
+        out.update({f"{lay.name}.{k}": i + 1 for k, i in lay.index.items()})
+        out[f"{lay.name}.size"] = lay.size
+    out.update({"sample.step": SAMPLE.index["step"] + 1,
+                "sample.max_disp": SAMPLE.index["max_disp"] + 1,
+                "sample.meas": SAMPLE.index[MEAS.names[0]] + 1, "sample.size": SAMPLE.size,
+                "wrap.log2_periods": _WRAP_LOG2})
+    return out
+
+
+def kernel_listing() -> dict[str, int]:
+    """The kernels' own constants: {'meas.e_pair': 1, ...} (fortran/layout.f90)."""
+    raw = _kernels.pyflow_layout.kernel_layout()
+    text = raw.decode("ascii") if isinstance(raw, bytes) else str(raw)
+    return {k: int(v) for k, v in (tok.split("=") for tok in text.split())}
+
+
+def check_layout(listing: dict[str, int] | None = None) -> None:
+    """Raise ImportError naming every constant on which Python and the kernels (or
+    the given listing) differ."""
+    kern = kernel_listing() if listing is None else listing
+    mine = _python_listing()
+    bad = [f"{k}: Python {mine.get(k, 'absent')}, kernels {kern.get(k, 'absent')}"
+           for k in sorted(set(kern) | set(mine)) if kern.get(k) != mine.get(k)]
+    if bad:
+        raise ImportError("pyflow's kernel interface differs from the compiled kernels "
+                          "(pyflow/engine/kernels.py against fortran/layout.f90): "
+                          + "; ".join(bad) + ". Rebuild the kernels, or fix the table.")
+
+
+check_layout()
+
+
+# ---- checkpoints -----------------------------------------------------------------
+
+#: the arrays of a checkpoint (Simulation.get_state): key -> (shape, dtype); "N" is the
+#: particle count.  Older checkpoints may hold img as (N,) (x periods only) and est
+#: with fewer slots (the missing ones 0); check_state accepts those.
+STATE = {"x": (("N", 2), np.float64), "img": (("N", 2), np.int32),
+         "xref": (("N", 2), np.float64), "xs": (("N", 2), np.float64),
+         "ctr": ((CTR.size,), CTR.dtype), "est": ((EST.size,), EST.dtype),
+         "diameters": (("N",), np.float64)}
+
+
+def _array(state: dict, key: str, n: int) -> np.ndarray:
+    shape, dtype = STATE[key]
+    want = tuple(n if s == "N" else s for s in shape)
+    if key not in state:
+        raise ValueError(f"state lacks {key!r}: expected an array of shape {want} "
+                         f"({np.dtype(dtype).name})")
+    a = np.asarray(state[key])
+    kind = np.dtype(dtype).kind
+    ok_kind = a.dtype.kind in ("iu" if kind == "i" else "fiu")
+    legacy = (key == "img" and a.shape == (n,)) or \
+        (key == "est" and a.ndim == 1 and 1 <= a.shape[0] <= EST.size)
+    if a.shape != want and not legacy or not ok_kind or a.dtype == bool:
+        raise ValueError(f"state[{key!r}] is a {a.dtype.name} array of shape {a.shape}: "
+                         f"expected shape {want} ({np.dtype(dtype).name})")
+    return a
+
+
+def check_state(state: dict, n: int) -> dict[str, np.ndarray]:
+    """Validate a checkpoint for N = n disks; returns its arrays converted to the
+    kernels' dtypes and shapes (img as (N, 2), est with all its slots).  Raises
+    ValueError naming the key, what it is and what is expected."""
+    out = {k: _array(state, k, n).astype(dtype) for k, (_, dtype) in STATE.items()}
+    d = out["diameters"]
+    if not np.all(np.isfinite(d) & (d > 0)):
+        i = int(np.argmin(np.isfinite(d) & (d > 0)))
+        raise ValueError(f"state['diameters'] must be finite and > 0: disk {i} has {d[i]}")
+    if out["img"].ndim == 1:                      # x periods only
+        out["img"] = np.column_stack([out["img"], np.zeros(n, np.int32)])
+    if np.any(np.abs(out["img"]) >= 2**_WRAP_LOG2):
+        i = int(np.argwhere(np.abs(out["img"]) >= 2**_WRAP_LOG2)[0, 0])
+        raise ValueError(f"state['img'] of particle {i} is {out['img'][i]}: allowed range "
+                         f"|img| < 2^{_WRAP_LOG2}")
+    est = np.zeros(EST.size)
+    est[:len(out["est"])] = out["est"]
+    out["est"] = est
+    ctr = dict(zip(CTR.names, out["ctr"].tolist()))
+    if ctr["step"] < 0 or ctr["sampled"] < -1 or ctr["rebuild"] not in (0, 1) \
+            or ctr["builds"] < 0 or ctr["pairs"] < 0:
+        raise ValueError(f"state['ctr'] = {ctr} is invalid: allowed step >= 0, sampled "
+                         ">= -1, rebuild 0 or 1, builds >= 0, pairs >= 0")
+    e = dict(zip(EST.names, est.tolist()))
+    if not (np.isfinite(e["skin"]) and e["skin"] >= 0 and e["pending"] in (0.0, 1.0)
+            and not np.isinf(e["energy"])):
+        raise ValueError(f"state['est'] = {e} is invalid: allowed energy finite or NaN, "
+                         "skin >= 0 (0: nominal), pending 0 or 1")
+    return out
+
+
+def check_positions(name: str, pos: np.ndarray, box) -> None:
+    """Refuse (ValueError naming the particle) a non-finite coordinate or one 2^30 box
+    lengths or more from the box, before any kernel sees it (the kernels' wrap would
+    otherwise take floor() of it)."""
+    bad = ~np.isfinite(pos)
+    if np.any(bad):
+        i = int(np.argwhere(bad)[0, 0])
+        raise ValueError(f"{name} must be finite: particle {i} is {pos[i]}")
+    far = np.abs(pos) >= 2.0**_WRAP_LOG2 * np.asarray(box, dtype=np.float64)
+    if np.any(far):
+        i = int(np.argwhere(far)[0, 0])
+        raise ValueError(f"{name} of particle {i} is {pos[i]}: allowed range |x| < "
+                         f"2^{_WRAP_LOG2} L_x and |y| < 2^{_WRAP_LOG2} L_y, box {tuple(box)}")
+
+
+# ---- samples ---------------------------------------------------------------------
+
+@dataclass
+class Samples:
+    """Measurements at sampled steps, one entry per sample (arrays of equal length).
+
+    t: time; step; max_disp: largest particle displacement since the previous sample;
+    e_pair, e_wall, e_obs: potential energy parts (total: energy); drag_x, drag_y:
+    force of the particles on the obstacle; v_x, v_y: mean particle velocity
+    (sum of forces / (N zeta)); f_max: largest |f_i|; W_xx, W_xy, W_yy: pair virial
+    sum_{i<j} r_ij,a f_ij,b (stress = -W/A; pressure (W_xx + W_yy)/(2A)); contacts:
+    number of overlapping pairs.
+    """
+
+    t: np.ndarray
+    step: np.ndarray
+    max_disp: np.ndarray
+    e_pair: np.ndarray
+    e_wall: np.ndarray
+    e_obs: np.ndarray
+    drag_x: np.ndarray
+    drag_y: np.ndarray
+    v_x: np.ndarray
+    v_y: np.ndarray
+    f_max: np.ndarray
+    W_xx: np.ndarray
+    W_xy: np.ndarray
+    W_yy: np.ndarray
+    contacts: np.ndarray
+
+    @property
+    def energy(self) -> np.ndarray:
+        return self.e_pair + self.e_wall + self.e_obs
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    #: SAMPLE columns stored under another name (divided by N zeta: velocities)
+    RENAMED = {"sum_fx": "v_x", "sum_fy": "v_y"}
+
+    @classmethod
+    def from_records(cls, records: list[np.ndarray], N: int, zeta: float,
+                     dt: float) -> "Samples":
+        """From run_steps' sample columns (a list of (SAMPLE.size, k) arrays)."""
+        data = np.concatenate(records, axis=1) if records else np.zeros((SAMPLE.size, 0))
+        cols = {cls.RENAMED.get(k, k): v for k, v in zip(SAMPLE.names, data)}
+        step = cols["step"].astype(np.int64)
+        scale = 1.0 / (N * zeta)
+        cols.update(t=step * dt, step=step, v_x=cols["v_x"] * scale,
+                    v_y=cols["v_y"] * scale, contacts=cols["contacts"].astype(np.int64))
+        return cls(**cols)
+
+
+# every SAMPLE column is a Samples field (and nothing else is, but t)
+assert {f.name for f in fields(Samples)} == \
+    {"t"} | {Samples.RENAMED.get(k, k) for k in SAMPLE.names}
