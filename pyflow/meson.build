@@ -29,6 +29,7 @@ py.install_sources(
   [
     'engine/__init__.py',
     'engine/geometry.py',
+    'engine/kernels.py',
     'engine/observables.py',
     'engine/params.py',
     'engine/simulation.py',
