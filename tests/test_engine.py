@@ -214,14 +214,38 @@ def test_no_contact_missed_during_a_fast_run():
     assert sim.n_builds - builds0 >= 5            # the list really was rebuilt
 
 
+def test_head_on_pair_is_listed_before_it_touches():
+    """The rebuild-at-skin/2 rule: two pairs pushed apart by their overlaps drive B
+    and C head-on (each moves up to ~0.25); their gap 0.3 exceeds the skin 0.2 at the
+    build, and closes by twice the largest displacement.  Rebuilding only when a disk
+    has moved a full skin would let B and C touch unlisted (a uniform drive, moving
+    all disks together, cannot show this)."""
+    p = pyflow.Params(N=4, phi=0.05, delta=0.0, sigma_obs=0.0, f_ext=0.0, dt=0.05)
+    sim = pyflow.Simulation(p, seed=0, skin=0.2)
+    y = sim.box[1] / 2
+    start = np.array([[2.0, y], [2.3, y], [3.6, y], [3.9, y]])     # A B  C D
+    sim.positions = start
+    assert set(map(tuple, sim.neighbour_pairs().tolist())) == {(0, 1), (2, 3)}
+    gaps = []
+    for _ in range(60):
+        sim.run(1)
+        pos = sim.positions
+        gaps.append(pos[2, 0] - pos[1, 0])
+        f_ref, _ = forces_energy(pos, sim.diameters, sim.box, p)
+        np.testing.assert_allclose(sim.forces(), f_ref, rtol=1e-12, atol=1e-14)
+    assert min(gaps) < 0.9                        # B and C did come into contact
+    ref = euler_reference(start, sim.diameters, sim.box, p, 60)
+    np.testing.assert_allclose(sim.unwrapped_positions, ref, rtol=0, atol=1e-12)
+
+
 def test_list_grows_instead_of_truncating():
     p = pyflow.Params(N=500, phi=1.3, delta=0.2)
     sim = pyflow.Simulation(p, seed=1)
     want = list_pairs(sim.positions, sim.diameters, sim.box[0], sim.skin)
-    sim._grow(10)                                  # capacity far below the need
+    sim._list.grow(10)                             # capacity far below the need
     sim.positions = sim.positions                  # forces a rebuild
     assert set(map(tuple, sim.neighbour_pairs().tolist())) == want
-    assert len(sim._pi) >= len(want)
+    assert len(sim._list) >= len(want)
 
 
 # ---- dynamics -----------------------------------------------------------------------
@@ -243,6 +267,21 @@ def test_trajectory_equals_all_pairs_euler(alpha, f_ext):
     np.testing.assert_allclose(sim.unwrapped_positions, ref, rtol=0, atol=1e-10)
     assert sim.time == pytest.approx(300 * p.dt)
     assert sim.n_builds > 1
+
+
+@pytest.mark.parametrize("method", ["euler", "heun"])
+def test_trajectory_at_zeta_not_one_equals_all_pairs_reference(method):
+    """zeta = 2.5 in the paper's model (K dt / zeta = 0.4, not the seed code's 1):
+    every force enters the step divided by zeta."""
+    p = small(zeta=2.5, f_ext=5e-2, delta=0.2, N=150, dt=0.1)
+    sim = pyflow.Simulation(p, seed=6, skin=0.15, method=method)
+    start = sim.unwrapped_positions
+    sim.run(300)
+    ref = (euler_reference if method == "euler" else heun_reference)(
+        start, sim.diameters, sim.box, p, 300)
+    np.testing.assert_allclose(sim.unwrapped_positions, ref, rtol=0, atol=1e-10)
+    drift = (sim.unwrapped_positions - start)[:, 0].mean()
+    assert 0.5 * p.f_ext / p.zeta * sim.time < drift < p.f_ext / p.zeta * sim.time
 
 
 def test_seed_reproduces_bits_and_splitting_does_not_matter():
@@ -554,7 +593,7 @@ def test_heun_enlarged_skin_survives_a_list_growth_retry():
     p = small(f_ext=2e-2, delta=0.2)
     a = pyflow.Simulation(p, seed=31, method="heun", skin=0.05)
     b = pyflow.Simulation(p, seed=31, method="heun", skin=0.05)
-    b._grow(10)                                     # tiny capacity: growth mid-call
+    b._list.grow(10)                                # tiny capacity: growth mid-call
     b._ctr.rebuild = 1
     a._ctr.rebuild = 1
     a.run(50)

@@ -25,9 +25,9 @@ import numpy as np
 
 from .. import _kernels
 
-__all__ = ["Status", "Layout", "Packed", "MEAS", "SAMPLE", "SAMPLE_COLUMNS", "CTR", "EST",
-           "MON", "STATE", "Samples", "check_layout", "check_state", "check_positions",
-           "cells", "forces", "integrate"]
+__all__ = ["Status", "SimulationError", "status_error", "Layout", "Packed", "PairList",
+           "MEAS", "SAMPLE", "SAMPLE_COLUMNS", "CTR", "EST", "MON", "STATE", "Samples",
+           "check_layout", "check_state", "check_positions", "cells", "forces", "integrate"]
 
 cells = _kernels.pyflow_cells            # wrap_x, build_list
 forces = _kernels.pyflow_forces          # sample_state
@@ -68,6 +68,31 @@ class Status(IntEnum):
     @property
     def cause(self) -> str:
         return self.name.lower()
+
+
+class SimulationError(RuntimeError):
+    """The dynamics cannot go on (non-finite state, coincident particles, ...).
+
+    Attributes: step (the step at which it was detected), particle (0-based index
+    or None), cause (short code: the kernels' Status name in lower case).
+    """
+
+    def __init__(self, message: str, step: int, particle: int | None, cause: str):
+        super().__init__(message)
+        self.step, self.particle, self.cause = step, particle, cause
+
+
+def status_error(status: int, bad: int, step: int) -> SimulationError:
+    """The SimulationError for a kernel status (bad: the kernels' 1-based particle,
+    0 for none) detected at step."""
+    try:
+        st = Status(status)
+        cause, text = st.cause, st.message
+    except ValueError:
+        cause, text = "unknown", f"kernel status {status}"
+    particle = bad - 1 if bad > 0 else None
+    where = f" (particle {particle})" if particle is not None else ""
+    return SimulationError(f"step {step}: {text}{where}", step, particle, cause)
 
 
 class Layout:
@@ -120,6 +145,28 @@ class Packed:
     def __repr__(self) -> str:
         items = ", ".join(f"{k}={v!r}" for k, v in zip(self.layout.names, self.array.tolist()))
         return f"{self.layout.name}({items})"
+
+
+class PairList:
+    """The Verlet half list the kernels fill (pairs pi, pj; x and y offsets; 1/s_ij),
+    grown when the kernels ask for it (Status.CAPACITY), never truncated."""
+
+    def __init__(self, needed: int):
+        self.grow(needed)
+
+    def grow(self, needed: int) -> None:
+        cap = int(needed * 1.25) + 64
+        self.pi = np.zeros(cap, dtype=np.int32)
+        self.pj = np.zeros(cap, dtype=np.int32)
+        self.shx, self.shy, self.ivs = np.zeros(cap), np.zeros(cap), np.zeros(cap)
+
+    @property
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The list's arguments to build_list, run_steps and sample_state."""
+        return dict(pi=self.pi, pj=self.pj, shx=self.shx, shy=self.shy, ivs=self.ivs)
+
+    def __len__(self) -> int:
+        return len(self.pi)
 
 
 #: the measurements of one state (meas of fortran/forces.f90): potential energy parts,

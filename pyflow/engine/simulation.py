@@ -15,24 +15,13 @@ import warnings
 import numpy as np
 
 from .geometry import accessible_area, channel_box, diameters, poisson_positions
-from .kernels import (CTR, EST, MEAS, MON, SAMPLE, SAMPLE_COLUMNS, Samples, Status,
-                      cells, check_positions, check_state, forces, integrate)
+from .kernels import (CTR, EST, MEAS, MON, SAMPLE, SAMPLE_COLUMNS, PairList, Samples,
+                      SimulationError, Status, cells, check_positions, check_state, forces,
+                      integrate, status_error)
 from .params import Params
 from .stability import stability_bound
 
 __all__ = ["Simulation", "Samples", "SimulationError", "SAMPLE_COLUMNS"]
-
-
-class SimulationError(RuntimeError):
-    """The dynamics cannot go on (non-finite state, coincident particles, ...).
-
-    Attributes: step (the step at which it was detected), particle (0-based index
-    or None), cause (short code: the kernels' Status name in lower case).
-    """
-
-    def __init__(self, message: str, step: int, particle: int | None, cause: str):
-        super().__init__(message)
-        self.step, self.particle, self.cause = step, particle, cause
 
 
 #: run-time monitor defaults (mean diameters; eps per particle); 0 switches one off
@@ -87,7 +76,7 @@ class Simulation:
         self._xs = self._x.copy(order="F")
         self._f = np.zeros((n, 2), order="F")
         self._ctr = CTR.new(sampled=-1, rebuild=1)
-        self._grow(4 * n)
+        self._list = PairList(4 * n)
         self._ensure_list()
 
     def _set_switches(self) -> None:
@@ -238,7 +227,7 @@ class Simulation:
     def neighbour_pairs(self) -> np.ndarray:
         """(M, 2) 0-based pairs of the current Verlet half list, each as (min, max)."""
         m = self.n_pairs
-        p = np.column_stack([self._pi[:m] - 1, self._pj[:m] - 1])
+        p = np.column_stack([self._list.pi[:m] - 1, self._list.pj[:m] - 1])
         return np.sort(p, axis=1)
 
     # ---- checkpoints ---------------------------------------------------------------
@@ -277,10 +266,9 @@ class Simulation:
             skin = self._est.skin if self._est.skin > 0 else self.skin   # as the kernel built it
             npairs, status, bad = cells.build_list(
                 xb=self._xref, d=self._d, lx=self._box[0], ly=self._box[1], skin=skin,
-                pery=max(self._pery, self._pairy),
-                pi=self._pi, pj=self._pj, shx=self._shx, shy=self._shy, ivs=self._ivs)
+                pery=max(self._pery, self._pairy), **self._list.arrays)
             if status == Status.CAPACITY:
-                self._grow(int(npairs))
+                self._list.grow(int(npairs))
                 continue
             if status != Status.OK:
                 self._raise(int(status), int(bad))
@@ -295,26 +283,8 @@ class Simulation:
                     kw=p.K, alpha=p.alpha, eps=p.eps, f_ext=p.f_ext, mode=p.mode,
                     walls=self._walls, obstacle=self._obstacle, pery=self._pery)
 
-    def _list(self) -> dict:
-        return dict(pi=self._pi, pj=self._pj, shx=self._shx, shy=self._shy, ivs=self._ivs)
-
     def _raise(self, status: int, bad: int) -> None:
-        try:
-            st = Status(status)
-            cause, text = st.cause, st.message
-        except ValueError:
-            cause, text = "unknown", f"kernel status {status}"
-        particle = bad - 1 if bad > 0 else None
-        where = f" (particle {particle})" if particle is not None else ""
-        raise SimulationError(f"step {self.step}: {text}{where}", self.step, particle, cause)
-
-    def _grow(self, needed: int) -> None:
-        cap = int(needed * 1.25) + 64
-        self._pi = np.zeros(cap, dtype=np.int32)
-        self._pj = np.zeros(cap, dtype=np.int32)
-        self._shx = np.zeros(cap)
-        self._shy = np.zeros(cap)
-        self._ivs = np.zeros(cap)
+        raise status_error(status, bad, self.step)
 
     def _ensure_list(self) -> None:
         """Run zero steps: builds the list if needed (growing it until it fits)."""
@@ -331,12 +301,12 @@ class Simulation:
                 split=self._split, method=METHODS[self.method], mon=self._mon.array,
                 est=self._est.array, ctr=self._ctr.array, nsteps=left,
                 sample_every=sample_every, f=self._f, samples=samples, **self._model(),
-                **self._list())
+                **self._list.arrays)
             if nsampled:
                 rows.append(samples[:, :nsampled].copy())
             left -= int(done)
             if status == Status.CAPACITY:
-                self._grow(int(npairs))
+                self._list.grow(int(npairs))
                 continue
             if status != Status.OK:
                 self._raise(int(status), int(bad))
@@ -349,7 +319,7 @@ class Simulation:
         f, status, bad = forces.sample_state(
             x=self._x, npairs=self.n_pairs, split=self._split,
             dtz=self.params.dt / self.params.zeta, meas=meas, **self._model(),
-            **self._list())
+            **self._list.arrays)
         if status != Status.OK:
             self._raise(int(status), int(bad))
         return f, dict(zip(MEAS.names, meas.tolist()))

@@ -1,0 +1,177 @@
+"""The kernel interface defined once (issue 10): the Python tables against the
+compiled kernels, the hidden sizes and scratch arrays, the named packed arrays, and
+every sample column against an independent computation."""
+import numpy as np
+import pytest
+
+import pyflow
+from pyflow import _kernels
+from pyflow.engine import kernels
+from pyflow.engine.kernels import CTR, EST, MEAS, MON, SAMPLE, Status
+
+from reference import contacts, forces_energy, pair_separations
+
+ENTRY_POINTS = {"pyflow_layout": {"kernel_layout"}, "pyflow_cells": {"wrap_x", "build_list"},
+                "pyflow_forces": {"sample_state"}, "pyflow_integrate": {"run_steps"}}
+
+
+def _routines(module):
+    return {n for n in dir(module) if not n.startswith("_")
+            and type(getattr(module, n)).__name__ == "fortran"}
+
+
+def _signature(routine) -> tuple[list[str], list[str]]:
+    """(arguments, results) from f2py's first docstring line 'r1,r2 = name(a,b,[c])'."""
+    line = routine.__doc__.splitlines()[0]
+    outs, call = line.split(" = ") if " = " in line else ("", line)
+    args = call[call.index("(") + 1:call.rindex(")")].replace("[", "").replace("]", "")
+    return [a for a in args.split(",") if a], [o for o in outs.split(",") if o]
+
+
+def test_kernel_listing_equals_the_python_tables():
+    listing = kernels.kernel_listing()
+    assert listing == kernels._python_listing()
+    assert listing["meas.size"] == MEAS.size == 12 and listing["sample.size"] == SAMPLE.size
+    assert SAMPLE.names[listing["sample.meas"] - 1:] == MEAS.names
+
+
+def test_kernel_listing_names_the_compiled_parameters():
+    """kernel_layout's hand-written name = value pairs against the parameters as
+    compiled (f2py exposes a module's public parameters)."""
+    lay = _kernels.pyflow_layout
+    prefix = {"status": "st_", "meas": "m_", "sample": "s_", "ctr": "c_", "est": "e_",
+              "mon": "o_"}
+    size = {"meas": "nmeas", "sample": "nsq", "ctr": "nctr", "est": "nest", "mon": "nmon"}
+    listing = kernels.kernel_listing()
+    for key, value in listing.items():
+        table, name = key.split(".")
+        if key == "wrap.log2_periods":
+            fname = "wrap_log2"
+        elif name == "size":
+            fname = size[table]
+        else:
+            fname = prefix[table] + name.lower()
+        assert int(getattr(lay, fname)) == value, key
+    compiled = [n for n in dir(lay) if not n.startswith("_") and n != "kernel_layout"]
+    assert len(compiled) == len(listing)            # every parameter is listed
+
+
+@pytest.mark.parametrize("change", [
+    {"meas.drag_x": 5, "meas.drag_y": 4},           # two columns swapped in Fortran
+    {"meas.size": 13, "meas.extra": 13},            # a column added on one side only
+    {"status.wall": 7},                             # a status code renumbered
+    {"ctr.builds": 5, "ctr.pairs": 4},              # packed slots swapped
+])
+def test_a_differing_kernel_is_refused_naming_the_constant(change):
+    listing = {**kernels.kernel_listing(), **change}
+    with pytest.raises(ImportError, match="differs from the compiled kernels") as exc:
+        kernels.check_layout(listing)
+    for key in change:
+        assert key in str(exc.value)
+    missing = dict(kernels.kernel_listing())
+    del missing["mon.energy_jump"]
+    with pytest.raises(ImportError, match="mon.energy_jump: Python 3, kernels absent"):
+        kernels.check_layout(missing)
+
+
+def test_only_entry_points_are_wrapped_and_no_size_or_scratch_is_visible():
+    hidden = {"n", "maxpairs", "npmax", "nsmp", "work", "nsq", "nmeas", "xp", "fp"}
+    for mod, names in ENTRY_POINTS.items():
+        module = getattr(_kernels, mod)
+        assert _routines(module) == names
+        for name in names:
+            args, outs = _signature(getattr(module, name))
+            assert not hidden & set(args), (name, args)
+            assert not hidden & set(outs), (name, outs)
+    args, outs = _signature(_kernels.pyflow_integrate.run_steps)
+    assert {"ctr", "est", "mon", "samples"} <= set(args)
+    assert outs == ["nsampled", "steps_done", "npairs", "status", "bad"]
+
+
+def test_status_codes_have_messages_and_become_causes():
+    assert len({int(s) for s in Status}) == len(Status)
+    assert all(s.message and s.cause == s.name.lower() for s in Status)
+    sim = pyflow.Simulation(pyflow.Params(N=60, phi=1.0, sigma_obs=3.0), seed=1)
+    for st in Status:
+        if st in (Status.OK, Status.CAPACITY):
+            continue
+        with pytest.raises(pyflow.SimulationError) as exc:
+            sim._raise(int(st), 3)
+        assert exc.value.cause == st.cause and st.message in str(exc.value)
+        assert exc.value.particle == 2
+    with pytest.raises(pyflow.SimulationError, match="kernel status 99"):
+        sim._raise(99, 0)
+
+
+def test_packed_arrays_by_name():
+    ctr = CTR.new(step=7, sampled=-1)
+    assert ctr.array.dtype == np.int64 and ctr.array.tolist() == [7, -1, 0, 0, 0]
+    ctr.builds += 2
+    assert ctr.builds == 2 and isinstance(ctr.step, int)
+    with pytest.raises(AttributeError, match=r"ctr has no slot 'stepp'.*'step', 'sampled'"):
+        ctr.stepp = 1
+    est = EST.new(energy=np.nan)
+    assert np.isnan(est.energy) and est.skin == 0.0 and est.array.shape == (EST.size,)
+    assert MON.new(wall_tol=0.25).array.tolist() == [0.25, 0.0, 0.0]
+
+
+def test_wrong_packed_sizes_are_refused_by_the_kernels():
+    """The kernels check every packed array's size against their own (status 12):
+    nothing is written out of bounds, nothing moves."""
+    sim = pyflow.Simulation(pyflow.Params(N=60, phi=1.0, sigma_obs=3.0, f_ext=0.1), seed=2)
+    x0 = sim.unwrapped_positions
+    good = dict(mon=sim._mon.array, est=sim._est.array, ctr=sim._ctr.array,
+                samples=np.zeros((SAMPLE.size, 4), order="F"))
+    bad = {"mon": np.zeros(MON.size - 1), "est": np.zeros(EST.size + 1),
+           "ctr": np.zeros(CTR.size - 1, np.int64),
+           "samples": np.zeros((SAMPLE.size - 2, 4), order="F")}
+    p = sim.params
+    for key, arr in bad.items():
+        out = kernels.integrate.run_steps(
+            x=sim._x, img=sim._img, xref=sim._xref, xs=sim._xs, d=sim._d, zeta=p.zeta,
+            dt=p.dt, skin=sim.skin, pairy=0, split=0, method=1, nsteps=5, sample_every=1,
+            f=sim._f, **{**good, key: arr}, **sim._model(), **sim._list.arrays)
+        assert out[3] == Status.LAYOUT and out[:3] == (0, 0, 0), key
+    assert np.array_equal(sim.unwrapped_positions, x0) and sim.step == 0
+    f, status, bad_ = kernels.forces.sample_state(
+        x=sim._x, npairs=sim.n_pairs, split=0, dtz=p.dt, meas=np.zeros(MEAS.size - 1),
+        **sim._model(), **sim._list.arrays)
+    assert status == Status.LAYOUT
+
+
+def test_every_sample_column_is_its_measurement():
+    """A state with pair overlaps, wall and obstacle contacts: each Samples field
+    against the all-pairs numpy reference (a column moved in either table fails)."""
+    p = pyflow.Params(N=60, phi=1.0, sigma_obs=3.0, delta=0.2, f_ext=0.03, zeta=2.0)
+    sim = pyflow.Simulation(p, seed=4)
+    L_x, L_y = sim.box
+    pos = sim.positions
+    pos[0] = (3.0, 0.2)                          # in the bottom wall
+    pos[1] = (3.6, 0.25)                         # in the wall, overlapping 0
+    pos[2] = (7.0, L_y - 0.1)                    # in the top wall
+    pos[3] = (L_x / 2 + 1.0, L_y / 2 + 0.3)      # inside the obstacle
+    sim.positions = pos
+    s = sim.run(0, sample_every=1)
+    f_ref, (e_pair, e_wall, e_obs) = forces_energy(pos, sim.diameters, sim.box, p)
+    assert e_pair > 0 and e_wall > 0 and e_obs > 0
+    d = pair_separations(pos, L_x)
+    r = np.sqrt((d * d).sum(-1))
+    sig = sim.diameters
+    sij = 0.5 * (sig[:, None] + sig[None, :])
+    i, j = np.nonzero(np.triu(r < sij, 1))
+    u = 1 - r[i, j] / sij[i, j]
+    fij = (u**1.5 / sij[i, j] / r[i, j])[:, None] * d[i, j]
+    W = np.einsum("ka,kb->ab", d[i, j], fij)
+    c = pos[3] - (L_x / 2, L_y / 2)
+    f_obs = -p.K * (np.hypot(*c) - p.sigma_obs / 2) * c / np.hypot(*c)
+    want = {"step": 0, "max_disp": 0.0, "e_pair": e_pair, "e_wall": e_wall, "e_obs": e_obs,
+            "drag_x": -f_obs[0], "drag_y": -f_obs[1],
+            "v_x": f_ref[:, 0].sum() / (p.N * p.zeta), "v_y": f_ref[:, 1].sum() / (p.N * p.zeta),
+            "f_max": np.hypot(f_ref[:, 0], f_ref[:, 1]).max(), "W_xx": W[0, 0],
+            "W_xy": W[0, 1], "W_yy": W[1, 1],
+            "contacts": len(contacts(pos, sig, L_x)), "t": 0.0}
+    assert set(want) == {f for f in vars(s)}
+    for name, value in want.items():
+        got = getattr(s, name)
+        assert len(got) == 1
+        assert got[0] == pytest.approx(value, rel=1e-11, abs=1e-13), name
