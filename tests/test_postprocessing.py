@@ -26,14 +26,14 @@ SCAN = """
 N = 120
 sigma_obs = 3.0
 phi = 1.2
-f_ext = [1e-4, 3e-3]
+f_ext = [1e-5, 3e-3]
 [run]
 realizations = 3
-t_max = 600.0
+t_max = 10000.0
 seed = 5
 energy_every = 10.0
 snapshot_every = 100.0
-checkpoint_every = 200.0
+checkpoint_every = 2000.0
 [arrest]
 window = 100.0
 """
@@ -70,6 +70,8 @@ def test_summary_figures_and_results_agree(scan):
     """Point 1: the summary table, the drag and flow-fraction figures' data and
     pyflow.results give the same numbers, and they are the documented ones."""
     hand = _by_hand(scan)
+    with store.open(scan) as ens:                # both per-run policies are exercised
+        assert {r.status for r in ens} >= {"arrested", "flowing"}
     rows = {r["f_ext"]: r for r in summary_table(scan)}
     fig = plot.draw("drag", scan)
     (line,) = [c for c in fig.axes[0].containers]          # the errorbar of one line
@@ -126,9 +128,11 @@ def test_layering_only_the_store_knows_hdf5_and_no_private_imports():
 def test_scan_over_strings_and_booleans_summarises(tmp_path, key, values, shown):
     """Point 3: a scan over scene (strings) or a boolean, with f_ext, prints the values
     as written; the closing summary and `summary` do not crash."""
-    cfg = SCAN.replace("f_ext = [1e-4, 3e-3]", f"{key} = {values}\nf_ext = [1e-3, 1e-2]"
+    cfg = SCAN.replace("f_ext = [1e-5, 3e-3]", f"{key} = {values}\nf_ext = [1e-3, 1e-2]"
                        ).replace("realizations = 3", "realizations = 1").replace(
-        "N = 120", "N = 200").replace("snapshot_every = 100.0\n", "")
+        "N = 120", "N = 200").replace("snapshot_every = 100.0\n", "").replace(
+        "t_max = 10000.0", "t_max = 600.0").replace("checkpoint_every = 2000.0",
+                                                    "checkpoint_every = 200.0")
     (tmp_path / "c.toml").write_text(cfg)
     r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "c.toml", "-o", "c.h5"],
                        cwd=tmp_path, capture_output=True, text=True, timeout=600)
@@ -170,7 +174,7 @@ def test_signal_handlers_are_restored_and_a_stop_is_not_inherited(tmp_path):
     requested in one run does not stop the next."""
     from pyflow.ensemble import driver
     cfg = SCAN.replace("realizations = 3", "realizations = 1").replace(
-        "f_ext = [1e-4, 3e-3]", "f_ext = 3e-3").replace("t_max = 600.0", "t_max = 200.0")
+        "f_ext = [1e-5, 3e-3]", "f_ext = 3e-3").replace("t_max = 10000.0", "t_max = 200.0")
     (tmp_path / "a.toml").write_text(cfg)
     mine = lambda *a: None  # noqa: E731
     old = signal.signal(signal.SIGINT, mine)
@@ -238,19 +242,56 @@ def test_abar_table_error_is_over_runs(scan):
     assert t2[d][100.0][1] == pytest.approx(np.std(per, ddof=1) / math.sqrt(len(per)))
 
 
+def _cell(f, flowing, arrested):
+    from pyflow.engine.params import Params
+    return red.CellSummary(Params(f_ext=f), counts={"flowing": flowing, "undecided": 0,
+                                                    "arrested": arrested, "unstable": 0,
+                                                    "failed": 0},
+                           flowing=flowing, decided=flowing + arrested)
+
+
 def test_open_interval_says_what_the_scan_resolves(scan):
-    """Point 12: no 'nan to nan'; the line says what the scan resolves."""
-    cells = cell_summaries(scan)[0]
-    lines = critical_forces(cells)
+    """Point 12: no 'nan to nan'; a line says what the scan resolves."""
+    # 3 runs per drive: the fraction crosses 1/2 between 1e-4 and 1e-3, but the Wilson
+    # bands of 3 runs never cross 1/2 inside the scan: both ends are open
+    few = [_cell(1e-4, 0, 3), _cell(1e-3, 3, 0)]
+    fc = red.line_critical_force(few)
+    assert math.isnan(fc["low"]) and math.isnan(fc["high"]) and math.isfinite(fc["f_c"])
+    assert "below the scan" in fc["resolved"] and "above the scan" in fc["resolved"]
+    assert "nan" not in fc["resolved"]
+    # 40 runs per drive over a wide scan: both ends close
+    many = [_cell(f, k, 40 - k) for f, k in ((1e-5, 0), (1e-4, 2), (1e-3, 38), (1e-2, 40))]
+    fc = red.line_critical_force(many)
+    assert "95% interval" in fc["resolved"] and "scan" not in fc["resolved"]
+    assert red.line_critical_force([_cell(1e-4, 3, 0), _cell(1e-3, 3, 0)])["resolved"] \
+        .startswith("f_c < 0.0001")
+    assert red.line_critical_force([_cell(1e-4, 0, 3), _cell(1e-3, 0, 3)])["resolved"] \
+        .startswith("f_c > 0.001")
+    # the store's lines print it, and a value that does not apply prints as '-'
+    lines = critical_forces(cell_summaries(scan)[0])
     assert lines and all("nan" not in ln for ln in lines)
-    fc = red.line_critical_force(cells)
-    assert fc["resolved"] in lines[0]
-    # an interval the Wilson bands leave open says so, in words
-    open_hi = red.line_critical_force([cells[0], cells[1]])
-    one_each = [red.cell_summary(c.params, []) for c in cells]
-    assert "nan" not in open_hi["resolved"]
-    assert all(c.flow_fraction != c.flow_fraction for c in one_each)   # no runs: NaN...
-    assert "  -" in format_table([{"x": None, "y": math.nan}])         # ...printed as '-'
+    assert format_table([{"x": None, "y": math.nan}]).splitlines()[1].split() == ["-", "-"]
+
+
+def test_particle_figures_draw_the_analysed_data(scan):
+    """Point 11: the particle figures draw what the analysis gives, computed here
+    by hand from the stored snapshots (not only a file of some size)."""
+    with store.open(scan) as ens:
+        rec = ens["c0001_r0000"]
+        s, box = rec.snapshots, rec.box
+        k0 = list(s.t).index(300.0)
+        u = s.positions[k0 + 1] - s.positions[k0]
+        u[:, 0] += (s.image[k0 + 1] - s.image[k0]) * box[0]
+    opt = dict(task="c0001_r0000", t0=300.0)
+    fig = plot.draw("displacement", scan, **opt)
+    (q,) = [c for c in fig.axes[0].collections if hasattr(c, "U")]
+    np.testing.assert_allclose(q.U, u[:, 0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(q.V, u[:, 1], rtol=0, atol=1e-12)
+    fig = plot.draw("nonaffine", scan, **opt)
+    (sc,) = fig.axes[0].collections
+    np.testing.assert_allclose(sc.get_offsets(), u - u.mean(axis=0), rtol=0, atol=1e-12)
+    lam = np.linalg.eigvalsh(np.cov((u - u.mean(axis=0)).T, bias=True))
+    assert f"A = {(lam[1] - lam[0]) / (lam[1] + lam[0]):.3f}" in fig.axes[0].get_title()
 
 
 def test_progress_lines_under_mpirun(tmp_path):
@@ -258,8 +299,8 @@ def test_progress_lines_under_mpirun(tmp_path):
     from the first ones) and count both ranks as running."""
     mpirun = Path(sys.executable).parent / "mpirun"
     cfg = SCAN.replace("realizations = 3", "realizations = 4").replace(
-        "f_ext = [1e-4, 3e-3]", "f_ext = 3e-3").replace("N = 120", "N = 300").replace(
-        "t_max = 600.0", "t_max = 4000.0").replace("snapshot_every = 100.0\n", "")
+        "f_ext = [1e-5, 3e-3]", "f_ext = 3e-3").replace("N = 120", "N = 300").replace(
+        "t_max = 10000.0", "t_max = 4000.0").replace("snapshot_every = 100.0\n", "")
     (tmp_path / "p.toml").write_text(cfg)
     r = subprocess.run([str(mpirun), "-n", "2", sys.executable, "-m", "pyflow.ensemble",
                         "p.toml", "-o", "p.h5"], cwd=tmp_path, capture_output=True,

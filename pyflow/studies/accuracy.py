@@ -28,7 +28,7 @@ from ..ensemble.arrest import ArrestRule, final_status, first_arrest
 from ..engine.params import Params
 from ..engine.simulation import Simulation, SimulationError
 
-__all__ = ["SCENES", "run_study", "main"]
+__all__ = ["SCENES", "compare", "run_study", "main"]
 
 SCENES = {
     "paper": dict(phi=1.2, f_ext=1e-3),            # the paper's case
@@ -39,23 +39,37 @@ QUICK_DTS = (0.2, 0.1, 0.05, 0.025)
 KEEP = "## Recommendation"   # a section of OUT.md that a rerun keeps
 SAMPLE = 0.8            # sampling interval: a whole number of steps of every dt above
 T_SHORT = 3.2           # position error after this time
+RELAX_SEED = 1          # the relaxed state's seed; every (method, dt) run is built with it
+REFERENCE_METHOD = "heun"   # the reference: this method at the smallest dt
 
 
-def _steady_state(p: Params, t_relax: float, seed: int = 1) -> Simulation:
+def _steady_state(p: Params, t_relax: float, seed: int = RELAX_SEED) -> Simulation:
     sim = Simulation(p, seed=seed)
     sim.run(int(round(t_relax / p.dt)))
     return sim
 
 
-def _run(p: Params, start: np.ndarray, method: str, dt: float, t_avg: float) -> dict:
-    q = p.replace(dt=dt)
-    sim = Simulation(q, seed=0, method=method, stability="off")
-    sim.positions = start
+def _start(base: Simulation, seed: int, method: str, dt: float) -> Simulation:
+    """A (method, dt) run that starts from base's relaxed state of the SAME system: built
+    with base's seed (so the same diameters and box), then given base's positions. A
+    system with other diameters would start with a fresh overlap transient."""
+    sim = Simulation(base.params.replace(dt=dt), seed=seed, method=method, stability="off")
+    if not (np.array_equal(sim.diameters, base.diameters) and sim.box == base.box):
+        raise RuntimeError(f"seed {seed} does not rebuild the relaxed system (other "
+                           "diameters): pass the seed the relaxed state was built with")
+    sim.positions = base.positions
+    return sim
+
+
+def _run(base: Simulation, seed: int, method: str, dt: float, t_avg: float) -> dict:
+    p = base.params
+    sim = _start(base, seed, method, dt)
     k = int(round(SAMPLE / dt))
     out = {"method": method, "dt": dt, "status": "ok", "error": ""}
     t0 = time.perf_counter()
     try:
-        sim.run(int(round(T_SHORT / dt)))
+        s0 = sim.run(int(round(T_SHORT / dt)), sample_every=k)
+        out["e_start"] = float(s0.energy[0]) / p.N      # the start state (no transient)
         out["pos_short"] = sim.unwrapped_positions
         s = sim.run(int(round((t_avg - T_SHORT) / dt)), sample_every=k)
     except SimulationError as exc:
@@ -79,25 +93,41 @@ def _order(dts, errs) -> float:
     return float(np.polyfit(x[ok], y[ok], 1)[0])
 
 
-def accuracy_table(scene: str, dts, t_relax: float, t_avg: float, N: int = 900,
-                   sigma_obs: float = 10.0) -> list[dict]:
-    p = Params(N=N, sigma_obs=sigma_obs, **SCENES[scene])
-    base = _steady_state(p, t_relax)
-    start = base.unwrapped_positions
-    runs = [_run(p, start, m, dt, t_avg) for m in ("euler", "heun") for dt in dts]
-    ref = next(r for r in runs if r["method"] == "heun" and r["dt"] == min(dts))
+def compare(runs: list[dict], ref_key: tuple[str, float]) -> dict:
+    """Errors of every stable run against the run whose (method, dt) is ref_key, found
+    by that key (not by its place in the list); marks it with reference = True, drops
+    the stored positions, and returns it."""
+    refs = [r for r in runs if (r["method"], r["dt"]) == ref_key]
+    if len(refs) != 1:
+        raise ValueError(f"reference {ref_key}: {len(refs)} runs have it, need exactly one")
+    ref = refs[0]
+    if ref["status"] != "ok":
+        raise ValueError(f"reference {ref_key} is {ref['status']} ({ref['error']}): "
+                         "choose a smaller dt for the reference")
+    ref_pos = ref["pos_short"]
     for r in runs:
-        if r["status"] != "ok":
+        r["reference"] = r is ref
+        if r["status"] != "ok" or r is ref:
+            r.pop("pos_short", None)
             continue
-        d = r["pos_short"] - ref["pos_short"]
+        d = r.pop("pos_short") - ref_pos
         r["err_pos"] = float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
         r["err_pos_max"] = float(np.max(np.hypot(d[:, 0], d[:, 1])))
         for k in ("energy", "v_x", "drag"):
             r["err_" + k] = abs(r[k] - ref[k]) / abs(ref[k])
-        r.pop("pos_short")
-    ref.pop("pos_short", None)
+    return ref
+
+
+def accuracy_table(scene: str, dts, t_relax: float, t_avg: float, N: int = 900,
+                   sigma_obs: float = 10.0) -> list[dict]:
+    p = Params(N=N, sigma_obs=sigma_obs, **SCENES[scene])
+    base = _steady_state(p, t_relax, RELAX_SEED)
+    e_relaxed = base.energy() / p.N
+    runs = [_run(base, RELAX_SEED, m, dt, t_avg) for m in ("euler", "heun") for dt in dts]
+    compare(runs, (REFERENCE_METHOD, min(dts)))
     for r in runs:
         r["scene"] = scene
+        r["e_relaxed"] = e_relaxed
     return runs
 
 
@@ -179,16 +209,41 @@ def _plot(runs, png: Path) -> None:
     plt.close(fig)
 
 
+def _settings(quick: bool) -> tuple[tuple, float, float]:
+    """(dts, t_relax, t_avg) of the quick or the full study."""
+    return (QUICK_DTS, 500.0, 80.0) if quick else (FULL_DTS, 2000.0, 400.0)
+
+
+def _intro(runs, args, elapsed) -> list[str]:
+    """How the page was made: command, date, settings, and the start-state check."""
+    dts, t_relax, t_avg = _settings(args.quick)
+    dt_relax = Params(N=args.N).dt
+    ok = [r for r in runs if "e_start" in r]
+    jump = max(abs(r["e_start"] - r["e_relaxed"]) / abs(r["e_relaxed"]) for r in ok)
+    same = "exactly" if jump == 0 else f"to a relative {jump:.1e} at most"
+    return ["# Speed against accuracy: integrator and dt", "",
+            f"Made by `python -m pyflow.accuracy{' --quick' if args.quick else ''} -o "
+            f"{args.output}` on {time.strftime('%Y-%m-%d')} in {elapsed / 60:.1f} min (this "
+            "machine, one core; `--quick` is the CI-sized version and runs in the test suite "
+            f"at N = 300). Each scene is relaxed once (seed {RELAX_SEED}, Euler at dt = "
+            f"{dt_relax:g} from a Poisson start to t = {t_relax:g}, i.e. into steady flow); "
+            "every (integrator, dt) run starts from that relaxed state of the same system "
+            f"(built with seed {RELAX_SEED}: the same diameters and box, the relaxed "
+            "positions), so there is no start transient: the energy at each run's first "
+            f"sample equals the relaxed energy {same}. All runs "
+            f"cover the same physical time t_avg = {t_avg:g}; the reference is "
+            f"{REFERENCE_METHOD.capitalize()} at dt = {min(dts):g}. Position errors are at "
+            f"t = {T_SHORT} (before chaos decorrelates the runs); the averages are over "
+            f"t = {T_SHORT + 0.1 * t_avg:g} to {t_avg:g}. Costs include sampling every "
+            f"{SAMPLE} t0; they are single runs on a machine whose speed wanders by tens of "
+            "percent (docs/benchmarks.md), so compare them within a row block (`python -m "
+            "pyflow.bench --scenes` gives the interleaved per-step ratio). dt >= 2 "
+            "zeta/K (0.2 here) is refused by default and was run with the checks off. The "
+            "plot (error against cost, dt labelled) is the PNG of the same name.", ""]
+
+
 def _md(runs, orders, verdicts, args, elapsed) -> str:
-    lines = ["# Speed against accuracy: integrator and dt", "",
-             f"Made by `python -m pyflow.accuracy{' --quick' if args.quick else ''} -o "
-             f"{args.output}` in {elapsed / 60:.1f} min (one core). Each scene starts from "
-             "one steady-state configuration and runs the same physical time with each "
-             "(integrator, dt); the reference is the finest Heun run. Position errors are "
-             f"at t = {T_SHORT} (before chaos decorrelates the runs); the averages skip the "
-             "first tenth of the run. Costs include sampling every 0.8 t0. dt >= 2 zeta/K "
-             "(0.2 here) is refused by default and was run with the checks off. The plot "
-             "(error against cost, dt labelled) is the PNG of the same name.", ""]
+    lines = _intro(runs, args, elapsed)
     for scene in sorted({r["scene"] for r in runs}):
         p = SCENES[scene]
         lines += [f"### Scene {scene}: phi = {p['phi']}, f_ext = {p['f_ext']}, N = {args.N}",
@@ -202,17 +257,17 @@ def _md(runs, orders, verdicts, args, elapsed) -> str:
                 lines.append(f"| {r['method']} | {r['dt']:g} | {r['status']}: {r['error']} "
                              "| | | | | | |")
                 continue
-            if r["method"] == "heun" and r["dt"] == min(x["dt"] for x in runs):
-                lines.append(f"| heun | {r['dt']:g} | reference | {1e3 * r['cost']:.2f} "
-                             "| | | | | |")
+            if r["reference"]:
+                lines.append(f"| {r['method']} | {r['dt']:g} | reference | "
+                             f"{1e3 * r['cost']:.2f} | | | | | |")
                 continue
             lines.append(f"| {r['method']} | {r['dt']:g} | ok | {1e3 * r['cost']:.2f} | "
                          f"{r['err_pos']:.2e} | {r['err_pos_max']:.2e} | "
                          f"{r['err_energy']:.2e} | {r['err_v_x']:.2e} | {r['err_drag']:.2e} |")
         o = orders[scene]
-        lines += ["", f"Observed order (slope of log error against log dt, positions, over "
-                  f"the stable runs but the reference): Euler {o['euler']:.2f}, "
-                  f"Heun {o['heun']:.2f}.", ""]
+        lines += ["", "Observed order (slope of log error against log dt, positions, over "
+                  "the stable runs with dt <= 0.1 but the reference): Euler "
+                  f"{o['euler']:.2f}, Heun {o['heun']:.2f}.", ""]
     if verdicts:
         lines += ["### Arrest verdicts near the threshold (phi = 1.2)", "",
                   "| f_ext | method | dt | verdicts | agreement with the finest | cost [s] |",
@@ -225,9 +280,7 @@ def _md(runs, orders, verdicts, args, elapsed) -> str:
 
 
 def run_study(args) -> tuple[list, dict, list]:
-    dts = QUICK_DTS if args.quick else FULL_DTS
-    t_relax = 500.0 if args.quick else 2000.0
-    t_avg = 80.0 if args.quick else 400.0
+    dts, t_relax, t_avg = _settings(args.quick)
     runs, orders = [], {}
     for scene in SCENES:
         rs = accuracy_table(scene, dts, t_relax, t_avg, N=args.N, sigma_obs=args.sigma_obs)
@@ -235,7 +288,7 @@ def run_study(args) -> tuple[list, dict, list]:
         orders[scene] = {}
         for m in ("euler", "heun"):
             pts = [(r["dt"], r["err_pos"]) for r in rs if r["method"] == m and
-                   r["status"] == "ok" and r["dt"] > min(dts) and r.get("err_pos", 0) > 0
+                   r["status"] == "ok" and not r["reference"] and r.get("err_pos", 0) > 0
                    and r["dt"] <= 0.1]
             orders[scene][m] = _order(*zip(*pts)) if len(pts) >= 2 else float("nan")
     if args.quick:

@@ -1,0 +1,150 @@
+"""Extended XYZ export of the bulk box (issue 10 point 5): periodic in x and y, so pbc
+"T T F" and image counts in both directions. The XYZ is parsed here by its own header
+(Properties), independently of the writer."""
+import shlex
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pyflow import store
+from pyflow.export import export_task, write_xyz
+
+BULK = """
+[model]
+N = 100
+phi = 1.2
+sigma_obs = 3.0
+walls = false
+f_ext = 1e-2
+[run]
+realizations = 1
+t_max = 1000.0
+seed = 5
+energy_every = 10.0
+snapshot_every = 100.0
+checkpoint_every = 500.0
+"""
+TASK = "c0000_r0000"
+
+
+def parse_xyz(text: str) -> list[dict]:
+    """Frames of an extended XYZ file: header keys, and each column by its name in
+    Properties (name:type:count triplets)."""
+    lines, frames, i = text.splitlines(), [], 0
+    while i < len(lines):
+        n = int(lines[i])
+        head = dict(kv.split("=", 1) for kv in shlex.split(lines[i + 1]))
+        rows = [ln.split() for ln in lines[i + 2:i + 2 + n]]
+        assert len(rows) == n and all(len(r) == len(rows[0]) for r in rows)
+        spec = head["Properties"].split(":")
+        cols, c = {}, 0
+        for name, kind, count in zip(spec[0::3], spec[1::3], spec[2::3]):
+            k = int(count)
+            conv = {"S": str, "R": float, "I": int}[kind]
+            cols[name] = np.array([[conv(r[c + j]) for j in range(k)] for r in rows])
+            c += k
+        assert c == len(rows[0]), "Properties must describe every column"
+        frames.append({"head": head, "cols": cols})
+        i += 2 + n
+    return frames
+
+
+@pytest.fixture(scope="module")
+def bulk_store(tmp_path_factory):
+    d = tmp_path_factory.mktemp("export")
+    (d / "b.toml").write_text(BULK)
+    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "b.toml", "-o", "b.h5"],
+                       cwd=d, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return d / "b.h5"
+
+
+def test_bulk_box_export_is_periodic_in_x_and_y(bulk_store, tmp_path):
+    out = tmp_path / "b.xyz"
+    n = export_task(bulk_store, TASK, out)
+    with store.open(bulk_store) as ens:
+        rec = ens[TASK]
+        assert rec.params.walls is False
+        snap, fin = rec.snapshots, rec.final
+    frames = parse_xyz(out.read_text())
+    assert n == len(frames) == len(snap) > 2
+    L = np.asarray(fin.box, dtype=float)
+    crossed = np.zeros(2, dtype=bool)
+    for k, fr in enumerate(frames):
+        head, cols = fr["head"], fr["cols"]
+        assert head["pbc"] == "T T F"
+        lat = np.array(head["Lattice"].split(), dtype=float)
+        np.testing.assert_array_equal(lat, [L[0], 0, 0, 0, L[1], 0, 0, 0, 1])
+        assert float(head["Time"]) == snap.t[k]
+        pos = cols["pos"]
+        img = np.column_stack([cols["image"][:, 0], cols["image_y"][:, 0]])
+        assert np.all((pos[:, :2] >= 0) & (pos[:, :2] < L)), "wrapped into the box"
+        np.testing.assert_array_equal(pos[:, 2], 0.0)
+        np.testing.assert_array_equal(cols["radius"][:, 0], 0.5 * fin.diameters)
+        # unwrapped = wrapped + image * box, in x and in y, against the store's snapshot
+        want = snap.positions[k] + np.column_stack([snap.image[k], snap.image_y[k]]) * L
+        np.testing.assert_allclose(pos[:, :2] + img * L, want, rtol=0, atol=1e-9)
+        crossed |= np.any(img != 0, axis=0)
+    assert crossed.all(), "the run must cross the seams in x and in y to test them"
+
+
+def test_bulk_box_unwrapped_trajectory_is_continuous(bulk_store, tmp_path):
+    """Independent of the store's counts: between snapshots no disk moves half a box,
+    so the unwrapped positions must change little where the wrapped ones jump."""
+    out = tmp_path / "c.xyz"
+    export_task(bulk_store, TASK, out)
+    frames = parse_xyz(out.read_text())
+    with store.open(bulk_store) as ens:
+        L = np.asarray(ens[TASK].final.box, dtype=float)
+    un = [fr["cols"]["pos"][:, :2] + np.column_stack(
+        [fr["cols"]["image"][:, 0], fr["cols"]["image_y"][:, 0]]) * L for fr in frames]
+    wr = [fr["cols"]["pos"][:, :2] for fr in frames]
+    jumps = max(np.abs(b - a).max(axis=0)[1] for a, b in zip(wr, wr[1:]))
+    steps = np.max([np.abs(b - a).max(axis=0) for a, b in zip(un, un[1:])], axis=0)
+    assert jumps > L[1] / 2, "some wrapped y jumps across the seam"
+    assert np.all(steps < L / 2), (steps, L)
+
+
+def test_bulk_box_final_state_export(bulk_store, tmp_path):
+    out = tmp_path / "f.xyz"
+    assert export_task(bulk_store, TASK, out, final_only=True) == 1
+    (fr,) = parse_xyz(out.read_text())
+    with store.open(bulk_store) as ens:
+        rec = ens[TASK]
+        fin, t_end = rec.final, rec.t_end
+    L = np.asarray(fin.box, dtype=float)
+    assert fr["head"]["pbc"] == "T T F" and float(fr["head"]["Time"]) == t_end
+    img = np.column_stack([fr["cols"]["image"][:, 0], fr["cols"]["image_y"][:, 0]])
+    want = fin.positions + np.column_stack([fin.image, fin.image_y]) * L
+    np.testing.assert_allclose(fr["cols"]["pos"][:, :2] + img * L, want, rtol=0, atol=1e-9)
+
+
+def test_write_xyz_wraps_and_moves_the_images_in_both_directions(tmp_path):
+    box = (10.0, 4.0)
+    pos = np.array([[-0.5, 4.5], [10.25, -0.75], [3.0, 2.0], [-1e-18, 1.0]])
+    img = np.array([0, 2, -1, 0])
+    img_y = np.array([1, 0, 0, -3])
+    out = tmp_path / "w.xyz"
+    with open(out, "w") as fh:
+        write_xyz(fh, pos, np.ones(4), box, 1.5, img, img_y, periodic_y=True)
+    (fr,) = parse_xyz(out.read_text())
+    p = fr["cols"]["pos"][:, :2]
+    k = np.column_stack([fr["cols"]["image"][:, 0], fr["cols"]["image_y"][:, 0]])
+    np.testing.assert_allclose(p, [[9.5, 0.5], [0.25, 3.25], [3.0, 2.0], [0.0, 1.0]])
+    np.testing.assert_array_equal(k, [[-1, 2], [3, -1], [-1, 0], [0, -3]])
+    np.testing.assert_allclose(p + k * box, pos + np.column_stack([img, img_y]) * box,
+                               atol=1e-12)
+
+
+def test_write_xyz_channel_keeps_y_and_refuses_y_images(tmp_path):
+    out = tmp_path / "ch.xyz"
+    with open(out, "w") as fh:
+        write_xyz(fh, [[11.0, 1.0]], [1.0], (10.0, 4.0), 0.0, [0])
+    (fr,) = parse_xyz(out.read_text())
+    assert fr["head"]["pbc"] == "T F F" and "image_y" not in fr["cols"]
+    np.testing.assert_allclose(fr["cols"]["pos"][0, :2], [1.0, 1.0])
+    assert fr["cols"]["image"][0, 0] == 1
+    with open(out, "w") as fh, pytest.raises(ValueError, match="image_y"):
+        write_xyz(fh, [[1.0, 1.0]], [1.0], (10.0, 4.0), 0.0, [0], [1])
