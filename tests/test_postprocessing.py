@@ -292,6 +292,15 @@ def test_particle_figures_draw_the_analysed_data(scan):
     np.testing.assert_allclose(sc.get_offsets(), u - u.mean(axis=0), rtol=0, atol=1e-12)
     lam = np.linalg.eigvalsh(np.cov((u - u.mean(axis=0)).T, bias=True))
     assert f"A = {(lam[1] - lam[0]) / (lam[1] + lam[0]):.3f}" in fig.axes[0].get_title()
+    # D2min: one colour per disk (the seam copies repeat some), undefined ones counted
+    fig = plot.draw("d2min", scan, r_cut=1.3, **opt)
+    with store.open(scan) as ens:
+        D = analysis.d2min(s.positions[k0], s.positions[k0 + 1], ens["c0001_r0000"].geometry,
+                           1.3, s.image[k0], s.image[k0 + 1])
+    vals = np.ma.filled(fig.axes[0].collections[0].get_array(), np.nan)[:len(D)]
+    np.testing.assert_allclose(vals, np.log10(np.maximum(D, 1e-12)), rtol=1e-12)
+    bad = int(np.sum(~np.isfinite(D)))
+    assert (f"grey: {bad} undefined" in fig.axes[0].get_title()) == (bad > 0)
 
 
 def test_progress_lines_under_mpirun(tmp_path):

@@ -137,12 +137,16 @@ def fig_d2min(ens, opt, ax=None):
     pair, fig, ax = _particle_axes(ens, opt, ax)
     rc = _r_min(pair, opt)
     D = analysis.d2min(pair.r0, pair.r1, pair.geo, rc, **pair.images)
+    import matplotlib
+    cmap = matplotlib.colormaps["magma"].with_extremes(bad="0.8")
     coll = disks(ax, pair.r0, pair.d, pair.geo.box, values=np.log10(np.maximum(D, 1e-12)),
-                 cmap="magma")
+                 cmap=cmap)
     cb = fig.colorbar(coll, ax=ax, fraction=0.03, pad=0.01)
     cb.set_label(r"$\log_{10} D^2_{\rm min}$ [$\bar\sigma^2$]")
+    undefined = int(np.count_nonzero(~np.isfinite(D)))   # < 3 neighbours (analysis.d2min)
+    note = f"; grey: {undefined} undefined (< 3 neighbours)" if undefined else ""
     ax.set_title(opt.title or rf"$D^2_{{\rm min}}$, $\Delta t$ = {pair.t1 - pair.t0:g} $t_0$, "
-                 f"$r_{{\\rm cut}}$ = {rc:.3g}, {pair.name}", fontsize=9)
+                 f"$r_{{\\rm cut}}$ = {rc:.3g}, {pair.name}{note}", fontsize=9)
     return fig
 
 
