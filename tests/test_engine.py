@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 import pyflow
-from pyflow import _kernels
 from pyflow.engine.geometry import accessible_area
 from pyflow.engine.kernels import EST
 
@@ -326,57 +325,7 @@ def test_positions_wrapped_and_unwrapped():
     assert np.all(np.abs(un[:, 0] - u0[:, 0]) < p.f_ext / p.zeta * sim.time + 5.0)
 
 
-# ---- f2py kind mapping --------------------------------------------------------------
-
-def test_f2py_passes_float64_and_int32_exactly():
-    """real(real64)-style kinds would be mapped to C float by f2py: a value that
-    float32 cannot hold must come back exact."""
-    k = _kernels.pyflow_cells
-    x = np.asfortranarray([[1.0 + 2.0**-40 + 7.0 * 3.0, 0.5]])
-    img = np.zeros((1, 2), np.int32, order="F")
-    k.wrap_x(x, img, 3.0 + 2.0**-45, 1.0, 0)
-    # x - 7 L_x computed in float64 is exact here; float32 would lose 2^-40
-    assert x[0, 0] == (1.0 + 2.0**-40 + 21.0) - 7 * (3.0 + 2.0**-45)
-    assert img[0, 0] == 7 and img[0, 1] == 0
-    for name in ("run_steps",):
-        doc = getattr(_kernels.pyflow_integrate, name).__doc__
-        assert "array('f')" not in doc and "array('d')" in doc
-
-
-# ---- validation ---------------------------------------------------------------------
-
-@pytest.mark.parametrize("field,value", [
-    ("N", 0), ("N", 2.5), ("phi", 0.0), ("phi", -1.0), ("phi", float("nan")),
-    ("delta", -0.1), ("dt", 0.0), ("dt", float("inf")), ("K", -1.0), ("alpha", 1.0),
-    ("zeta", 0.0), ("gamma", -3.0), ("sigma_obs", -1.0), ("w", -0.5), ("f_ext", float("nan")),
-    ("eps", 0.0), ("phi", "1.2"),
-])
-def test_invalid_parameters_name_field_and_range(field, value):
-    with pytest.raises(ValueError, match=rf"^{field} = .*allowed range"):
-        pyflow.Params(**{field: value})
-
-
-def test_obstacle_that_does_not_fit():
-    with pytest.raises(ValueError, match="sigma_obs = 10.0 does not fit the channel"):
-        pyflow.Simulation(pyflow.Params(N=50), seed=0)
-
-
-def test_positions_setter_validates():
-    sim = pyflow.Simulation(small(), seed=0)
-    with pytest.raises(ValueError, match="shape"):
-        sim.positions = np.zeros((3, 2))
-    bad = sim.positions
-    bad[4, 1] = np.nan
-    with pytest.raises(ValueError, match="particle 4"):
-        sim.positions = bad
-    with pytest.raises(ValueError, match="nsteps"):
-        sim.run(-1)
-
-
-def test_negative_diameter_is_a_clear_error():
-    with pytest.raises(ValueError, match="delta = 0.5 gives .* non-positive diameter"):
-        pyflow.Simulation(pyflow.Params(delta=0.5), seed=0)
-
+# ---- checkpoints --------------------------------------------------------------------
 
 @pytest.mark.parametrize("method,at", [("euler", 137), ("heun", 1)])
 def test_checkpoint_state_continues_bit_for_bit(method, at):

@@ -1,6 +1,6 @@
-"""Guards: bad states and positions are refused in Python before any kernel call, and
-the kernels' wrap never takes floor() of a non-finite or overflowing coordinate
-(issue 10, point 9); direct tests of the ensemble rules that once had none (point 11:
+"""Guards: invalid parameters, states and positions are refused with a clear error,
+in Python before any kernel call, and the kernels' wrap never takes floor() of a
+non-finite or overflowing coordinate (issue 10, point 9); direct tests of the ensemble rules that once had none (point 11:
 every realization its own seed, the arrest rule end to end, the Wilson bands of f_c)."""
 import math
 import types
@@ -33,6 +33,41 @@ def _state():
     sim = pyflow.Simulation(P, seed=3)
     sim.run(20)
     return sim, sim.get_state()
+
+
+# ---- parameters and positions ----------------------------------------------------
+
+@pytest.mark.parametrize("field,value", [
+    ("N", 0), ("N", 2.5), ("phi", 0.0), ("phi", -1.0), ("phi", float("nan")),
+    ("delta", -0.1), ("dt", 0.0), ("dt", float("inf")), ("K", -1.0), ("alpha", 1.0),
+    ("zeta", 0.0), ("gamma", -3.0), ("sigma_obs", -1.0), ("w", -0.5), ("f_ext", float("nan")),
+    ("eps", 0.0), ("phi", "1.2"),
+])
+def test_invalid_parameters_name_field_and_range(field, value):
+    with pytest.raises(ValueError, match=rf"^{field} = .*allowed range"):
+        pyflow.Params(**{field: value})
+
+
+def test_obstacle_that_does_not_fit():
+    with pytest.raises(ValueError, match="sigma_obs = 10.0 does not fit the channel"):
+        pyflow.Simulation(pyflow.Params(N=50), seed=0)
+
+
+def test_positions_setter_validates():
+    sim = pyflow.Simulation(pyflow.Params(N=120, phi=1.2, sigma_obs=3.0), seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        sim.positions = np.zeros((3, 2))
+    bad = sim.positions
+    bad[4, 1] = np.nan
+    with pytest.raises(ValueError, match="particle 4"):
+        sim.positions = bad
+    with pytest.raises(ValueError, match="nsteps"):
+        sim.run(-1)
+
+
+def test_negative_diameter_is_a_clear_error():
+    with pytest.raises(ValueError, match="delta = 0.5 gives .* non-positive diameter"):
+        pyflow.Simulation(pyflow.Params(delta=0.5), seed=0)
 
 
 # ---- set_state: shapes, dtypes, values ---------------------------------------------

@@ -88,6 +88,21 @@ def test_only_entry_points_are_wrapped_and_no_size_or_scratch_is_visible():
     assert outs == ["nsampled", "steps_done", "npairs", "status", "bad"]
 
 
+def test_f2py_passes_float64_and_int32_exactly():
+    """real(real64)-style kinds would be mapped to C float by f2py: a value that
+    float32 cannot hold must come back exact."""
+    k = _kernels.pyflow_cells
+    x = np.asfortranarray([[1.0 + 2.0**-40 + 7.0 * 3.0, 0.5]])
+    img = np.zeros((1, 2), np.int32, order="F")
+    assert k.wrap_x(x, img, 3.0 + 2.0**-45, 1.0, 0) == (Status.OK, 0)
+    # x - 7 L_x computed in float64 is exact here; float32 would lose 2^-40
+    assert x[0, 0] == (1.0 + 2.0**-40 + 21.0) - 7 * (3.0 + 2.0**-45)
+    assert img[0, 0] == 7 and img[0, 1] == 0
+    for routine in (_kernels.pyflow_integrate.run_steps, _kernels.pyflow_forces.sample_state):
+        doc = routine.__doc__
+        assert "array('f')" not in doc and "array('d')" in doc
+
+
 def test_status_codes_have_messages_and_become_causes():
     assert len({int(s) for s in Status}) == len(Status)
     assert all(s.message and s.cause == s.name.lower() for s in Status)
