@@ -101,6 +101,8 @@ contains
   ! the size needed, nothing is truncated silently); 2 non-finite position (bad =
   ! particle); 3 box too short in x for the minimum image (lx < 2 (sigma_max + skin));
   ! 13 a coordinate too far from the box for the cell index (as wrap_x).
+  ! (Over 60 lines: the counting sort's arrays feed the scan directly; split, the two
+  ! halves would share ten arrays through their argument lists.)
   subroutine build_list(n, xb, d, lx, ly, skin, pery, maxpairs, pi, pj, shx, shy, ivs, &
                         npairs, status, bad)
     integer, intent(in) :: n, maxpairs, pery

@@ -28,6 +28,8 @@ contains
   ! work(npmax, 2): scratch for the pair forces.
   ! status (pyflow_layout): 0 ok; 4 two particles at the same point (measure only; bad
   ! = the first); 5 a particle exactly at the obstacle centre (bad = particle).
+  ! (Over 60 lines on purpose: one branch-free pair loop per force law, the choice of
+  ! law outside the loops, so that each loop vectorises.)
   subroutine compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                             sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
                             measure, work, f, meas, status, bad)
@@ -39,7 +41,7 @@ contains
     real(8), intent(out) :: f(n, 2), meas(nmeas)
     integer, intent(out) :: status, bad
     integer :: i, j, k
-    real(8) :: dx, dy, r2, r, u, fr, fx, fy, is2, rho, am1, fm2
+    real(8) :: dx, dy, u, fr, fx, fy, is2, rho, am1, fm2
     real(8) :: e_wall, e_obs, dragx, dragy, ytop, rad, gap, yi
     integer :: hit
     real(8), parameter :: tiny_rho = 1d-150   ! rho = 0 only for coincident particles

@@ -47,6 +47,8 @@ contains
   ! walls confine (the seed-code scene); split /= 0: walls and obstacle act as a
   ! sub-step after the pair step (pyflow_forces boundary_substep; Euler only).
   ! steps_done counts the steps taken in this call.
+  ! (Over 60 lines: the declarations and argument checks; the step loop itself is ~50
+  ! lines, with the rebuild, the sample and the Heun average as internal procedures.)
   subroutine run_steps(n, x, img, xref, xs, d, lx, ly, w, sigma_obs, kw, alpha, eps, &
                        f_ext, zeta, dt, skin, mode, walls, obstacle, pery, pairy, split, &
                        method, mon, est, maxpairs, pi, pj, shx, shy, ivs, ctr, nsteps, &
@@ -69,10 +71,10 @@ contains
     integer(8), intent(out) :: steps_done
 !f2py integer intent(hide), depend(x) :: n = shape(x, 0)
 !f2py integer intent(hide), depend(pi) :: maxpairs = len(pi)
-    real(8) :: meas(nmeas), dtz, half2, dmax2, d2, ddx, ddy, x1, x2, ux, uy, sk
+    real(8) :: meas(nmeas), dtz, half2, dmax2, d2, ddx, ddy, x1, x2, sk
     real(8) :: cf(3)
     integer :: i, np, perl, wstep, ostep, nsmp
-    logical :: fresh, enlarge
+    logical :: fresh, enlarge, redo
     real(8), allocatable :: work(:, :), xp(:, :), fp(:, :)
 
     status = st_ok
@@ -110,53 +112,13 @@ contains
 
     do
       if (ctr(c_rebuild) /= 0) then
-        if (.not. enlarge .and. est(e_skin) > 0d0) then   ! back to the nominal skin
-          est(e_skin) = 0d0
-          sk = skin
-          half2 = (0.5d0 * sk)**2
-        end if
-        call wrap_x(n, x, img, lx, ly, pery, status, bad)
-        if (status /= st_ok) return
-        xref = x
-        call build_list(n, xref, d, lx, ly, sk, perl, maxpairs, pi, pj, shx, shy, ivs, &
-                        npairs, status, bad)
+        call rebuild()
         if (status /= st_ok) return        ! (est(e_pending) keeps the skin to retry with)
-        enlarge = .false.
-        est(e_pending) = 0d0
-        np = npairs
-        ctr(c_pairs) = np
-        ctr(c_rebuild) = 0
-        ctr(c_builds) = ctr(c_builds) + 1
-        fresh = .true.
       end if
-
       if (sample_every > 0) then
         if (mod(ctr(c_step), sample_every) == 0 .and. ctr(c_step) /= ctr(c_sampled)) then
-          if (nsampled >= nsmp) then
-            status = st_samples
-            return
-          end if
-          call sample_state(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
-                            sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, &
-                            pery, split, dtz, work, f, meas, status, bad)
+          call take_sample()
           if (status /= st_ok) return
-          call monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
-                       status, bad)
-          if (status /= st_ok) return
-          dmax2 = 0d0
-          do i = 1, n
-            ux = x(i, 1) + img(i, 1) * lx
-            uy = x(i, 2) + img(i, 2) * ly
-            d2 = (ux - xs(i, 1))**2 + (uy - xs(i, 2))**2
-            if (d2 > dmax2) dmax2 = d2
-            xs(i, 1) = ux
-            xs(i, 2) = uy
-          end do
-          nsampled = nsampled + 1
-          samples(s_step, nsampled) = real(ctr(c_step), 8)
-          samples(s_max_disp, nsampled) = sqrt(dmax2)
-          samples(s_meas:s_meas + nmeas - 1, nsampled) = meas
-          ctr(c_sampled) = ctr(c_step)
         end if
       end if
 
@@ -167,39 +129,9 @@ contains
                           meas, status, bad)
       if (status /= st_ok) return
       if (method == 2) then
-        ! predictor; its forces need the list valid at r*, so a predictor that leaves
-        ! the skin triggers a rebuild first (and is an error right after one)
-        dmax2 = 0d0
-        do i = 1, n
-          xp(i, 1) = x(i, 1) + dtz * f(i, 1)
-          xp(i, 2) = x(i, 2) + dtz * f(i, 2)
-          d2 = (xp(i, 1) - xref(i, 1))**2 + (xp(i, 2) - xref(i, 2))**2
-          if (d2 > dmax2) dmax2 = d2
-          if (.not. (d2 <= huge(1d0))) bad = i
-        end do
-        if (bad /= 0) then
-          status = st_nonfinite
-          return
-        end if
-        if (dmax2 > half2) then
-          if (fresh) then
-            est(e_skin) = max(skin, 2.5d0 * sqrt(dmax2))
-            sk = est(e_skin)
-            half2 = (0.5d0 * sk)**2
-            enlarge = .true.
-            est(e_pending) = 1d0
-          end if
-          ctr(c_rebuild) = 1
-          cycle
-        end if
-        call compute_forces(n, xp, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
-                            sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                            0, work, fp, meas, status, bad)
+        call heun_average(redo)
         if (status /= st_ok) return
-        do i = 1, n
-          f(i, 1) = 0.5d0 * (f(i, 1) + fp(i, 1))
-          f(i, 2) = 0.5d0 * (f(i, 2) + fp(i, 2))
-        end do
+        if (redo) cycle                    ! the predictor left the skin: rebuild first
       end if
       dmax2 = 0d0
       do i = 1, n
@@ -232,6 +164,105 @@ contains
       end if
       if (dmax2 > half2) ctr(c_rebuild) = 1
     end do
+
+  contains
+
+    ! Wrap x and build the list from it (xref = x), with the skin in force.
+    subroutine rebuild()
+      if (.not. enlarge .and. est(e_skin) > 0d0) then   ! back to the nominal skin
+        est(e_skin) = 0d0
+        sk = skin
+        half2 = (0.5d0 * sk)**2
+      end if
+      call wrap_x(n, x, img, lx, ly, pery, status, bad)
+      if (status /= st_ok) return
+      xref = x
+      call build_list(n, xref, d, lx, ly, sk, perl, maxpairs, pi, pj, shx, shy, ivs, &
+                      npairs, status, bad)
+      if (status /= st_ok) return
+      enlarge = .false.
+      est(e_pending) = 0d0
+      np = npairs
+      ctr(c_pairs) = np
+      ctr(c_rebuild) = 0
+      ctr(c_builds) = ctr(c_builds) + 1
+      fresh = .true.
+    end subroutine rebuild
+
+    ! Measure the state of step ctr(c_step) into the next column of samples, run the
+    ! monitors on it, and make xs its unwrapped positions.
+    subroutine take_sample()
+      integer :: j
+      real(8) :: dm2, e2, vx, vy
+      if (nsampled >= nsmp) then
+        status = st_samples
+        return
+      end if
+      call sample_state(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
+                        sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, &
+                        pery, split, dtz, work, f, meas, status, bad)
+      if (status /= st_ok) return
+      call monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
+                   status, bad)
+      if (status /= st_ok) return
+      dm2 = 0d0
+      do j = 1, n
+        vx = x(j, 1) + img(j, 1) * lx
+        vy = x(j, 2) + img(j, 2) * ly
+        e2 = (vx - xs(j, 1))**2 + (vy - xs(j, 2))**2
+        if (e2 > dm2) dm2 = e2
+        xs(j, 1) = vx
+        xs(j, 2) = vy
+      end do
+      nsampled = nsampled + 1
+      samples(s_step, nsampled) = real(ctr(c_step), 8)
+      samples(s_max_disp, nsampled) = sqrt(dm2)
+      samples(s_meas:s_meas + nmeas - 1, nsampled) = meas
+      ctr(c_sampled) = ctr(c_step)
+    end subroutine take_sample
+
+    ! Heun: f(r) in f becomes (f(r) + f(r*)) / 2 with the predictor r* = r + dtz f(r).
+    ! The forces at r* need the list valid there: a predictor that leaves the skin
+    ! asks for a rebuild instead (redo), with an enlarged skin right after a build.
+    subroutine heun_average(redo)
+      logical, intent(out) :: redo
+      integer :: j
+      real(8) :: dm2, e2
+      redo = .false.
+      dm2 = 0d0
+      do j = 1, n
+        xp(j, 1) = x(j, 1) + dtz * f(j, 1)
+        xp(j, 2) = x(j, 2) + dtz * f(j, 2)
+        e2 = (xp(j, 1) - xref(j, 1))**2 + (xp(j, 2) - xref(j, 2))**2
+        if (e2 > dm2) dm2 = e2
+        if (.not. (e2 <= huge(1d0))) bad = j
+      end do
+      if (bad /= 0) then
+        status = st_nonfinite
+        return
+      end if
+      if (dm2 > half2) then
+        if (fresh) then
+          est(e_skin) = max(skin, 2.5d0 * sqrt(dm2))
+          sk = est(e_skin)
+          half2 = (0.5d0 * sk)**2
+          enlarge = .true.
+          est(e_pending) = 1d0
+        end if
+        ctr(c_rebuild) = 1
+        redo = .true.
+        return
+      end if
+      call compute_forces(n, xp, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
+                          sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
+                          0, work, fp, meas, status, bad)
+      if (status /= st_ok) return
+      do j = 1, n
+        f(j, 1) = 0.5d0 * (f(j, 1) + fp(j, 1))
+        f(j, 2) = 0.5d0 * (f(j, 2) + fp(j, 2))
+      end do
+    end subroutine heun_average
+
   end subroutine run_steps
 
   ! The run-time monitors, at sampled states (status 8, 9, 10 of run_steps).
