@@ -1,7 +1,8 @@
 """Guards: invalid parameters, states and positions are refused with a clear error,
 in Python before any kernel call, and the kernels' wrap never takes floor() of a
-non-finite or overflowing coordinate (issue 10, point 9); direct tests of the ensemble rules that once had none (point 11:
-every realization its own seed, the arrest rule end to end, the Wilson bands of f_c)."""
+non-finite or overflowing coordinate (issue 10, point 9).  Then direct tests of the
+ensemble rules that had none (point 11): every realization its own seed, the arrest
+rule end to end, the Wilson bands of f_c."""
 import math
 import types
 
@@ -85,6 +86,8 @@ def test_negative_diameter_is_a_clear_error():
     ("est", np.zeros(4), r"state\['est'\] .*expected shape \(3,\)"),
     ("diameters", np.ones(61), r"state\['diameters'\] .*expected shape \(60,\)"),
     ("x", np.full((60, 2), "a"), r"state\['x'\] is a str"),
+    ("img", np.full((60, 2), True), r"state\['img'\] is a bool array"),
+    ("img", np.full((60, 2), 2**40, np.int64), r"state\['img'\] row 0 .*\|value\| < 1073741824"),
 ])
 def test_set_state_refuses_wrong_shapes_and_dtypes(no_kernels, key, bad, expect):
     sim, state = _state()

@@ -33,6 +33,10 @@ cells = _kernels.pyflow_cells            # wrap_x, build_list
 forces = _kernels.pyflow_forces          # sample_state
 integrate = _kernels.pyflow_integrate    # run_steps
 
+#: coordinates 2^_WRAP_LOG2 box lengths or more from the box are refused (Status.RANGE):
+#: their period count would overflow the kernels' default integers
+_WRAP_LOG2 = 30
+
 
 class Status(IntEnum):
     """Status codes of the kernels (st_* of fortran/layout.f90) with their messages.
@@ -62,8 +66,8 @@ class Status(IntEnum):
                        "between two samples (an instability)")
     METHOD = 11, "boundary_substep needs method = 'euler'"
     LAYOUT = 12, "internal: a packed array has the wrong size for the kernels"
-    RANGE = 13, ("a position is 2^30 or more box lengths from the box (its period count "
-                 "would overflow)")
+    RANGE = 13, (f"a position is 2^{_WRAP_LOG2} or more box lengths from the box (its "
+                 "period count would overflow)")
 
     @property
     def cause(self) -> str:
@@ -185,8 +189,6 @@ CTR = Layout("ctr", ("step", "sampled", "rebuild", "builds", "pairs"), np.int64)
 EST = Layout("est", ("energy", "skin", "pending"))
 #: the run-time monitor tolerances (0 switches one off)
 MON = Layout("mon", ("wall_tol", "obstacle_tol", "energy_jump"))
-#: coordinates this many powers of 2 of box lengths from the box are refused (st_range)
-_WRAP_LOG2 = 30
 
 
 def _python_listing() -> dict[str, int]:
@@ -243,31 +245,34 @@ def _array(state: dict, key: str, n: int) -> np.ndarray:
         raise ValueError(f"state lacks {key!r}: expected an array of shape {want} "
                          f"({np.dtype(dtype).name})")
     a = np.asarray(state[key])
-    kind = np.dtype(dtype).kind
-    ok_kind = a.dtype.kind in ("iu" if kind == "i" else "fiu")
+    target = np.dtype(dtype)
+    ok_kind = a.dtype.kind in ("iu" if target.kind == "i" else "fiu")
     legacy = (key == "img" and a.shape == (n,)) or \
         (key == "est" and a.ndim == 1 and 1 <= a.shape[0] <= EST.size)
-    if a.shape != want and not legacy or not ok_kind or a.dtype == bool:
+    if (a.shape != want and not legacy) or not ok_kind:
         raise ValueError(f"state[{key!r}] is a {a.dtype.name} array of shape {a.shape}: "
-                         f"expected shape {want} ({np.dtype(dtype).name})")
-    return a
+                         f"expected shape {want} ({target.name})")
+    if target.kind == "i" and a.size:            # no silent wrap-around in the cast
+        lim = 2**_WRAP_LOG2 if key == "img" else np.iinfo(target).max
+        far = np.abs(a.astype(np.float64)) >= lim
+        if np.any(far):
+            i = int(np.argwhere(far)[0, 0])
+            raise ValueError(f"state[{key!r}] row {i} is {a[i]}: allowed range |value| < "
+                             f"{lim}")
+    return a.astype(target)
 
 
 def check_state(state: dict, n: int) -> dict[str, np.ndarray]:
     """Validate a checkpoint for N = n disks; returns its arrays converted to the
     kernels' dtypes and shapes (img as (N, 2), est with all its slots).  Raises
     ValueError naming the key, what it is and what is expected."""
-    out = {k: _array(state, k, n).astype(dtype) for k, (_, dtype) in STATE.items()}
+    out = {k: _array(state, k, n) for k in STATE}
     d = out["diameters"]
     if not np.all(np.isfinite(d) & (d > 0)):
         i = int(np.argmin(np.isfinite(d) & (d > 0)))
         raise ValueError(f"state['diameters'] must be finite and > 0: disk {i} has {d[i]}")
     if out["img"].ndim == 1:                      # x periods only
         out["img"] = np.column_stack([out["img"], np.zeros(n, np.int32)])
-    if np.any(np.abs(out["img"]) >= 2**_WRAP_LOG2):
-        i = int(np.argwhere(np.abs(out["img"]) >= 2**_WRAP_LOG2)[0, 0])
-        raise ValueError(f"state['img'] of particle {i} is {out['img'][i]}: allowed range "
-                         f"|img| < 2^{_WRAP_LOG2}")
     est = np.zeros(EST.size)
     est[:len(out["est"])] = out["est"]
     out["est"] = est
