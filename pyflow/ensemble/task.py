@@ -17,13 +17,13 @@ import numpy as np
 from .arrest import final_status, first_arrest
 from .config import EnsembleConfig, Task
 from ..engine.observables import total_energy
+from ..store import TRACE_NAMES
 from ..engine.simulation import Simulation, SimulationError
 
 __all__ = ["TRACE_KEYS", "TaskRun", "Stopped", "chunk_steps"]
 
-#: per-sample traces kept for every task
-TRACE_KEYS = ("t", "e_pair", "e_wall", "e_obs", "drag_x", "drag_y", "v_x", "v_y",
-              "max_disp", "f_max", "contacts")
+#: per-sample traces kept for every task (named once, by the store's layout)
+TRACE_KEYS = TRACE_NAMES
 
 
 class TraceBuffer:

@@ -26,6 +26,8 @@ from .layout import READABLE_VERSIONS, SCHEMA, StoreError, parts_dir, text
 
 __all__ = ["Ensemble", "TaskRecord", "Snapshots", "FinalState", "open"]
 
+#: the per-sample traces of every task (t, the energy parts, drag, mean velocity, the
+#: largest displacement since the previous sample, the largest force, contacts)
 TRACE_NAMES = ("t", "e_pair", "e_wall", "e_obs", "drag_x", "drag_y", "v_x", "v_y",
                "max_disp", "f_max", "contacts")
 
