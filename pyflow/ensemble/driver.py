@@ -328,7 +328,9 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
                 print(f"pyflow.ensemble: error: {err}", file=sys.stderr)
             return EXIT_CONFIG
         if rank != 0:
-            return _guard(comm, size, _worker, comm, MPI, cfg)
+            code = _guard(comm, size, _worker, comm, MPI, cfg)
+            comm.Barrier()           # see below
+            return code
         if not quiet:
             n = len(cfg.tasks())
             print(f"pyflow.ensemble: {len(cfg.cells)} parameter cell(s) x {cfg.realizations} "
@@ -337,6 +339,11 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
         code = _guard(comm, size, _root, comm, MPI, cfg, out, finished, log_every)
         if code == 0 and not quiet:
             _closing_report(out)
+        if size > 1:
+            # no rank reaches MPI_Finalize (where SIGTERM is back at its default action)
+            # before the others are done: a late TERM would kill a finished worker and
+            # its launcher would report 143 for a complete run (seen under srun)
+            comm.Barrier()
         return code
     finally:
         if lock is not None:
