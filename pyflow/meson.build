@@ -46,6 +46,7 @@ py.install_sources(
     'ensemble/driver.py',
     'ensemble/launch.py',
     'ensemble/progress.py',
+    'ensemble/provenance.py',
     'ensemble/summary.py',
     'ensemble/task.py',
   ],

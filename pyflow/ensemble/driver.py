@@ -16,27 +16,21 @@ from __future__ import annotations
 from .. import _threads  # noqa: F401  (before numpy: one core per process)
 
 import argparse
-import datetime as _dt
 import json
-import math
-import os
-import platform
 import signal
-import subprocess
 import sys
 import time
 from collections import deque
 from pathlib import Path
 
-import numpy as np
-
-from .. import __version__, _buildinfo, store
+from .. import store
 from .config import ConfigError, EnsembleConfig, load_config
 from ..analysis.flow import wilson_interval
 from . import launch
 from .summary import (cell_summaries, critical_forces, format_table, summary_rows,
                       summary_table)
 from .progress import Progress
+from .provenance import canonical, now as _now, provenance
 from .task import Stopped, TaskRun
 from ..store import lock as store_lock
 
@@ -75,54 +69,6 @@ def mpi_world():
         return _Serial(), None
     return MPI.COMM_WORLD, MPI
 
-
-def _mpi_library(MPI) -> str:
-    if MPI is None:
-        return "none (serial)"
-    return MPI.Get_library_version().strip().splitlines()[0]
-
-
-def _git_commit() -> str:
-    here = Path(__file__).resolve().parent
-    try:
-        out = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"],
-                             capture_output=True, text=True, timeout=5)
-        if out.returncode == 0:
-            dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain",
-                                    "--untracked-files=no"], capture_output=True,
-                                   text=True, timeout=5).stdout.strip()
-            return out.stdout.strip() + ("-dirty" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return "unknown"
-
-
-def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-
-
-def provenance(MPI, size: int) -> dict:
-    return {"package": "pyflow", "package_version": __version__, "git_commit": _git_commit(),
-            "compiler": _buildinfo.FC, "buildtype": _buildinfo.BUILDTYPE,
-            "compiler_flags": f"-O{_buildinfo.OPTIMIZATION} {_buildinfo.FFLAGS}".strip(),
-            "march_native": _buildinfo.NATIVE, "mpi_library": _mpi_library(MPI),
-            "mpi_size": size, "host": platform.node(), "python": platform.python_version(),
-            "numpy": np.__version__, "h5py": store.H5PY_VERSION, "started": _now(),
-            "finished": ""}
-
-
-def canonical(cfg: EnsembleConfig) -> str:
-    """The config's meaning (not its comments or layout), for resume checks."""
-    return json.dumps({"cells": [p.identity() for p in cfg.cells],
-                       "realizations": cfg.realizations, "t_max": cfg.t_max,
-                       "seed": cfg.seed, "energy_every": cfg.energy_every,
-                       "snapshot_times": list(cfg.snapshot_times),
-                       "checkpoint_every": cfg.checkpoint_every, "skin": cfg.skin,
-                       "arrest": vars(cfg.arrest), "method": cfg.method,
-                       "stability": cfg.stability, "monitor": cfg.monitor}, sort_keys=True)
-
-
-# ---- the run ------------------------------------------------------------------------
 
 def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int):
     """Create or check OUT.h5 (rank 0); returns the set of finished task ids."""

@@ -20,7 +20,7 @@ import numpy as np
 
 from .. import store
 from ..ensemble.config import load_config
-from ..ensemble.driver import canonical
+from ..ensemble.provenance import canonical
 
 __all__ = ["synthetic_store", "store_costs"]
 
