@@ -49,6 +49,10 @@ N_TASKS = 24
 # one task of 6e6 steps (~20 s): no job of a few seconds can finish it
 ONE_LONG_TASK = STUDY.replace("f_ext = [3e-3, 1e-2]", "f_ext = 1e-2").replace(
     "realizations = 12", "realizations = 1").replace("t_max = 40000.0", "t_max = 600000.0")
+# the chain's study: the same 24 tasks three times as long (~3 to 5 s each), ~40 to 60 s
+# on 2 ranks, so that jobs of ~10 s of compute need three or more of them even on a
+# machine with nothing else to do
+CHAIN_STUDY = STUDY.replace("t_max = 40000.0", "t_max = 120000.0")
 TERMINAL = {"COMPLETED", "FAILED", "CANCELLED", "TIMEOUT", "NODE_FAIL", "OUT_OF_MEMORY",
             "PREEMPTED", "BOOT_FAIL", "DEADLINE"}
 DONE = re.compile(r"tasks (\d+)/(\d+) done")
@@ -234,11 +238,17 @@ def follow_chain(cluster, d, first) -> list[tuple[str, str, dict]]:
 
 
 def test_chain_completes_a_study_longer_than_a_job(cluster, reference, tmp_path):
-    # --time=1 and STOP_MARGIN=50: each job computes ~10 s, the study ~20 s on 2 ranks.
+    # --time=1 and STOP_MARGIN=50: each job computes ~10 s, the study 40 to 60 s on 2 ranks.
     # The script's --signal=TERM@300 would fire at once in a 1-minute job: lowered too.
     d = tmp_path
-    first = submit(cluster, d, "chain.h5", "--ntasks=2", "--time=1", RESUBMIT=1,
-                   STOP_MARGIN=50, SBATCH_SIGNAL="TERM@10")
+    (d / "chain.toml").write_text(CHAIN_STUDY)
+    r = subprocess.run([str(MPIRUN), "-n", "2", sys.executable, "-m", "pyflow.ensemble",
+                        "chain.toml", "-o", "chain_ref.h5"], cwd=d, capture_output=True,
+                       text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    chain_reference = store_arrays(d / "chain_ref.h5")
+    first = submit(cluster, d, "chain.h5", "--ntasks=2", "--time=1", config="chain.toml",
+                   RESUBMIT=1, STOP_MARGIN=50, SBATCH_SIGNAL="TERM@10")
     jobs = follow_chain(cluster, d, first)
     logs = "\n".join(f"=== job {j}\n{t}" for j, t, _ in jobs)
     assert len(jobs) >= 3, logs
@@ -257,7 +267,7 @@ def test_chain_completes_a_study_longer_than_a_job(cluster, reference, tmp_path)
         events += done - before
         previous = done
     assert events == N_TASKS, logs
-    assert_same_store(reference, d / "chain.h5")
+    assert_same_store(chain_reference, d / "chain.h5")
 
 
 def test_chain_stops_when_a_job_finishes_no_task(cluster, tmp_path):
