@@ -30,7 +30,7 @@ from . import launch
 from .summary import (cell_summaries, critical_forces, format_table, summary_rows,
                       summary_table)
 from .progress import Progress
-from .provenance import canonical, now as _now, provenance
+from .provenance import canonical, now, provenance
 from .task import Stopped, TaskRun
 from ..store import lock as store_lock
 
@@ -187,7 +187,7 @@ def _root(comm, MPI, cfg, out, finished, log_every) -> int:
         else:
             break
     prog.close()
-    store.merge(out, {"finished": _now() if not stopping else ""})
+    store.merge(out, {"finished": now() if not stopping else ""})
     if stopping:
         sig = _stop_signal["sig"] or signal.SIGTERM
         print(f"pyflow.ensemble: stopped by {signal.Signals(sig).name}; tasks in flight were "
