@@ -11,20 +11,24 @@ module pyflow_layout
   ! status codes (pyflow/engine/kernels.py Status holds the message of each)
   integer, parameter, public :: st_ok = 0, st_capacity = 1, st_nonfinite = 2, st_box = 3, &
     st_coincident = 4, st_obstacle_centre = 5, st_samples = 6, st_wall = 8, &
-    st_obstacle = 9, st_energy_jump = 10, st_method = 11, st_layout = 12, st_range = 13
+    st_obstacle = 9, st_energy_jump = 10, st_method = 11, st_layout = 12, st_range = 13, &
+    st_cg = 14
 
   ! meas(:): the measurements of one state (pyflow_forces)
   integer, parameter, public :: m_e_pair = 1, m_e_wall = 2, m_e_obs = 3, m_drag_x = 4, &
     m_drag_y = 5, m_sum_fx = 6, m_sum_fy = 7, m_f_max = 8, m_w_xx = 9, m_w_xy = 10, &
     m_w_yy = 11, m_contacts = 12, nmeas = 12
 
-  ! samples(:, k): one sampled state; rows s_meas .. s_meas + nmeas - 1 hold meas(:)
-  integer, parameter, public :: s_step = 1, s_max_disp = 2, s_meas = 3, nsq = 2 + nmeas
+  ! samples(:, k): one sampled state; rows s_meas .. s_meas + nmeas - 1 hold meas(:);
+  ! row s_cg_iters the friction solve's iterations per step since the previous sample
+  integer, parameter, public :: s_step = 1, s_max_disp = 2, s_meas = 3, &
+    s_cg_iters = 3 + nmeas, nsq = 3 + nmeas
 
   ! ctr(:) (integer(8)): step count; step of the last sample (-1: none); build needed
-  ! (0/1); builds so far; pairs in the current list
+  ! (0/1); builds so far; pairs in the current list; friction-solve iterations so far;
+  ! that count at the last sample; friction velocity levels held in v (0 to 3)
   integer, parameter, public :: c_step = 1, c_sampled = 2, c_rebuild = 3, c_builds = 4, &
-    c_pairs = 5, nctr = 5
+    c_pairs = 5, c_cg = 6, c_cg_mark = 7, c_vhist = 8, nctr = 8
 
   ! est(:): energy of the previous sample (NaN: none); the skin in force when a Heun
   ! predictor outran a fresh list (0: the nominal skin); 1 while a build with that
@@ -61,6 +65,7 @@ contains
     call put(text, pos, 'status.method', st_method)
     call put(text, pos, 'status.layout', st_layout)
     call put(text, pos, 'status.range', st_range)
+    call put(text, pos, 'status.cg', st_cg)
     call put(text, pos, 'meas.e_pair', m_e_pair)
     call put(text, pos, 'meas.e_wall', m_e_wall)
     call put(text, pos, 'meas.e_obs', m_e_obs)
@@ -77,12 +82,16 @@ contains
     call put(text, pos, 'sample.step', s_step)
     call put(text, pos, 'sample.max_disp', s_max_disp)
     call put(text, pos, 'sample.meas', s_meas)
+    call put(text, pos, 'sample.cg_iters', s_cg_iters)
     call put(text, pos, 'sample.size', nsq)
     call put(text, pos, 'ctr.step', c_step)
     call put(text, pos, 'ctr.sampled', c_sampled)
     call put(text, pos, 'ctr.rebuild', c_rebuild)
     call put(text, pos, 'ctr.builds', c_builds)
     call put(text, pos, 'ctr.pairs', c_pairs)
+    call put(text, pos, 'ctr.cg', c_cg)
+    call put(text, pos, 'ctr.cg_mark', c_cg_mark)
+    call put(text, pos, 'ctr.vhist', c_vhist)
     call put(text, pos, 'ctr.size', nctr)
     call put(text, pos, 'est.energy', e_energy)
     call put(text, pos, 'est.skin', e_skin)

@@ -78,7 +78,9 @@ py.install_sources(
   [
     'studies/__init__.py',
     'studies/accuracy.py',
+    'studies/accuracy_friction.py',
     'studies/bench.py',
+    'studies/bench_friction.py',
     'studies/bench_store.py',
     'studies/results.py',
     'studies/stability.py',

@@ -32,7 +32,9 @@ def test_kernel_listing_equals_the_python_tables():
     listing = kernels.kernel_listing()
     assert listing == kernels._python_listing()
     assert listing["meas.size"] == MEAS.size == 12 and listing["sample.size"] == SAMPLE.size
-    assert SAMPLE.names[listing["sample.meas"] - 1:] == MEAS.names
+    m = listing["sample.meas"] - 1
+    assert SAMPLE.names[m:m + MEAS.size] == MEAS.names
+    assert SAMPLE.names[listing["sample.cg_iters"] - 1] == "cg_iters"
 
 
 def test_kernel_listing_names_the_compiled_parameters():
@@ -120,7 +122,7 @@ def test_status_codes_have_messages_and_become_causes():
 
 def test_packed_arrays_by_name():
     ctr = CTR.new(step=7, sampled=-1)
-    assert ctr.array.dtype == np.int64 and ctr.array.tolist() == [7, -1, 0, 0, 0]
+    assert ctr.array.dtype == np.int64 and ctr.array.tolist() == [7, -1, 0, 0, 0, 0, 0, 0]
     ctr.builds += 2
     assert ctr.builds == 2 and isinstance(ctr.step, int)
     with pytest.raises(AttributeError, match=r"ctr has no slot 'stepp'.*'step', 'sampled'"):
@@ -144,7 +146,8 @@ def test_wrong_packed_sizes_are_refused_by_the_kernels():
     for key, arr in bad.items():
         out = kernels.integrate.run_steps(
             x=sim._x, img=sim._img, xref=sim._xref, xs=sim._xs, d=sim._d, zeta=p.zeta,
-            dt=p.dt, skin=sim.skin, pairy=0, split=0, method=1, nsteps=5, sample_every=1,
+            dt=p.dt, skin=sim.skin, pairy=0, split=0, method=1, b=0.0, cg_tol=1e-8,
+            cg_maxit=10, v=sim._v, nsteps=5, sample_every=1,
             f=sim._f, **{**good, key: arr}, **sim._model(), **sim._list.arrays)
         assert out[3] == Status.LAYOUT and out[:3] == (0, 0, 0), key
     assert np.array_equal(sim.unwrapped_positions, x0) and sim.step == 0
@@ -184,7 +187,7 @@ def test_every_sample_column_is_its_measurement():
             "v_x": f_ref[:, 0].sum() / (p.N * p.zeta), "v_y": f_ref[:, 1].sum() / (p.N * p.zeta),
             "f_max": np.hypot(f_ref[:, 0], f_ref[:, 1]).max(), "W_xx": W[0, 0],
             "W_xy": W[0, 1], "W_yy": W[1, 1],
-            "contacts": len(contacts(pos, sig, L_x)), "t": 0.0}
+            "contacts": len(contacts(pos, sig, L_x)), "t": 0.0, "cg_iters": 0.0}
     assert set(want) == {f for f in vars(s)}
     for name, value in want.items():
         got = getattr(s, name)

@@ -130,7 +130,7 @@ def test_paper_model_identity_is_unchanged_by_the_switches():
     left out, so stores written before the switches existed stay valid."""
     p = pyflow.Params()
     assert set(p.to_dict()) - set(p.identity()) == {"sigma_obs_force", "pair_image_y",
-                                                    "boundary_substep"}
+                                                    "boundary_substep", "b", "cg_tol"}
     q = pyflow.Params(**SEED)
     assert q.identity()["sigma_obs_force"] == 3.0 and q.identity()["boundary_substep"]
     assert pyflow.Params.from_dict(json.loads(json.dumps(q.identity()))) == q

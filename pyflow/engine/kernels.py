@@ -27,11 +27,13 @@ from .. import _kernels
 
 __all__ = ["Status", "SimulationError", "status_error", "Layout", "Packed", "PairList",
            "MEAS", "SAMPLE", "SAMPLE_COLUMNS", "CTR", "EST", "MON", "STATE", "Samples",
-           "check_layout", "check_state", "check_positions", "cells", "forces", "integrate"]
+           "check_layout", "check_state", "check_positions", "cells", "forces", "friction",
+           "integrate"]
 
 cells = _kernels.pyflow_cells            # wrap_x, build_list
 forces = _kernels.pyflow_forces          # sample_state
 integrate = _kernels.pyflow_integrate    # run_steps
+friction = _kernels.pyflow_friction      # friction_velocities
 
 #: coordinates 2^_WRAP_LOG2 box lengths or more from the box are refused (Status.RANGE):
 #: their period count would overflow the kernels' default integers
@@ -68,6 +70,9 @@ class Status(IntEnum):
     LAYOUT = 12, "internal: a packed array has the wrong size for the kernels"
     RANGE = 13, (f"a position is 2^{_WRAP_LOG2} or more box lengths from the box (its "
                  "period count would overflow)")
+    CG = 14, ("the friction solve (conjugate gradients for (zeta I + b L) v = F) did not "
+              "reach cg_tol within cg_maxiter iterations: raise cg_maxiter or cg_tol, or "
+              "lower b / zeta")
 
     @property
     def cause(self) -> str:
@@ -178,12 +183,15 @@ class PairList:
 MEAS = Layout("meas", ("e_pair", "e_wall", "e_obs", "drag_x", "drag_y", "sum_fx", "sum_fy",
                        "f_max", "W_xx", "W_xy", "W_yy", "contacts"))
 #: one sample record (a column of run_steps' samples): the step, the largest
-#: displacement since the previous sample, then the measurements
-SAMPLE = Layout("sample", ("step", "max_disp") + MEAS.names)
+#: displacement since the previous sample, the measurements, then the friction solve's
+#: iterations per step since the previous sample (0 without friction)
+SAMPLE = Layout("sample", ("step", "max_disp") + MEAS.names + ("cg_iters",))
 SAMPLE_COLUMNS = SAMPLE.names
 #: counters: step, step of the last sample (-1: none), list build needed (0/1),
-#: builds so far, pairs in the current list
-CTR = Layout("ctr", ("step", "sampled", "rebuild", "builds", "pairs"), np.int64)
+#: builds so far, pairs in the current list, friction-solve iterations so far and that
+#: count at the last sample, friction velocity levels held in the state's v (0 to 3)
+CTR = Layout("ctr", ("step", "sampled", "rebuild", "builds", "pairs", "cg", "cg_mark",
+                    "vhist"), np.int64)
 #: estimates: energy of the previous sample (NaN: none), the skin in force after a Heun
 #: predictor outran a fresh list (0: the nominal skin), an enlarged build pending (0/1)
 EST = Layout("est", ("energy", "skin", "pending"))
@@ -200,6 +208,7 @@ def _python_listing() -> dict[str, int]:
     out.update({"sample.step": SAMPLE.index["step"] + 1,
                 "sample.max_disp": SAMPLE.index["max_disp"] + 1,
                 "sample.meas": SAMPLE.index[MEAS.names[0]] + 1, "sample.size": SAMPLE.size,
+                "sample.cg_iters": SAMPLE.index["cg_iters"] + 1,
                 "wrap.log2_periods": _WRAP_LOG2})
     return out
 
@@ -230,17 +239,22 @@ check_layout()
 # ---- checkpoints -----------------------------------------------------------------
 
 #: the arrays of a checkpoint (Simulation.get_state): key -> (shape, dtype); "N" is the
-#: particle count.  Older checkpoints may hold img as (N,) (x periods only) and est
-#: with fewer slots (the missing ones 0); check_state accepts those.
+#: particle count.  Older checkpoints may hold img as (N,) (x periods only), ctr and
+#: est with fewer slots (the missing ones 0) and no v (zeros: made before friction
+#: existed, so b = 0 and v unused); check_state accepts those.
 STATE = {"x": (("N", 2), np.float64), "img": (("N", 2), np.int32),
          "xref": (("N", 2), np.float64), "xs": (("N", 2), np.float64),
          "ctr": ((CTR.size,), CTR.dtype), "est": ((EST.size,), EST.dtype),
-         "diameters": (("N",), np.float64)}
+         "diameters": (("N",), np.float64), "v": (("N", 2, 3), np.float64)}
+#: the slots checkpoints made before friction had in ctr
+_CTR_LEGACY = 5
 
 
 def _array(state: dict, key: str, n: int) -> np.ndarray:
     shape, dtype = STATE[key]
     want = tuple(n if s == "N" else s for s in shape)
+    if key == "v" and key not in state:
+        return np.zeros((n, 2, 3))
     if key not in state:
         raise ValueError(f"state lacks {key!r}: expected an array of shape {want} "
                          f"({np.dtype(dtype).name})")
@@ -248,7 +262,8 @@ def _array(state: dict, key: str, n: int) -> np.ndarray:
     target = np.dtype(dtype)
     ok_kind = a.dtype.kind in ("iu" if target.kind == "i" else "fiu")
     legacy = (key == "img" and a.shape == (n,)) or \
-        (key == "est" and a.ndim == 1 and 1 <= a.shape[0] <= EST.size)
+        (key == "est" and a.ndim == 1 and 1 <= a.shape[0] <= EST.size) or \
+        (key == "ctr" and a.shape == (_CTR_LEGACY,))
     if (a.shape != want and not legacy) or not ok_kind:
         raise ValueError(f"state[{key!r}] is a {a.dtype.name} array of shape {a.shape}: "
                          f"expected shape {want} ({target.name})")
@@ -276,11 +291,19 @@ def check_state(state: dict, n: int) -> dict[str, np.ndarray]:
     est = np.zeros(EST.size)
     est[:len(out["est"])] = out["est"]
     out["est"] = est
+    ctr = np.zeros(CTR.size, CTR.dtype)
+    ctr[:len(out["ctr"])] = out["ctr"]
+    out["ctr"] = ctr
     ctr = dict(zip(CTR.names, out["ctr"].tolist()))
     if ctr["step"] < 0 or ctr["sampled"] < -1 or ctr["rebuild"] not in (0, 1) \
-            or ctr["builds"] < 0 or ctr["pairs"] < 0:
+            or ctr["builds"] < 0 or ctr["pairs"] < 0 or ctr["cg"] < 0 \
+            or not 0 <= ctr["cg_mark"] <= ctr["cg"] or ctr["vhist"] not in (0, 1, 2, 3):
         raise ValueError(f"state['ctr'] = {ctr} is invalid: allowed step >= 0, sampled "
-                         ">= -1, rebuild 0 or 1, builds >= 0, pairs >= 0")
+                         ">= -1, rebuild 0 or 1, builds >= 0, pairs >= 0, "
+                         "0 <= cg_mark <= cg, vhist 0 to 3")
+    if not np.all(np.isfinite(out["v"])):
+        i = int(np.argwhere(~np.isfinite(out["v"]))[0, 0])
+        raise ValueError(f"state['v'] must be finite: particle {i} is {out['v'][i]}")
     e = dict(zip(EST.names, est.tolist()))
     if not (np.isfinite(e["skin"]) and e["skin"] >= 0 and e["pending"] in (0.0, 1.0)
             and not np.isinf(e["energy"])):
@@ -315,7 +338,8 @@ class Samples:
     force of the particles on the obstacle; v_x, v_y: mean particle velocity
     (sum of forces / (N zeta)); f_max: largest |f_i|; W_xx, W_xy, W_yy: pair virial
     sum_{i<j} r_ij,a f_ij,b (stress = -W/A; pressure (W_xx + W_yy)/(2A)); contacts:
-    number of overlapping pairs.
+    number of overlapping pairs; cg_iters: the friction solve's conjugate-gradient
+    iterations per step since the previous sample (0 without friction, b = 0).
     """
 
     t: np.ndarray
@@ -333,6 +357,7 @@ class Samples:
     W_xy: np.ndarray
     W_yy: np.ndarray
     contacts: np.ndarray
+    cg_iters: np.ndarray
 
     @property
     def energy(self) -> np.ndarray:

@@ -13,6 +13,12 @@ sigma_obs_force (the obstacle diameter in the force, while sigma_obs sizes the b
 code's hard-coded 5), pair_image_y (pairs interact through the y boundary across the
 walls: the code's minimum image in y), boundary_substep (walls and obstacle applied as
 an Euler sub-step after the pair step: with K dt / zeta = 1 they become projections).
+
+Bubble-bubble viscous friction (Durian's contact dissipation, the paper's stated
+perspective; docs/model.md): b >= 0 adds b sum_j (v_i - v_j) over the contacts j of
+disk i to the drag zeta v_i, solved each step to the relative residual cg_tol.  b = 0
+(the default) is the paper's model; b and cg_tol at their defaults are left out of a
+parameter set's identity, so seeds and stores made before they existed stay valid.
 """
 from __future__ import annotations
 
@@ -42,6 +48,9 @@ _RULES = {
     "pair_image_y": (lambda v: True, "True or False (seed-code scene: pairs see y images)"),
     "boundary_substep": (lambda v: True, "True or False (seed-code scene: walls and "
                                          "obstacle as a sub-step)"),
+    "b": (lambda v: v >= 0, "b >= 0 (0: no bubble-bubble friction, the paper's model)"),
+    "cg_tol": (lambda v: 0 < v < 1, "0 < cg_tol < 1 (relative residual of the friction "
+                                    "solve; 1e-8 recommended, docs/accuracy.md)"),
 }
 
 #: the seed-code switches and their defaults (the paper's model); at these values they
@@ -53,6 +62,9 @@ SCENES = {"paper": dict(SCENE_DEFAULTS),
           "seed_code": {"sigma_obs_force": 5.0, "pair_image_y": True,
                         "boundary_substep": True}}
 _BOOLS = ("walls", "pair_image_y", "boundary_substep")
+#: model extensions beyond the paper and their defaults (the paper's model), left out of
+#: a parameter set's identity at these values for the same reason as SCENE_DEFAULTS
+EXTENSION_DEFAULTS = {"b": 0.0, "cg_tol": 1e-8}
 
 
 @dataclass(frozen=True)
@@ -80,6 +92,8 @@ class Params:
     sigma_obs_force: float | None = None
     pair_image_y: bool = False
     boundary_substep: bool = False
+    b: float = 0.0
+    cg_tol: float = 1e-8
 
     def __post_init__(self) -> None:
         for fld in fields(self):
@@ -119,16 +133,22 @@ class Params:
             raise ValueError("boundary_substep = True is invalid with walls = False: the "
                              "seed code's sub-step belongs to its walled channel; allowed "
                              "range walls = True")
+        if self.boundary_substep and self.b > 0:
+            raise ValueError(f"b = {self.b!r} is invalid with boundary_substep = True: the "
+                             "seed code's sub-step scheme has no friction solve; allowed "
+                             "range b = 0 there")
 
     # ---- conversions -------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
     def identity(self) -> dict[str, Any]:
-        """to_dict() without the seed-code switches left at their defaults: what seeds,
-        resume checks and stores compare (stable across versions that add switches)."""
+        """to_dict() without the seed-code switches and the model extensions left at
+        their defaults: what seeds, resume checks and stores compare (stable across
+        versions that add switches)."""
+        dflt = {**SCENE_DEFAULTS, **EXTENSION_DEFAULTS}
         return {k: v for k, v in self.to_dict().items()
-                if not (k in SCENE_DEFAULTS and v == SCENE_DEFAULTS[k])}
+                if not (k in dflt and v == dflt[k])}
 
     @property
     def scene(self) -> str:

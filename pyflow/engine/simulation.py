@@ -17,7 +17,7 @@ import numpy as np
 from .geometry import accessible_area, channel_box, diameters, poisson_positions
 from .kernels import (CTR, EST, MEAS, MON, SAMPLE, SAMPLE_COLUMNS, PairList, Samples,
                       SimulationError, Status, cells, check_positions, check_state, forces,
-                      integrate, status_error)
+                      friction, integrate, status_error)
 from .params import Params
 from .stability import stability_bound
 
@@ -29,6 +29,9 @@ MONITOR_DEFAULTS = {"wall_tol": 0.25, "obstacle_tol": 1.0, "energy_jump": 1.0}
 METHODS = {"euler": 1, "heun": 2}
 #: largest drive step f_ext dt / zeta (mean diameters) a run accepts under stability="error"
 DRIVE_STEP_MAX = 0.5
+#: iterations the friction solve may take in one step before the run stops (Status.CG);
+#: measured: at most ~60 at b / zeta = 10, cg_tol = 1e-12 (docs/benchmarks.md)
+CG_MAXITER = 1000
 
 
 class Simulation:
@@ -44,16 +47,21 @@ class Simulation:
     method : 'euler' (the paper's) or 'heun' (second order, two force evaluations).
     stability : 'error' (default) refuses a dt above the wall/obstacle bound 2 zeta/K
         and warns above the contact estimate; 'warn' only warns; 'off' checks nothing.
-        See pyflow/stability.py.
+        See pyflow/engine/stability.py (friction does not relax the wall bound).
     monitor : overrides of MONITOR_DEFAULTS (wall_tol, obstacle_tol, energy_jump),
         checked at every sampled state; 0 switches one off.
+    cg_maxiter : bound on the friction solve's iterations per solve (b > 0 only); a
+        solve that does not reach params.cg_tol within it stops the run with
+        SimulationError cause 'cg'.
     """
 
     def __init__(self, params: Params, seed=0, skin: float = 0.3, method: str = "euler",
-                 stability: str = "error", monitor: dict | None = None):
+                 stability: str = "error", monitor: dict | None = None,
+                 cg_maxiter: int = CG_MAXITER):
         if not isinstance(params, Params):
             raise TypeError(f"params must be a pyflow.Params, got {type(params).__name__}")
         mon = _check_options(skin, method, stability, monitor)
+        self.cg_maxiter = _count("cg_maxiter", cg_maxiter, 1)
         self.params = params
         self.skin = float(skin)
         self.method = method
@@ -75,6 +83,8 @@ class Simulation:
         self._xref = np.zeros((n, 2), order="F")
         self._xs = self._x.copy(order="F")
         self._f = np.zeros((n, 2), order="F")
+        # friction: the velocities at the last three step starts (the solve's start)
+        self._v = np.zeros((n, 2, 3), order="F")
         self._ctr = CTR.new(sampled=-1, rebuild=1)
         self._list = PairList(4 * n)
         self._ensure_list()
@@ -112,8 +122,9 @@ class Simulation:
         p, b = self.params, self.stability
         if p.dt >= b["dt_wall"]:
             msg = (f"dt = {p.dt!r} is at or above the stability bound of the harmonic walls "
-                   f"and obstacle, 2 zeta / K = {b['dt_wall']:.4g} (K = {p.K!r}); a safe "
-                   f"value is dt = {0.5 * b['dt_wall']:.3g}")
+                   f"and obstacle, 2 zeta / K = {b['dt_wall']:.4g} (K = {p.K!r}; bubble-"
+                   f"bubble friction does not relax it: disks moving together feel none); "
+                   f"a safe value is dt = {0.5 * b['dt_wall']:.3g}")
             if mode == "error":
                 raise ValueError(msg)
             warnings.warn(msg, RuntimeWarning, stacklevel=3)
@@ -135,7 +146,8 @@ class Simulation:
             warnings.warn(
                 f"dt = {p.dt!r} is above the estimated contact stability bound "
                 f"{b['dt_contact']:.4g} (overlap {b['u_max']:.2f}, smallest contact "
-                f"{0.5 * (self._d.min() + 1):.3f}, see pyflow/stability.py); a safe value "
+                f"{0.5 * (self._d.min() + 1):.3f}, b = {p.b!r}, see "
+                f"pyflow/engine/stability.py); a safe value "
                 f"is dt = {0.5 * b['dt_contact']:.3g}", RuntimeWarning, stacklevel=3)
 
     # ---- state -------------------------------------------------------------------
@@ -185,6 +197,8 @@ class Simulation:
         self._xs[:] = self.unwrapped_positions
         self._ctr.rebuild = 1                 # positions changed: rebuild the list
         self._ctr.sampled = -1
+        self._v[:] = 0.0                      # the friction solve's history too
+        self._ctr.vhist = 0
         self._est.energy = np.nan             # no energy reference for the jump monitor
         self._ensure_list()
 
@@ -240,7 +254,8 @@ class Simulation:
         """
         return {"x": np.array(self._x), "img": self._img.copy(), "xref": np.array(self._xref),
                 "xs": np.array(self._xs), "ctr": self._ctr.array.copy(),
-                "est": self._est.array.copy(), "diameters": self._d.copy()}
+                "est": self._est.array.copy(), "diameters": self._d.copy(),
+                "v": np.array(self._v)}
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
         """Restore a state from get_state (same Params, same skin).
@@ -254,7 +269,7 @@ class Simulation:
         for key in ("x", "xref", "xs"):
             check_positions(f"state[{key!r}]", st[key], box)
         self._d, self._box = st["diameters"], box
-        for key in ("x", "xref", "xs", "img"):
+        for key in ("x", "xref", "xs", "img", "v"):
             getattr(self, "_" + key)[:] = st[key]
         self._ctr.array[:] = st["ctr"]
         self._est.array[:] = st["est"]
@@ -298,7 +313,8 @@ class Simulation:
             nsampled, done, npairs, status, bad = integrate.run_steps(
                 x=self._x, img=self._img, xref=self._xref, xs=self._xs, d=self._d,
                 zeta=p.zeta, dt=p.dt, skin=self.skin, pairy=self._pairy,
-                split=self._split, method=METHODS[self.method], mon=self._mon.array,
+                split=self._split, method=METHODS[self.method], b=p.b, cg_tol=p.cg_tol,
+                cg_maxit=self.cg_maxiter, v=self._v, mon=self._mon.array,
                 est=self._est.array, ctr=self._ctr.array, nsteps=left,
                 sample_every=sample_every, f=self._f, samples=samples, **self._model(),
                 **self._list.arrays)
@@ -330,6 +346,33 @@ class Simulation:
         zeta (r(t + dt) - r(t)) / dt, walls and obstacle applied as the sub-step."""
         return np.array(self._measure()[0], order="C")
 
+    def velocities(self) -> np.ndarray:
+        """(N, 2) velocities dr/dt of the current state: F / zeta, or with friction
+        (b > 0) the solution of zeta v_i + b sum_j (v_i - v_j) = F_i over the contacts
+        j at these positions (to the relative residual cg_tol, from the last step's
+        velocities)."""
+        f = self._measure()[0]
+        p = self.params
+        if p.b == 0.0:
+            return np.array(f, order="C") / p.zeta
+        v = np.asfortranarray(self._guess())
+        iters, status = friction.friction_velocities(
+            x=self._x, npairs=self.n_pairs, zeta=p.zeta, b=p.b, f=f, v=v, tol=p.cg_tol,
+            maxit=self.cg_maxiter, **self._list.arrays)
+        if status != Status.OK:
+            self._raise(int(status), 0)
+        return np.array(v, order="C")
+
+    def _guess(self) -> np.ndarray:
+        """The friction solve's start at this state: the history's extrapolation (as
+        the kernels make it)."""
+        h, v = self._ctr.vhist, self._v
+        if h >= 3:
+            return 3.0 * (v[:, :, 0] - v[:, :, 1]) + v[:, :, 2]
+        if h == 2:
+            return 2.0 * v[:, :, 0] - v[:, :, 1]
+        return v[:, :, 0].copy() if h == 1 else np.zeros((self.N, 2))
+
     def energy(self) -> float:
         """Total potential energy (pairs + walls + obstacle; not per particle)."""
         m = self._measure()[1]
@@ -356,7 +399,8 @@ class Simulation:
         return -self.virial() / self.accessible_area
 
     def run(self, nsteps: int, sample_every: int = 0) -> Samples | None:
-        """Advance nsteps Euler steps of dt inside the kernels (one call).
+        """Advance nsteps steps of dt (Euler, or Heun) inside the kernels (one call);
+        with b > 0 each step solves the friction model for the velocities.
 
         With sample_every = k > 0, measures every state whose global step is a
         multiple of k (the current one included if not yet sampled) and returns them

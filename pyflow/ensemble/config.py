@@ -6,7 +6,8 @@
 [run]     realizations, t_max, seed, energy_every, snapshot_times | snapshot_every,
           checkpoint_every, skin (all times in t0 units; each must be a whole number
           of steps dt, for every dt of the scan).
-          method ('euler' | 'heun'), stability ('error' | 'warn' | 'off').
+          method ('euler' | 'heun'), stability ('error' | 'warn' | 'off'), cg_maxiter
+          (the friction solve's iteration bound, b > 0 only; default 1000).
 [arrest]  window, energy_rtol, disp_tol, flow_vfrac (see pyflow/ensemble/arrest.py).
 [monitor] wall_tol, obstacle_tol, energy_jump (run-time monitors, pyflow/engine/simulation.py).
 
@@ -27,6 +28,7 @@ import numpy as np
 from .arrest import ArrestRule
 from ..engine.geometry import channel_box
 from ..engine.params import Params
+from ..engine.simulation import CG_MAXITER
 from ..store.layout import task_id
 
 __all__ = ["ConfigError", "EnsembleConfig", "Task", "DEFAULT_CONFIG", "load_config",
@@ -66,10 +68,10 @@ flow_vfrac = 0.05
 _RUN_KEYS = {
     "realizations": int, "t_max": float, "seed": int, "energy_every": float,
     "snapshot_times": list, "snapshot_every": float, "checkpoint_every": float,
-    "skin": float, "method": str, "stability": str,
+    "skin": float, "method": str, "stability": str, "cg_maxiter": int,
 }
 _RUN_DEFAULTS = {"snapshot_times": None, "snapshot_every": None, "skin": 0.3,
-                 "method": "euler", "stability": "error"}
+                 "method": "euler", "stability": "error", "cg_maxiter": CG_MAXITER}
 _MONITOR_KEYS = {"wall_tol": float, "obstacle_tol": float, "energy_jump": float}
 _ARREST_KEYS = {"window": float, "energy_rtol": float, "disp_tol": float, "flow_vfrac": float}
 
@@ -110,6 +112,7 @@ class EnsembleConfig:
     method: str = "euler"
     stability: str = "error"
     monitor: dict = field(default_factory=dict)
+    cg_maxiter: int = CG_MAXITER
 
     def tasks(self) -> list[Task]:
         out = []
@@ -242,6 +245,8 @@ def parse_config(text: str) -> EnsembleConfig:
         raise ConfigError(f"[run] realizations = {r['realizations']}: allowed range >= 1")
     if r["seed"] < 0:
         raise ConfigError(f"[run] seed = {r['seed']}: allowed range >= 0")
+    if r["cg_maxiter"] < 1:
+        raise ConfigError(f"[run] cg_maxiter = {r['cg_maxiter']}: allowed range >= 1")
     for key in ("t_max", "energy_every", "checkpoint_every", "skin"):
         if not r[key] > 0:
             raise ConfigError(f"[run] {key} = {r[key]!r}: allowed range > 0")
@@ -327,7 +332,8 @@ def parse_config(text: str) -> EnsembleConfig:
                           t_max=r["t_max"], seed=r["seed"], energy_every=r["energy_every"],
                           snapshot_times=tuple(snaps), checkpoint_every=r["checkpoint_every"],
                           skin=r["skin"], arrest=rule, cells=tuple(cells),
-                          method=r["method"], stability=r["stability"], monitor=dict(mon))
+                          method=r["method"], stability=r["stability"], monitor=dict(mon),
+                          cg_maxiter=r["cg_maxiter"])
 
 
 def load_config(path: str | None) -> EnsembleConfig:

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__, _buildinfo, store
+from ..engine.simulation import CG_MAXITER
 from .config import EnsembleConfig
 
 __all__ = ["provenance", "canonical", "now"]
@@ -59,7 +60,11 @@ def canonical(cfg: EnsembleConfig) -> str:
                        "snapshot_times": list(cfg.snapshot_times),
                        "checkpoint_every": cfg.checkpoint_every, "skin": cfg.skin,
                        "arrest": vars(cfg.arrest), "method": cfg.method,
-                       "stability": cfg.stability, "monitor": cfg.monitor}, sort_keys=True)
+                       "stability": cfg.stability, "monitor": cfg.monitor,
+                       # only where it differs from the default: stores made before it
+                       # existed keep their meaning
+                       **({"cg_maxiter": cfg.cg_maxiter}
+                          if cfg.cg_maxiter != CG_MAXITER else {})}, sort_keys=True)
 
 
 # ---- the run ------------------------------------------------------------------------

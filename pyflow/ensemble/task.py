@@ -96,7 +96,7 @@ class TaskRun:
         try:
             self.sim = Simulation(p, seed=self.task.seed_sequence(), skin=self.cfg.skin,
                                   method=self.cfg.method, stability=self.cfg.stability,
-                                  monitor=self.cfg.monitor)
+                                  monitor=self.cfg.monitor, cg_maxiter=self.cfg.cg_maxiter)
         except ValueError as exc:      # e.g. this seed's diameters: recorded, never fatal
             self.sim, self.status, self.error = None, "failed", str(exc)
             return
@@ -189,7 +189,8 @@ class TaskRun:
     def _append(self, s) -> None:
         new = {"t": s.t, "e_pair": s.e_pair, "e_wall": s.e_wall, "e_obs": s.e_obs,
                "drag_x": s.drag_x, "drag_y": s.drag_y, "v_x": s.v_x, "v_y": s.v_y,
-               "max_disp": s.max_disp, "f_max": s.f_max, "contacts": s.contacts}
+               "max_disp": s.max_disp, "f_max": s.f_max, "contacts": s.contacts,
+               "cg_iters": s.cg_iters}
         self.buffer.append(new)
 
     def _snapshot(self) -> None:

@@ -27,9 +27,11 @@ from .layout import READABLE_VERSIONS, SCHEMA, StoreError, parts_dir, text
 __all__ = ["Ensemble", "TaskRecord", "Snapshots", "FinalState", "open"]
 
 #: the per-sample traces of every task (t, the energy parts, drag, mean velocity, the
-#: largest displacement since the previous sample, the largest force, contacts)
+#: largest displacement since the previous sample, the largest force, contacts, the
+#: friction solve's iterations per step; stores made before friction lack cg_iters and
+#: read it as zeros: no solve ran)
 TRACE_NAMES = ("t", "e_pair", "e_wall", "e_obs", "drag_x", "drag_y", "v_x", "v_y",
-               "max_disp", "f_max", "contacts")
+               "max_disp", "f_max", "contacts", "cg_iters")
 
 
 class _Source:
@@ -91,7 +93,10 @@ class TaskRecord:
     def traces(self) -> dict[str, np.ndarray]:
         """{name: per-sample array} (TRACE_NAMES), read once."""
         if self._traces is None:
-            self._traces = self._src.read(lambda g: {k: v[()] for k, v in g["traces"].items()})
+            tr = self._src.read(lambda g: {k: v[()] for k, v in g["traces"].items()})
+            if "cg_iters" not in tr and "t" in tr:
+                tr["cg_iters"] = np.zeros(len(tr["t"]))
+            self._traces = tr
         return self._traces
 
     @property

@@ -1,4 +1,5 @@
-"""Speed against accuracy: ``python -m pyflow.accuracy [--quick] [-o docs/accuracy]``.
+"""Speed against accuracy: ``python -m pyflow.accuracy [--quick] [--friction]
+[-o docs/accuracy]``.
 
 From one steady-state configuration of each scene, the same physical time is run with
 every (integrator, dt); the reference is the finest Heun run. Reported per run: the
@@ -309,7 +310,13 @@ def main(argv=None) -> int:
     ap.add_argument("--sigma-obs", type=float, default=10.0, dest="sigma_obs")
     ap.add_argument("--realizations", type=int, default=4,
                     help="realizations per verdict cell (full study)")
+    ap.add_argument("--friction", action="store_true",
+                    help="the friction solve against cg_tol instead (pyflow.studies."
+                         "accuracy_friction; writes OUT.md only)")
     args = ap.parse_args(argv)
+    if args.friction:
+        from .accuracy_friction import main as friction_main
+        return friction_main(quick=args.quick, out=args.output)
     t0 = time.perf_counter()
     runs, orders, verdicts = run_study(args)
     out = Path(args.output)

@@ -1,5 +1,5 @@
 """Benchmarks: ``python -m pyflow.bench [--quick] [--memory N] [--ensemble] [--analysis]
-[--scenes]``.
+[--scenes] [--store DIR] [--friction]``.
 
 Prints microseconds per step and nanoseconds per particle-step for the paper's case
 (N = 900, phi = 1.2, delta = 0.15, f_ext = 1e-3, energy sampled every 100 steps) and
@@ -242,8 +242,14 @@ def main(argv=None) -> int:
                     help="measure the store instead: a synthetic store of "
                          "runs/yield_drag_full.toml in DIR (about 4.5 GB), its merge and a "
                          "resume (pyflow.studies.bench_store)")
+    ap.add_argument("--friction", action="store_true",
+                    help="the cost of bubble-bubble friction against the frictionless "
+                         "step (pyflow.studies.bench_friction; with --quick N = 900 only)")
     ap.add_argument("--_child", nargs=2, type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.friction:
+        from .bench_friction import main as friction_main
+        return friction_main(quick=args.quick)
     if args._child:
         _peak_memory_child(*args._child)
         return 0

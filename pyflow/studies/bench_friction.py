@@ -1,0 +1,75 @@
+"""The price of bubble-bubble friction: ``python -m pyflow.bench --friction [--quick]``.
+
+For N = 900 and 14,400 (the paper's phi = 1.2, delta = 0.15, f_ext = 1e-3): the state
+is relaxed without friction, then for every b / zeta in (0.1, 1, 10) and cg_tol in
+(1e-6, 1e-8, 1e-10, 1e-12) relaxed further with that friction (so that the solve's
+history and the contact network are those of the friction model), and timed; each
+friction timing is paired with a frictionless timing of the same state taken just
+before it, so that the ratio is not shifted by drifts of a shared machine.  Prints one
+line per setting and a JSON record: microseconds per step (best of the repeats), the
+ratio to the frictionless step, the mean conjugate-gradient iterations per step.
+"""
+from __future__ import annotations
+
+from .. import _threads  # noqa: F401  (before numpy: one core per process)
+
+import json
+import time
+
+import numpy as np
+
+from ..engine.params import Params
+from ..engine.simulation import Simulation
+
+__all__ = ["friction_costs", "main"]
+
+B_OVER_ZETA = (0.1, 1.0, 10.0)
+CG_TOLS = (1e-6, 1e-8, 1e-10, 1e-12)
+
+
+def _best(sim: Simulation, steps: int, repeats: int) -> tuple[float, float]:
+    """(best seconds per step, mean CG iterations per step) of `repeats` runs."""
+    best, iters = np.inf, []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        s = sim.run(steps, sample_every=steps)
+        best = min(best, (time.perf_counter() - t0) / steps)
+        iters.append(s.cg_iters[-1])
+    return best, float(np.mean(iters))
+
+
+def friction_costs(N: int, steps: int, relax: int, settle: int, repeats: int = 3,
+                   seed: int = 1) -> list[dict]:
+    """One record per (b / zeta, cg_tol) at this N, see the module docstring."""
+    base = Params(N=N)
+    sim = Simulation(base, seed=seed)
+    sim.run(relax)
+    start = sim.get_state()
+    out = []
+    for b in B_OVER_ZETA:
+        for tol in CG_TOLS:
+            ref = Simulation(base, seed=seed)
+            ref.set_state(start)
+            t_ref, _ = _best(ref, steps, repeats)
+            fr = Simulation(base.replace(b=b * base.zeta, cg_tol=tol), seed=seed)
+            fr.set_state(start)
+            fr.run(settle)
+            t, it = _best(fr, steps, repeats)
+            out.append({"N": N, "b_over_zeta": b, "cg_tol": tol, "us_per_step": 1e6 * t,
+                        "frictionless_us_per_step": 1e6 * t_ref, "ratio": t / t_ref,
+                        "cg_iters_per_step": it, "steps": steps, "repeats": repeats})
+            print(f"N = {N:6d}  b/zeta = {b:5.1f}  cg_tol = {tol:.0e}: "
+                  f"{1e6 * t:9.1f} us/step, {t / t_ref:5.2f} x the frictionless "
+                  f"{1e6 * t_ref:8.1f} us/step, {it:5.1f} iterations/step", flush=True)
+    return out
+
+
+def main(quick: bool = False) -> int:
+    plan = [(900, 2000, 20000, 2000)] + ([] if quick else [(14400, 200, 5000, 1000)])
+    if quick:
+        plan = [(900, 300, 3000, 300)]
+    records = []
+    for N, steps, relax, settle in plan:
+        records += friction_costs(N, steps, relax, settle)
+    print(json.dumps(records))
+    return 0

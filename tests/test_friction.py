@@ -1,0 +1,416 @@
+"""Bubble-bubble viscous friction (issue 13): zeta v_i + b sum_j (v_i - v_j) = F_i over
+the contacts j of disk i, solved by the kernels' conjugate gradients.
+
+Every check compares with an independent computation: numpy's Euler step from the
+kernels' forces (bit for bit at b = 0), a dense numpy solve with the contacts found
+here by brute force, analytic growth factors of a compressed ring and of a layer inside
+a wall, and the power balance of the model's own equations.
+"""
+import json
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from pyflow import Params, Simulation
+from pyflow.engine.kernels import SimulationError, friction
+from pyflow.engine.stability import friction_matrix, hessian, rate_max, stability_bound
+from reference import forces_energy, pair_separations
+
+
+def compressed(b=1.0, seed=3, steps=400, **kw):
+    """A channel at phi = 1.3 with the obstacle, relaxed a little: contacts between
+    disks, across the periodic seam, with the walls and with the obstacle."""
+    p = Params(**{"N": 300, "phi": 1.3, "sigma_obs": 5.0, "f_ext": 1e-3, "b": b,
+                  "cg_tol": 1e-12, **kw})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        sim = Simulation(p, seed=seed)
+    sim.run(steps)
+    return sim
+
+
+def brute_contacts(sim):
+    """(i, j) with i < j and r_ij < s_ij, all pairs, minimum image as the model's box."""
+    pos, sig = sim.positions, sim.diameters
+    L_x, L_y = sim.box
+    d = pair_separations(pos, L_x, None if sim.params.walls else L_y)
+    r = np.hypot(d[..., 0], d[..., 1])
+    s = 0.5 * (sig[:, None] + sig[None, :])
+    i, j = np.nonzero(np.triu(r < s, 1))
+    return i, j, d
+
+
+def dense_velocities(sim, F, i, j):
+    """numpy's solve of (zeta I + b L) v = F (the same matrix for both components)."""
+    n, p = sim.N, sim.params
+    lap = np.zeros((n, n))
+    np.add.at(lap, (i, i), 1.0)
+    np.add.at(lap, (j, j), 1.0)
+    np.add.at(lap, (i, j), -1.0)
+    np.add.at(lap, (j, i), -1.0)
+    return np.linalg.solve(p.zeta * np.eye(n) + p.b * lap, F)
+
+
+# ---- b = 0 is today's model ---------------------------------------------------------
+
+def test_frictionless_step_is_the_plain_step_bit_for_bit():
+    """b = 0 never enters the solve: each step is x + (dt / zeta) F(x) exactly as numpy
+    computes it from the kernels' forces (a solve would differ in the last bits), and
+    no iteration is counted."""
+    sim = compressed(b=0.0, zeta=2.5)
+    dtz = sim.params.dt / sim.params.zeta
+    for _ in range(5):
+        sim.run(0)                       # a pending list build (and wrap) happens first
+        x0 = sim.get_state()["x"]
+        F = sim.forces()
+        s = sim.run(1, sample_every=1)
+        assert np.array_equal(sim.get_state()["x"], x0 + dtz * F)
+        assert not s.cg_iters.any()
+    heun = compressed(b=0.0, steps=0)
+    heun.method = "heun"
+    assert not heun.run(20, sample_every=5).cg_iters.any()
+
+
+def test_b_zero_ignores_the_solver_settings():
+    a = compressed(b=0.0, steps=300)
+    c = Simulation(a.params.replace(cg_tol=0.5), seed=3, cg_maxiter=1, stability="off")
+    c.run(300)
+    assert np.array_equal(a.unwrapped_positions, c.unwrapped_positions)
+
+
+# ---- the solve against numpy ---------------------------------------------------------
+
+@pytest.mark.parametrize("b", [0.1, 1.0, 10.0])
+@pytest.mark.parametrize("walls", [True, False])
+def test_cg_velocities_equal_a_dense_solve(b, walls):
+    """The kernels' velocities against numpy's dense solve with the contacts found
+    here over all pairs; the scene has pairs across the periodic seam(s), disks in the
+    walls and inside the obstacle.  ||A (v - v_dense)|| <= cg_tol ||F|| bounds the
+    difference by cg_tol ||F|| / zeta."""
+    sim = compressed(b=b, walls=walls, sigma_obs=5.0 if walls else 0.0)
+    F = sim.forces()
+    F_ref, _ = forces_energy(sim.positions, sim.diameters, sim.box, sim.params)
+    assert np.allclose(F, F_ref, atol=1e-12)
+    i, j, d = brute_contacts(sim)
+    pos, (L_x, L_y) = sim.positions, sim.box
+    assert np.any(np.abs(pos[i, 0] - pos[j, 0]) > L_x / 2)              # across x's seam
+    if walls:
+        assert np.any(pos[:, 1] < sim.params.w)                         # in a wall
+        c = np.hypot(pos[:, 0] - L_x / 2, pos[:, 1] - L_y / 2)
+        assert np.any(c < sim.params.sigma_obs / 2)                     # in the obstacle
+    else:
+        assert np.any(np.abs(pos[i, 1] - pos[j, 1]) > L_y / 2)          # across y's seam
+    v = sim.velocities()
+    want = dense_velocities(sim, F, i, j)
+    err = np.linalg.norm(v - want)
+    assert err <= 1.1 * sim.params.cg_tol * np.linalg.norm(F) / sim.params.zeta
+    assert np.linalg.norm(want - F / sim.params.zeta) > 1e3 * err       # friction matters
+
+
+def random_graph(rng, n, m):
+    """A random contact graph handed to the kernel as a pair list: every listed pair
+    overlaps (1/s_ij large), x holds arbitrary positions."""
+    pi = rng.integers(1, n + 1, m)
+    pj = rng.integers(1, n + 1, m)
+    keep = pi != pj
+    pi, pj = pi[keep], pj[keep]
+    x = np.asfortranarray(rng.random((n, 2)))
+    lst = dict(pi=pi.astype(np.int32), pj=pj.astype(np.int32), shx=np.zeros(len(pi)),
+               shy=np.zeros(len(pi)), ivs=np.full(len(pi), 1e-3))
+    return x, lst, pi - 1, pj - 1
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_cg_on_random_contact_graphs(seed):
+    """Random graphs (repeated edges and isolated disks included) and random forces:
+    the kernel's solve equals numpy's to the tolerance, from a zero and a random
+    start; a uniform velocity field feels no friction."""
+    rng = np.random.default_rng(seed)
+    n, zeta, b, tol = 60, 0.7, 3.0, 1e-11
+    x, lst, i, j = random_graph(rng, n, 150)
+    F = np.asfortranarray(rng.normal(size=(n, 2)))
+
+    class Box:
+        N, params = n, Params(zeta=zeta, b=b)
+    want = dense_velocities(Box, F, i, j)
+    for start in (np.zeros((n, 2)), rng.normal(size=(n, 2))):
+        v = np.asfortranarray(start)
+        it, status = friction.friction_velocities(x=x, npairs=len(i), zeta=zeta, b=b, f=F,
+                                                  v=v, tol=tol, maxit=500, **lst)
+        assert status == 0 and it > 0
+        assert np.linalg.norm(v - want) <= 1.1 * tol * np.linalg.norm(F) / zeta
+    c = rng.normal(size=2)
+    v = np.asfortranarray(np.zeros((n, 2)))
+    friction.friction_velocities(x=x, npairs=len(i), zeta=zeta, b=b,
+                                 f=np.asfortranarray(np.tile(zeta * c, (n, 1))), v=v,
+                                 tol=tol, maxit=500, **lst)
+    assert np.allclose(v, c, rtol=0, atol=1e-10)
+
+
+def test_friction_forces_cancel_pairwise():
+    """zeta sum_i v_i = sum_i F_i: the friction is internal (and the sampled mean
+    velocity, sum F / (N zeta), stays the mean velocity)."""
+    sim = compressed(b=3.0)
+    F, v = sim.forces(), sim.velocities()
+    assert np.allclose(sim.params.zeta * v.sum(axis=0), F.sum(axis=0), rtol=0,
+                       atol=1e-10 * np.abs(F).sum())
+    s = sim.run(1, sample_every=1)
+    assert np.isclose(s.v_x[0], v[:, 0].mean(), rtol=1e-9)
+
+
+def test_an_unconverged_solve_stops_the_run_with_a_named_error():
+    sim = compressed(b=10.0, steps=50)
+    slow = Simulation(sim.params, seed=3, cg_maxiter=2, stability="off")
+    slow.set_state(sim.get_state())
+    with pytest.raises(SimulationError, match="cg_tol within cg_maxiter") as err:
+        slow.run(10)
+    assert err.value.cause == "cg" and slow.step == 50
+    with pytest.raises(ValueError, match="cg_maxiter = 0 is invalid: allowed range"):
+        Simulation(sim.params, cg_maxiter=0)
+
+
+# ---- the dynamics --------------------------------------------------------------------
+
+def power_mismatch(dt, b=1.0, steps=60):
+    """The largest |P_diss - P_in| / P_diss over a trajectory at step dt: P_diss =
+    zeta sum |v|^2 + b sum over contacts |v_i - v_j|^2 at the step's state, P_in =
+    -(E(t + dt) - E(t)) / dt + f_ext sum v_x."""
+    sim = compressed(b=b, steps=0, f_ext=3e-3)
+    sim.run(int(round(20.0 / 0.1)))                  # leave the Poisson transient
+    sim.params = sim.params.replace(dt=dt)
+    p, worst = sim.params, 0.0
+    for _ in range(steps):
+        v, e0 = sim.velocities(), sim.energy()
+        i, j, _ = brute_contacts(sim)
+        diss = p.zeta * np.sum(v * v) + p.b * np.sum((v[i] - v[j]) ** 2)
+        sim.run(1)
+        inj = -(sim.energy() - e0) / dt + p.f_ext * v[:, 0].sum()
+        worst = max(worst, abs(diss - inj) / diss)
+    return worst
+
+
+def test_dissipated_power_balances_the_forces_power_to_order_dt():
+    m1, m2 = power_mismatch(0.04), power_mismatch(0.02)
+    # the leading mismatch is (dt / 2) v.H.v / P_diss: at most first order (measured
+    # 3e-3 at dt = 0.04 and a 4.5 times smaller one at 0.02)
+    assert m1 < 0.05 and m2 < 0.6 * m1, (m1, m2)
+
+
+def trajectory(dt, method, t=6.0, b=1.0):
+    sim = compressed(b=b, steps=100)
+    sim.method = method
+    sim.params = sim.params.replace(dt=dt)
+    sim.run(int(round(t / dt)))
+    return sim.unwrapped_positions
+
+
+@pytest.mark.parametrize("b", [0.0, 1.0])
+def test_euler_and_heun_converge_with_friction(b):
+    """Euler's error halves with dt; Heun's falls faster (4x without friction; with
+    friction the mobility jumps when a contact forms, which costs Heun part of its
+    second order: measured 2.9x at b = zeta over these windows)."""
+    ref = trajectory(0.0125, "heun", b=b)
+    ratio = {}
+    for method in ("euler", "heun"):
+        e = [np.abs(trajectory(dt, method, b=b) - ref).max() for dt in (0.1, 0.05)]
+        ratio[method] = e[0] / e[1]
+    assert 1.6 < ratio["euler"] < 2.5, ratio
+    assert (3.0 if b == 0 else 2.5) < ratio["heun"] < 4.8, ratio
+
+
+def test_a_friction_run_resumes_bit_for_bit():
+    a = compressed(b=1.0, steps=200)
+    state = a.get_state()
+    a.run(300)
+    c = Simulation(a.params, seed=3, stability="off")
+    c.set_state(state)
+    c.run(300)
+    assert np.array_equal(a.unwrapped_positions, c.unwrapped_positions)
+    old = {k: v for k, v in state.items() if k != "v"}              # before friction
+    old["ctr"] = old["ctr"][:5]
+    Simulation(Params(N=300, phi=1.3, sigma_obs=5.0), seed=3).set_state(old)
+
+
+# ---- the stability bound with friction ------------------------------------------------
+
+def ring(b, dt, n=16):
+    """n equal harmonic disks on a line of length 15 < n, periodic (a compressed ring,
+    every contact alike): H and L share the staggered mode, so the largest rate of
+    A^-1 H is 4 k / (zeta + 4 b), k = eps / s^2."""
+    p = Params(N=n, delta=0.0, phi=n * math.pi / 4 / 45.0, gamma=5.0, walls=False,
+               sigma_obs=0.0, alpha=2.0, f_ext=0.0, b=b, dt=dt, cg_tol=1e-13)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        sim = Simulation(p, stability="warn")
+    assert np.allclose(sim.box, (15.0, 3.0))
+    x0 = (np.arange(n) + 0.5) * 15.0 / n
+    stag = (-1.0) ** np.arange(n)
+    sim.positions = np.column_stack([x0 + 1e-7 * stag, np.full(n, 1.5)])
+    return sim, x0, stag
+
+
+@pytest.mark.parametrize("b", [0.0, 1.0, 10.0])
+def test_contact_bound_with_friction_at_its_edge(b):
+    lam = 4.0 / (1.0 + 4.0 * b)
+    edge = 2.0 / lam
+    for factor, grows in ((0.97, False), (1.03, True)):
+        sim, x0, stag = ring(b, factor * edge)
+        assert math.isclose(rate_max(sim)["lambda_max"], lam, rel_tol=1e-8)
+        amp = []
+        for _ in range(40):
+            amp.append(np.dot(sim.positions[:, 0] - x0, stag) / len(x0))
+            sim.run(1)
+        ratio = np.array(amp[1:]) / np.array(amp[:-1])
+        assert np.allclose(ratio, 1.0 - factor * edge * lam, rtol=1e-5)
+        assert (abs(amp[-1]) > abs(amp[0])) == grows
+    est = stability_bound(sim.params, sim.diameters, walls=False, obstacle=False)
+    assert est["dt_contact"] <= edge * (1 + 1e-12)        # the estimate is on the safe side
+    assert math.isclose(est["dt_contact"], 2 * (1 + 12 * b) / 12)
+
+
+@pytest.mark.parametrize("b", [0.0, 10.0])
+def test_wall_bound_is_not_relaxed_by_friction(b):
+    """A compressed layer of disks inside the bottom wall, moving together in y, feels
+    no friction: its step multiplies the depth by 1 - dt K / zeta at any b (one step:
+    a layer thrown out of the wall leaves the linear regime), so dt < 2 zeta / K holds
+    with friction, and a dt above it is refused with the bound in the error."""
+    n = 16
+    p = Params(N=n, delta=0.0, phi=n * math.pi / 4 / 30.0, gamma=5.0, sigma_obs=0.0,
+               f_ext=0.0, b=b, cg_tol=1e-13)
+    for factor in (0.97, 1.03):
+        q = p.replace(dt=factor * 2 * p.zeta / p.K)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            sim = Simulation(q, stability="off", monitor={"wall_tol": 0.0})
+        assert np.allclose(sim.box, (15.0, 3.0))
+        x = (np.arange(n) + 0.5) * 15.0 / n
+        sim.positions = np.column_stack([x, np.full(n, 0.3)])
+        before = sim.positions[:, 1] - p.w
+        sim.run(1)
+        ratio = (sim.positions[:, 1] - p.w) / before
+        assert np.allclose(ratio, 1.0 - q.dt * q.K / q.zeta, rtol=1e-9)
+        assert (abs(ratio[0]) > 1) == (factor > 1)
+    with pytest.raises(ValueError, match=r"2 zeta / K = 0\.2 .*friction does not relax it"):
+        Simulation(p.replace(dt=0.21))
+
+
+def test_hessian_is_the_derivative_of_the_forces():
+    """hessian() (used by rate_max) against central differences of the kernels' forces
+    in a scene with pair, wall and obstacle contacts."""
+    sim = compressed(b=1.0)
+    H = hessian(sim).toarray()
+    pos = sim.positions
+    rng = np.random.default_rng(1)
+    for k in rng.choice(2 * sim.N, 12, replace=False):
+        i, a = divmod(int(k), 2)
+        h = 1e-6
+        col = []
+        for sgn in (1, -1):
+            q = pos.copy()
+            q[i, a] += sgn * h
+            sim.positions = q
+            col.append(sim.forces().ravel())
+        sim.positions = pos
+        assert np.allclose(-(col[0] - col[1]) / (2 * h), H[:, k], atol=1e-5)
+    i, j, _ = brute_contacts(sim)
+    lap = np.zeros((sim.N, sim.N))
+    np.add.at(lap, (i, i), 1.0)
+    np.add.at(lap, (j, j), 1.0)
+    np.add.at(lap, (i, j), -1.0)
+    np.add.at(lap, (j, i), -1.0)
+    want = sim.params.zeta * np.eye(2 * sim.N) + sim.params.b * np.kron(lap, np.eye(2))
+    assert np.array_equal(friction_matrix(sim).toarray(), want)
+
+
+# ---- parameters ----------------------------------------------------------------------
+
+def test_b_and_cg_tol_are_validated_and_out_of_the_paper_identity():
+    for bad, msg in (({"b": -1.0}, "b = -1.0 is invalid: allowed range b >= 0"),
+                     ({"b": math.nan}, "b = nan is invalid"),
+                     ({"cg_tol": 0.0}, "cg_tol = 0.0 is invalid: allowed range 0 < cg_tol"),
+                     ({"cg_tol": 1.0}, "cg_tol = 1.0 is invalid"),
+                     ({"b": 1.0, "boundary_substep": True}, "b = 1.0 is invalid with "
+                                                            "boundary_substep")):
+        with pytest.raises(ValueError, match=msg):
+            Params(**bad)
+    assert "b" not in Params().identity() and "cg_tol" not in Params().identity()
+    assert Params(b=0.5).identity()["b"] == 0.5
+
+
+# ---- b through the ensemble: run, store, summary, figures -------------------------------
+
+SCAN_B = """
+[model]
+N = 120
+sigma_obs = 3.0
+phi = 1.2
+b = [0.0, 2.0]
+f_ext = [1e-5, 3e-3]
+[run]
+realizations = 2
+t_max = 2000.0
+seed = 5
+energy_every = 10.0
+checkpoint_every = 1000.0
+[arrest]
+window = 100.0
+"""
+
+
+@pytest.fixture(scope="module")
+def b_scan(tmp_path_factory):
+    from pyflow.ensemble.driver import run_ensemble
+    d = tmp_path_factory.mktemp("fric")
+    (d / "b.toml").write_text(SCAN_B)
+    assert run_ensemble(str(d / "b.toml"), str(d / "b.h5"), quiet=True) == 0
+    (d / "b1.toml").write_text(SCAN_B.replace("b = [0.0, 2.0]", "b = [0.5, 2.0]").replace(
+        "f_ext = [1e-5, 3e-3]", "f_ext = 3e-3"))
+    assert run_ensemble(str(d / "b1.toml"), str(d / "b1.h5"), quiet=True) == 0
+    return d
+
+
+def test_b_is_scanned_through_run_store_summary_and_figures(b_scan):
+    """b scanned with f_ext, and alone: every task ran its own b (the solve's
+    iterations are in its traces exactly when b > 0), the summary has one row per
+    (b, f_ext) whose numbers are the traces' (recomputed here with h5py), and the
+    figures draw one line per b with those numbers."""
+    import h5py
+    from pyflow import plot, store
+    from pyflow.ensemble.summary import summary_table
+    path = b_scan / "b.h5"
+    hand = {}
+    with h5py.File(path) as fh:
+        for name in fh["tasks"]:
+            g = fh["tasks"][name]
+            p = json.loads(g.attrs["params"])
+            it = g["traces/cg_iters"][()]
+            assert (it[1:] > 0).all() if p.get("b", 0.0) > 0 else not it.any()
+            dx = g["traces/drag_x"][()]
+            h = len(dx) - 1 if g.attrs["status"] == "arrested" else len(dx) // 2
+            hand.setdefault((p.get("b", 0.0), p["f_ext"]), []).append(dx[h:].mean())
+    with store.open(path) as ens:
+        assert sorted({r.params.b for r in ens}) == [0.0, 2.0]
+    rows = summary_table(path)
+    assert {(r["b"], r["f_ext"]) for r in rows} == set(hand)
+    for r in rows:
+        assert r["mean_drag"] == pytest.approx(np.mean(hand[(r["b"], r["f_ext"])]),
+                                               rel=1e-12)
+    fig = plot.draw("drag", path)
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert len(fig.axes[0].containers) == 2 and any("b = 2" in t for t in labels), labels
+    for cont, b in zip(fig.axes[0].containers, sorted({k[0] for k in hand})):
+        xs, ys = cont.lines[0].get_data()
+        for f, y in zip(xs, ys):
+            assert y == pytest.approx(np.mean(hand[(b, f)]), rel=1e-12)
+    fig = plot.draw("flow-fraction", path)
+    assert len(fig.axes[0].containers) == 2
+    rows = summary_table(b_scan / "b1.h5")                        # b scanned alone
+    assert sorted(r["b"] for r in rows) == [0.5, 2.0]
+    assert all(r["flow_fraction"] == 1.0 for r in rows)
+    with store.open(b_scan / "b1.h5") as ens:
+        its = {r.params.b: r.traces["cg_iters"][1:].mean() for r in ens}
+    assert its[2.0] > its[0.5] > 0                 # more friction, more iterations
+    fig = plot.draw("drag-velocity", b_scan / "b1.h5")
+    assert len(fig.axes[0].lines) + len(fig.axes[0].containers) >= 2
