@@ -346,14 +346,14 @@ SCAN_B = """
 N = 120
 sigma_obs = 3.0
 phi = 1.2
-b = [0.0, 2.0]
-f_ext = [1e-5, 3e-3]
+b = [0.0, 0.5]
+f_ext = [1e-6, 3e-3]
 [run]
 realizations = 2
-t_max = 2000.0
+t_max = 10000.0
 seed = 5
 energy_every = 10.0
-checkpoint_every = 1000.0
+checkpoint_every = 2000.0
 [arrest]
 window = 100.0
 """
@@ -365,8 +365,8 @@ def b_scan(tmp_path_factory):
     d = tmp_path_factory.mktemp("fric")
     (d / "b.toml").write_text(SCAN_B)
     assert run_ensemble(str(d / "b.toml"), str(d / "b.h5"), quiet=True) == 0
-    (d / "b1.toml").write_text(SCAN_B.replace("b = [0.0, 2.0]", "b = [0.5, 2.0]").replace(
-        "f_ext = [1e-5, 3e-3]", "f_ext = 3e-3"))
+    (d / "b1.toml").write_text(SCAN_B.replace("b = [0.0, 0.5]", "b = [0.5, 2.0]").replace(
+        "f_ext = [1e-6, 3e-3]", "f_ext = 3e-3"))
     assert run_ensemble(str(d / "b1.toml"), str(d / "b1.h5"), quiet=True) == 0
     return d
 
@@ -391,7 +391,7 @@ def test_b_is_scanned_through_run_store_summary_and_figures(b_scan):
             h = len(dx) - 1 if g.attrs["status"] == "arrested" else len(dx) // 2
             hand.setdefault((p.get("b", 0.0), p["f_ext"]), []).append(dx[h:].mean())
     with store.open(path) as ens:
-        assert sorted({r.params.b for r in ens}) == [0.0, 2.0]
+        assert sorted({r.params.b for r in ens}) == [0.0, 0.5]
     rows = summary_table(path)
     assert {(r["b"], r["f_ext"]) for r in rows} == set(hand)
     for r in rows:
@@ -399,7 +399,7 @@ def test_b_is_scanned_through_run_store_summary_and_figures(b_scan):
                                                rel=1e-12)
     fig = plot.draw("drag", path)
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
-    assert len(fig.axes[0].containers) == 2 and any("b = 2" in t for t in labels), labels
+    assert len(fig.axes[0].containers) == 2 and any("b = 0.5" in t for t in labels), labels
     for cont, b in zip(fig.axes[0].containers, sorted({k[0] for k in hand})):
         xs, ys = cont.lines[0].get_data()
         for f, y in zip(xs, ys):
@@ -414,3 +414,46 @@ def test_b_is_scanned_through_run_store_summary_and_figures(b_scan):
     assert its[2.0] > its[0.5] > 0                 # more friction, more iterations
     fig = plot.draw("drag-velocity", b_scan / "b1.h5")
     assert len(fig.axes[0].lines) + len(fig.axes[0].containers) >= 2
+
+
+def test_the_solve_starts_from_the_extrapolated_history():
+    """In a slowly creeping packing the velocities are smooth in time: started from the
+    quadratic extrapolation of the last three steps, the solve needs a fraction of the
+    iterations of a cold start at the same state (a lost or stale history, or a
+    lower-order guess, costs iterations, not accuracy: only a count sees it).  Measured
+    here: 4.4 iterations per step against 34 cold; the linear extrapolation gives 11.9,
+    and the per-step count of the samples equals the steps' own."""
+    sim = compressed(b=1.0, steps=20000, f_ext=1e-5)
+    sim.params = sim.params.replace(cg_tol=1e-10)
+    s = sim.run(400, sample_every=100)
+    warm = s.cg_iters[1:].mean()
+    v = np.asfortranarray(np.zeros((sim.N, 2)))
+    cold, status = friction.friction_velocities(
+        x=sim._x, npairs=sim.n_pairs, zeta=1.0, b=1.0, f=sim.forces(), v=v, tol=1e-10,
+        maxit=1000, **sim._list.arrays)
+    assert status == 0 and warm < 0.25 * cold, (warm, cold)
+    steps1 = Simulation(sim.params, seed=3, stability="off")
+    steps1.set_state(sim.get_state())
+    one = [steps1.run(1, sample_every=1).cg_iters[-1] for _ in range(10)]
+    assert sim.run(10, sample_every=10).cg_iters[-1] == pytest.approx(np.mean(one))
+
+
+def test_quick_facts_that_hold_whatever_the_dissipation(b_scan):
+    """The --quick facts of the friction study (runs/results_friction.toml at CI size):
+    far below the threshold every run arrests and far above every run flows, with and
+    without friction (b / zeta = 0.5: with more friction a packing relaxes more slowly,
+    about as zeta + b z, and arrests later than this short t_max); an arrested state is force balanced (the dissipation cannot hold
+    a force), checked on the stored final positions with the all-pairs reference; and
+    in every sample the friction is internal: zeta N v_x + drag_x = N f_ext."""
+    from pyflow import store
+    with store.open(b_scan / "b.h5") as ens:
+        for rec in ens:
+            p = rec.params
+            assert rec.status == ("arrested" if p.f_ext < 1e-4 else "flowing"), rec
+            tr = rec.traces
+            assert np.allclose(p.zeta * p.N * tr["v_x"] + tr["drag_x"], p.N * p.f_ext,
+                               rtol=0, atol=1e-9 * p.N * p.f_ext + 1e-12)
+            if rec.status == "arrested":
+                fin = rec.final
+                F, _ = forces_energy(fin.positions, fin.diameters, tuple(fin.box), p)
+                assert np.abs(F).max() < 1e-3 * p.f_ext + 1e-6, (p.b, np.abs(F).max())
