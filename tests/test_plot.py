@@ -169,8 +169,23 @@ def test_stores_mixing_switch_settings_keep_their_lines(tmp_path):
     for fig in ("flow-fraction", "drag-velocity"):
         plot.render(fig, tmp_path / "m.h5", tmp_path / f"{fig}.png",
                     select={"boundary_substep": [True]})
-    with pytest.raises(plot.PlotError, match="also differ in boundary_substep"):
-        plot.render("anisotropy", tmp_path / "m.h5", tmp_path / "a.png")
+    # A-bar: one line per setting of the other varying keys (here the switch and
+    # f_ext), each the table of its own records
+    from pyflow.analysis.ensemble import abar_table
+    fig = plot.draw("anisotropy", tmp_path / "m.h5", lags=[50.0])
+    drawn = {t.get_text() for t in fig.axes[0].get_legend().get_texts()}
+    assert len(drawn) == 4 and any("boundary_substep" in t for t in drawn), drawn
+    checked = 0
+    with store.open(tmp_path / "m.h5") as ens:
+        for cont, (sub, f) in zip(fig.axes[0].containers,
+                                  [(False, 1e-3), (False, 1e-2), (True, 1e-3), (True, 1e-2)]):
+            recs = ens.select(boundary_substep=[sub], f_ext=[f])
+            want = abar_table(recs, [50.0])
+            (delta,) = want
+            if 50.0 in want[delta]:
+                assert cont.lines[0].get_data()[1][0] == pytest.approx(want[delta][50.0][0])
+                checked += 1
+    assert checked >= 2
     # the command line takes options before and after the stores
     r = subprocess.run([sys.executable, "-m", "pyflow.plot", "drag", "--select",
                         "boundary_substep=true", "m.h5", "-o", "d.png", "--labels", "x"],

@@ -326,12 +326,10 @@ def test_costs_stay_linear_in_the_run(tmp_path):
     segment holds only the samples since the previous one, and a merge links task
     files without rewriting them."""
     from pyflow.ensemble.config import parse_config
-    from pyflow.ensemble.task import TaskRun, TraceBuffer
+    from pyflow.ensemble.task import TRACE_KEYS, TaskRun, TraceBuffer
     buf, caps = TraceBuffer(1), set()
     for _ in range(1000):
-        buf.append({k: np.zeros(3) for k in ("t", "e_pair", "e_wall", "e_obs", "drag_x",
-                                               "drag_y", "v_x", "v_y", "max_disp", "f_max",
-                                               "contacts")})
+        buf.append({k: np.zeros(3) for k in TRACE_KEYS})
         caps.add(len(buf._a["t"]))
     assert len(buf) == 3000 and len(caps) <= 13          # log2(3000) reallocations
     cfg = parse_config(SCAN.replace("realizations = 3", "realizations = 1"))

@@ -83,6 +83,7 @@ class CellSummary:
     velocity: tuple = (math.nan, math.nan)
     energy: tuple = (math.nan, math.nan)        # E/N
     runs: list = field(default_factory=list)    # the RunMeans of the cell
+    method: str = "euler"                       # the integrator of the cell's runs
 
     @property
     def finished(self) -> int:
@@ -94,11 +95,15 @@ class CellSummary:
         return self.finished > 0 and self.flowing == self.finished
 
 
-def cell_summary(params, records) -> CellSummary:
-    """The summary of one cell from its TaskRecords (read one at a time)."""
+def cell_summary(params, records, method: str | None = None) -> CellSummary:
+    """The summary of one cell from its TaskRecords (read one at a time); method: the
+    cell's integrator (default: that of its first record, else 'euler')."""
     cs = CellSummary(params, counts={s: 0 for s in STATUSES})
+    cs.method = method or "euler"
     arrest = []
-    for rec in records:
+    for i, rec in enumerate(records):
+        if method is None and i == 0:
+            cs.method = getattr(rec, "method", "euler")
         cs.counts[rec.status] = cs.counts.get(rec.status, 0) + 1
         if rec.status == "arrested":
             arrest.append(rec.arrest_time)
@@ -117,17 +122,21 @@ def cell_summary(params, records) -> CellSummary:
     return cs
 
 
-def cell_key(p) -> str:
-    """The identity of a parameter cell (its full parameters) as a string."""
-    return json.dumps(p.identity(), sort_keys=True)
+def cell_key(p, method: str = "euler") -> str:
+    """The identity of a parameter cell (its full parameters and, unless it is the
+    default 'euler', its method) as a string."""
+    ident = p.identity() if method == "euler" else {**p.identity(), "method": method}
+    return json.dumps(ident, sort_keys=True)
 
 
 def group_cells(records) -> list[tuple[object, list]]:
-    """[(Params, [task ids])] of the records grouped by their full parameters, in the
-    order of first appearance (iterating a store: task-id order, i.e. cell order)."""
+    """[(Params, [task ids])] of the records grouped by their full parameters and
+    method, in the order of first appearance (iterating a store: task-id order, i.e.
+    cell order); a group's method is that of its records."""
     cells: dict = {}
     for rec in records:
-        cells.setdefault(cell_key(rec.params), (rec.params, []))[1].append(rec.task_id)
+        key = cell_key(rec.params, getattr(rec, "method", "euler"))
+        cells.setdefault(key, (rec.params, []))[1].append(rec.task_id)
     return list(cells.values())
 
 
@@ -154,12 +163,18 @@ def varying_keys(params, but: str = "") -> list[str]:
 
 def lines(cells: list[CellSummary], along: str = "f_ext") -> dict[tuple, list]:
     """{((key, value), ...): [CellSummary sorted by `along`]}: one line per combination
-    of every parameter but `along` that differs between the cells (phi first)."""
-    other = sorted(varying_keys([c.params for c in cells], along),
-                   key=lambda k: (k != "phi", k))
+    of every parameter but `along` that differs between the cells (phi first), and of
+    the method when it differs."""
+    other = varying_keys([c.params for c in cells], along)
+    if len({c.method for c in cells}) > 1:
+        other.append("method")
+    other.sort(key=lambda k: (k != "phi", k))
+
+    def value(c, k):
+        return c.method if k == "method" else getattr(c.params, k)
     out: dict = {}
     for c in cells:
-        out.setdefault(tuple((k, getattr(c.params, k)) for k in other), []).append(c)
+        out.setdefault(tuple((k, value(c, k)) for k in other), []).append(c)
     for cs in out.values():
         cs.sort(key=lambda c: getattr(c.params, along))
     return out
@@ -245,6 +260,18 @@ def abar_table(records, lags, along: str = "delta", local_bins=None) -> dict:
             table[v][lag] = (float(pooled.mean()), float(err), int(len(pooled)), len(runs),
                              row["left"])
     return table
+
+
+def abar_lines(records, lags, along: str = "delta", local_bins=None) -> dict:
+    """{line: abar_table of its records}, one line per combination of the parameters
+    other than `along` that the records vary (key: ((name, value), ...); () when
+    only `along` varies), in a stable order."""
+    vary = other_varying(records, along)
+    combos: dict = {}
+    for r in records:
+        combos.setdefault(tuple((k, getattr(r.params, k)) for k in vary), []).append(r)
+    return {combo: abar_table(rs, lags, along, local_bins)
+            for combo, rs in sorted(combos.items(), key=lambda kv: str(kv[0]))}
 
 
 def fmt_value(v) -> str:

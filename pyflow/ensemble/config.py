@@ -6,7 +6,9 @@
 [run]     realizations, t_max, seed, energy_every, snapshot_times | snapshot_every,
           checkpoint_every, skin (all times in t0 units; each must be a whole number
           of steps dt, for every dt of the scan).
-          method ('euler' | 'heun'), stability ('error' | 'warn' | 'off'), cg_maxiter
+          method ('euler' | 'heun', or a list of them: a scan, cells = model cells x
+          methods, the method varying fastest; a model cell's tasks get the same seeds
+          under every method), stability ('error' | 'warn' | 'off'), cg_maxiter
           (the friction solve's iteration bound, b > 0 only; default 1000).
 [arrest]  window, energy_rtol, disp_tol, flow_vfrac (see pyflow/ensemble/arrest.py).
 [monitor] wall_tol, obstacle_tol, energy_jump (run-time monitors, pyflow/engine/simulation.py).
@@ -28,7 +30,7 @@ import numpy as np
 from .arrest import ArrestRule
 from ..engine.geometry import channel_box
 from ..engine.params import Params
-from ..engine.simulation import CG_MAXITER
+from ..engine.simulation import CG_MAXITER, METHODS
 from ..store.layout import task_id
 
 __all__ = ["ConfigError", "EnsembleConfig", "Task", "DEFAULT_CONFIG", "load_config",
@@ -68,7 +70,7 @@ flow_vfrac = 0.05
 _RUN_KEYS = {
     "realizations": int, "t_max": float, "seed": int, "energy_every": float,
     "snapshot_times": list, "snapshot_every": float, "checkpoint_every": float,
-    "skin": float, "method": str, "stability": str, "cg_maxiter": int,
+    "skin": float, "method": "method", "stability": str, "cg_maxiter": int,
 }
 _RUN_DEFAULTS = {"snapshot_times": None, "snapshot_every": None, "skin": 0.3,
                  "method": "euler", "stability": "error", "cg_maxiter": CG_MAXITER}
@@ -86,6 +88,7 @@ class Task:
     params: Params
     seed_entropy: int
     seed_key: tuple[int, int]  # SeedSequence spawn key: (cell hash, realization)
+    method: str = "euler"      # the integrator ([run] method): not part of the seed
 
     @property
     def task_id(self) -> str:
@@ -109,17 +112,26 @@ class EnsembleConfig:
     skin: float
     arrest: ArrestRule
     cells: tuple[Params, ...] = field(repr=False)
-    method: str = "euler"
+    #: the method of every run; None with a method scan (then see cell_methods)
+    method: str | None = "euler"
     stability: str = "error"
     monitor: dict = field(default_factory=dict)
     cg_maxiter: int = CG_MAXITER
+    #: the methods of [run] method, in order, and whether they are a scan (a list)
+    methods: tuple[str, ...] = ("euler",)
+    method_scan: bool = False
+
+    @property
+    def cell_methods(self) -> tuple[str, ...]:
+        """The method of every cell (cells = model cells x methods, method fastest)."""
+        return tuple(self.methods[c % len(self.methods)] for c in range(len(self.cells)))
 
     def tasks(self) -> list[Task]:
         out = []
-        for c, p in enumerate(self.cells):
-            key = _cell_hash(p)
+        for c, (p, method) in enumerate(zip(self.cells, self.cell_methods)):
+            key = _cell_hash(p)          # the model cell's: the same under every method
             for r in range(self.realizations):
-                out.append(Task(len(out), c, r, p, self.seed, (key, r)))
+                out.append(Task(len(out), c, r, p, self.seed, (key, r), method))
         return out
 
     def steps(self, p: Params, t: float) -> int:
@@ -148,6 +160,13 @@ def _typed(table: str, key: str, value, kind):
     if kind is str:
         if not isinstance(value, str):
             raise ConfigError(f"{where} = {value!r}: expected a string")
+        return value
+    if kind == "method":                       # a string, or a list of them (a scan)
+        names = value if isinstance(value, list) else [value]
+        if not names or any(not isinstance(n, str) or n not in METHODS for n in names) \
+                or len(set(names)) != len(names):
+            raise ConfigError(f"{where} = {value!r}: allowed {', '.join(map(repr, METHODS))} "
+                              "or a list of them without repeats")
         return value
     if kind is list:
         if not isinstance(value, list):
@@ -270,12 +289,11 @@ def parse_config(text: str) -> EnsembleConfig:
         raise ConfigError("[run] snapshot_times must be increasing without repeats")
     for key in ("t_max", "energy_every", "checkpoint_every"):
         _multiple_of_dt(key, r[key], cells)
-    if r["method"] not in ("euler", "heun"):
-        raise ConfigError(f"[run] method = {r['method']!r}: allowed 'euler', 'heun'")
+    methods = tuple(r["method"]) if isinstance(r["method"], list) else (r["method"],)
     if r["stability"] not in ("error", "warn", "off"):
         raise ConfigError(f"[run] stability = {r['stability']!r}: allowed 'error', 'warn', "
                           "'off'")
-    if r["method"] != "euler" and any(p.boundary_substep for p in cells):
+    if any(m != "euler" for m in methods) and any(p.boundary_substep for p in cells):
         raise ConfigError(f"[run] method = {r['method']!r} with [model] boundary_substep = "
                           "true: the seed-code sub-step scheme is defined for method = "
                           "'euler' only")
@@ -331,9 +349,12 @@ def parse_config(text: str) -> EnsembleConfig:
     return EnsembleConfig(text=text, scan=scan, fixed=fixed, realizations=r["realizations"],
                           t_max=r["t_max"], seed=r["seed"], energy_every=r["energy_every"],
                           snapshot_times=tuple(snaps), checkpoint_every=r["checkpoint_every"],
-                          skin=r["skin"], arrest=rule, cells=tuple(cells),
-                          method=r["method"], stability=r["stability"], monitor=dict(mon),
-                          cg_maxiter=r["cg_maxiter"])
+                          skin=r["skin"], arrest=rule,
+                          cells=tuple(p for p in cells for _ in methods),
+                          method=None if isinstance(r["method"], list) else methods[0],
+                          stability=r["stability"], monitor=dict(mon),
+                          cg_maxiter=r["cg_maxiter"], methods=methods,
+                          method_scan=isinstance(r["method"], list))
 
 
 def load_config(path: str | None) -> EnsembleConfig:

@@ -3,8 +3,9 @@
 Distributes independent realizations over MPI ranks (or runs them in one process
 without mpirun), writes every finished task to disk before taking in the next result,
 checkpoints tasks in flight, resumes an interrupted run, and ends with the flow-
-fraction table and plot.  ``python -m pyflow.ensemble summary OUT.h5`` prints the table
-of any ensemble file.
+fraction table and plot.  ``python -m pyflow.ensemble summary OUT.h5 [--at T]`` prints
+the table of any ensemble file (at T: as it stood at time T); ``--extend`` continues
+the flowing runs of a store to a larger t_max (pyflow/ensemble/extend.py).
 
 Scheduling: rank 0 owns the file and hands out tasks one at a time to whichever rank
 asks; between chunks of its own task it serves the others, so all P ranks compute.
@@ -16,7 +17,6 @@ from __future__ import annotations
 from .. import _threads  # noqa: F401  (before numpy: one core per process)
 
 import argparse
-import json
 import signal
 import sys
 import time
@@ -24,11 +24,12 @@ from collections import deque
 from pathlib import Path
 
 from .. import store
-from .config import ConfigError, EnsembleConfig, load_config
+from .config import ConfigError, EnsembleConfig, load_config, parse_config
+from .extend import check_states, extension_error, extension_provenance, pending, resume_point
 from ..analysis.flow import wilson_interval
 from . import launch
-from .summary import (cell_summaries, critical_forces, format_table, summary_rows,
-                      summary_table)
+from .summary import (cell_summaries, critical_forces, format_table, summary_command,
+                      summary_rows, summary_table)
 from .progress import Progress
 from .provenance import canonical, now, provenance
 from .task import Stopped, TaskRun
@@ -70,31 +71,59 @@ def mpi_world():
     return MPI.COMM_WORLD, MPI
 
 
-def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int):
-    """Create or check OUT.h5 (rank 0); returns the set of finished task ids."""
+def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int,
+             extend: bool = False):
+    """Create or check OUT.h5 (rank 0); returns (finished task ids, pending task ids:
+    finished short of t_max, to continue; see pyflow/ensemble/extend.py).  With
+    extend, a config that differs from the stored one only by a larger t_max replaces
+    it (after every check passed: a refused extension changes nothing)."""
     if force:
         store.remove(out)
     parts = store.parts_dir(out)
     if out.exists():
+        new_prov = None
         try:
             with store.open(out) as ens:
                 stored = str(ens.provenance.get("config_canonical", ""))
-                finished = set(ens.task_ids)
+                if stored != canonical(cfg):
+                    try:
+                        old = parse_config(ens.config_text)
+                        why = extension_error(old, cfg)
+                    except ConfigError as exc:
+                        old, why = None, f"--extend: the store's config does not parse ({exc})"
+                    if not extend:
+                        hint = ("; only [run] t_max is larger: add --extend to continue the "
+                                "flowing runs" if why is None and cfg.t_max > old.t_max else "")
+                        raise ConfigError(
+                            f"{out} holds a different configuration: rerun with the config "
+                            "stored in it (python -m pyflow.ensemble summary "
+                            f"{out} --config prints it), or use --force or a new -o{hint}")
+                    if why is not None:
+                        raise ConfigError(why)
+                    check_states(ens, cfg)
+                    new_prov = extension_provenance(ens, old, cfg, now())
+                if new_prov is not None or "extensions" in ens.provenance:
+                    recs = list(ens)
+                    pend = {r.task_id for r in recs if pending(r, cfg)}
+                    finished = {r.task_id for r in recs} - pend
+                else:
+                    pend, finished = set(), set(ens.task_ids)
         except (OSError, store.StoreError) as exc:
             raise ConfigError(f"{out} exists but is not a readable pyflow ensemble ({exc}); "
                               "use --force to overwrite it or choose another -o") from None
-        if stored != canonical(cfg):
-            raise ConfigError(f"{out} holds a different configuration: rerun with the "
-                              "config stored in it (python -m pyflow.ensemble summary "
-                              f"{out} --config prints it), or use --force or a new -o")
-        return finished
+        if new_prov is not None:
+            store.merge(out, new_prov, config_text=cfg.text)     # one atomic rewrite
+        return finished, pend
+    if extend:
+        raise ConfigError(f"--extend: {out} does not exist (an extension continues the runs "
+                          "of an existing store)")
     if parts.exists() and any(parts.iterdir()):
         raise ConfigError(f"{parts} exists without {out}: the parts of another store's "
                           "run; use --force to start over")
     prov = provenance(MPI, size)
     prov["config_canonical"] = canonical(cfg)
     store.create(out, cfg.text, prov)
-    return set()
+    return set(), set()
 
 
 def dispatch_order(tasks, finished) -> list:
@@ -106,7 +135,7 @@ def dispatch_order(tasks, finished) -> list:
 
 # Long on purpose: the scheduler's event loop; its small closures share the loop's
 # state (queue, busy ranks, own task, stopping), which splitting would scatter.
-def _root(comm, MPI, cfg, out, finished, log_every) -> int:
+def _root(comm, MPI, cfg, out, finished, log_every, pend=frozenset()) -> int:
     tasks = cfg.tasks()
     todo = deque(dispatch_order(tasks, finished))
     size = comm.Get_size()
@@ -122,7 +151,7 @@ def _root(comm, MPI, cfg, out, finished, log_every) -> int:
             return
         if todo and not stopping:
             t = todo.popleft()
-            comm.send((t.index, store.read_checkpoint(out, t)), dest=dest, tag=TAG_TASK)
+            comm.send((t.index, resume_point(out, t, pend)), dest=dest, tag=TAG_TASK)
             busy[dest] = t.index
             prog.update(running=len(busy) + (own is not None))
         else:
@@ -170,7 +199,7 @@ def _root(comm, MPI, cfg, out, finished, log_every) -> int:
                 own = None
         if own is None and todo and not stopping:
             own = TaskRun(cfg, todo.popleft())
-            ck = store.read_checkpoint(out, own.task)
+            ck = resume_point(out, own.task, pend)
             if ck is not None:
                 own.restore(ck)
             prog.update(running=len(busy) + 1)
@@ -242,10 +271,12 @@ def _guard(comm, size, fn, *args):
 
 
 def run_ensemble(config: str | None, out: str, force: bool = False,
-                 log_every: float = 60.0, quiet: bool = False) -> int:
+                 log_every: float = 60.0, quiet: bool = False, extend: bool = False) -> int:
     """Run (or resume) the ensemble of `config` into `out` on every rank of COMM_WORLD;
     returns the exit code (0, EXIT_CONFIG, EXIT_SIGINT or EXIT_SIGTERM).  SIGINT and
-    SIGTERM stop the run cleanly; the handlers in force before are restored on return."""
+    SIGTERM stop the run cleanly; the handlers in force before are restored on return.
+    extend: `config` may differ from the stored one by a larger [run] t_max; the runs
+    that were flowing or undecided continue to it (pyflow/ensemble/extend.py)."""
     comm, MPI = mpi_world()
     rank, size = comm.Get_rank(), comm.Get_size()
     _stop_signal["sig"] = 0                 # a signal of an earlier run is not ours
@@ -255,6 +286,9 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
         out = Path(out)
         # every rank parses the config: errors are found before any file is touched
         err = launch.check_world(size)
+        if err is None and extend and force:
+            err = ("--extend and --force: --force discards the store that --extend would "
+                   "continue; give one of them")
         cfg = None
         if err is None:
             try:
@@ -264,7 +298,7 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
         if rank == 0 and err is None:
             try:                             # one writer per store, before any change
                 lock = store_lock.acquire(out)
-                finished = _prepare(cfg, out, force, MPI, size)
+                finished, pend = _prepare(cfg, out, force, MPI, size, extend)
             except (ConfigError, store_lock.StoreLocked) as exc:
                 err = str(exc)
         if size > 1:                 # any rank's error stops every rank, rank 0 tells
@@ -281,8 +315,9 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
             n = len(cfg.tasks())
             print(f"pyflow.ensemble: {len(cfg.cells)} parameter cell(s) x {cfg.realizations} "
                   f"realization(s) = {n} tasks on {size} rank(s), {len(finished)} already "
-                  f"finished; output {out}", file=sys.stderr, flush=True)
-        code = _guard(comm, size, _root, comm, MPI, cfg, out, finished, log_every)
+                  f"finished{f', {len(pend)} to extend to t_max' if pend else ''}; output "
+                  f"{out}", file=sys.stderr, flush=True)
+        code = _guard(comm, size, _root, comm, MPI, cfg, out, finished, log_every, pend)
         if code == 0 and not quiet:
             _closing_report(out)
         if size > 1:
@@ -317,28 +352,7 @@ def _closing_report(out: Path) -> None:
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "summary":
-        ap = argparse.ArgumentParser(prog="python -m pyflow.ensemble summary",
-                                     description="Flow-fraction table of an ensemble file.")
-        ap.add_argument("store", help="OUT.h5")
-        ap.add_argument("--config", action="store_true", help="print the stored config")
-        ap.add_argument("--json", action="store_true", help="rows as JSON")
-        a = ap.parse_args(argv[1:])
-        try:
-            if a.config:
-                print(store.stored_config(a.store))
-                return 0
-            cells = cell_summaries(a.store)
-            rows = summary_rows(*cells)
-        except (OSError, store.StoreError, ConfigError) as exc:
-            print(f"pyflow.ensemble summary: error: {exc}", file=sys.stderr)
-            return EXIT_CONFIG
-        if a.json:
-            print(json.dumps(rows, indent=1))
-        else:
-            print(format_table(rows))
-            for line in critical_forces(cells[0]):
-                print(line)
-        return 0
+        return summary_command(argv[1:])
     ap = argparse.ArgumentParser(prog="python -m pyflow.ensemble", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("config", nargs="?", help="CONFIG.toml (default: the embedded small "
@@ -346,6 +360,9 @@ def main(argv=None) -> int:
     ap.add_argument("-o", "--output", default="ensemble.h5", help="OUT.h5 (default %(default)s)")
     ap.add_argument("--force", action="store_true",
                     help="discard an existing OUT.h5 (and its parts) and start over")
+    ap.add_argument("--extend", action="store_true",
+                    help="CONFIG differs from OUT.h5's config only by a larger [run] t_max: "
+                    "the runs that were flowing or undecided continue to it")
     ap.add_argument("--log-every", type=float, default=60.0,
                     help="seconds between progress lines when not on a terminal")
     ap.add_argument("--print-default", action="store_true", help="print the default config")
@@ -354,7 +371,8 @@ def main(argv=None) -> int:
         from .config import DEFAULT_CONFIG
         print(DEFAULT_CONFIG, end="")
         return 0
-    return run_ensemble(a.config, a.output, force=a.force, log_every=a.log_every)
+    return run_ensemble(a.config, a.output, force=a.force, log_every=a.log_every,
+                        extend=a.extend)
 
 
 if __name__ == "__main__":

@@ -59,7 +59,10 @@ def canonical(cfg: EnsembleConfig) -> str:
                        "seed": cfg.seed, "energy_every": cfg.energy_every,
                        "snapshot_times": list(cfg.snapshot_times),
                        "checkpoint_every": cfg.checkpoint_every, "skin": cfg.skin,
-                       "arrest": vars(cfg.arrest), "method": cfg.method,
+                       "arrest": vars(cfg.arrest),
+                       # a single method as before (stores made before resume); a scan
+                       # as its list (the cells then repeat per method)
+                       "method": list(cfg.methods) if cfg.method_scan else cfg.method,
                        "stability": cfg.stability, "monitor": cfg.monitor,
                        # only where it differs from the default: stores made before it
                        # existed keep their meaning

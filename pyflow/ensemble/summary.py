@@ -1,19 +1,26 @@
-"""The flow-fraction table of a store: ``python -m pyflow.ensemble summary OUT.h5``.
+"""The flow-fraction table of a store: ``python -m pyflow.ensemble summary OUT.h5
+[--at T] [--json] [--config]``.
 
 Every number comes from pyflow.analysis.ensemble (cell_summary, line_critical_force);
 this module only lays them out.  A value that does not apply (the mean arrest time of
-a cell where no run arrested) prints as '-', never 'nan'.
+a cell where no run arrested) prints as '-', never 'nan'.  at = T reads the verdicts
+and means as they stood at time T (pyflow/ensemble/reading_time.py).
 """
 from __future__ import annotations
 
+import argparse
+import json
 import math
+import sys
 
 from .. import store
 from ..analysis.ensemble import (cell_summary, fmt_value, line_critical_force, line_label,
                                  lines)
-from .config import parse_config
+from .config import ConfigError, parse_config
+from .reading_time import check_reading_time, records_at
 
-__all__ = ["cell_summaries", "summary_table", "summary_rows", "critical_forces", "format_table", "fmt_value"]
+__all__ = ["cell_summaries", "summary_table", "summary_rows", "critical_forces", "format_table",
+           "fmt_value", "summary_command"]
 
 _HEAD = {"realizations": "real", "finished": "fin", "flowing": "flow", "arrested": "arr",
          "undecided": "und", "unstable": "unst", "failed": "fail",
@@ -22,33 +29,39 @@ _HEAD = {"realizations": "real", "finished": "fin", "flowing": "flow", "arrested
          "mean_velocity": "<v_x>", "mean_energy": "<E/N>"}
 
 
-def cell_summaries(path) -> tuple[list, list, int]:
+def cell_summaries(path, at: float | None = None) -> tuple[list, list, int]:
     """([CellSummary] in cell order, scanned keys, realizations) of a store.  Cells come from the
     stored config (so cells without a finished task still show); records are read one
-    at a time."""
+    at a time.  The scanned keys end with 'method' when [run] method is a list.
+    at: the verdicts and means as they stood at time T (ConfigError naming --at if T
+    is not a sampled time in 0 < T <= t_max)."""
     with store.open(path) as ens:
         cfg = parse_config(ens.config_text)
+        if at is not None:
+            at = check_reading_time(at, cfg)
         by_cell: dict = {}
         for rec in ens:
             by_cell.setdefault(rec.cell, []).append(rec.task_id)
         out = []
-        for c, p in enumerate(cfg.cells):
-            out.append(cell_summary(p, (ens[t] for t in by_cell.get(c, []))))
-        return out, list(cfg.scan), cfg.realizations
+        for c, (p, m) in enumerate(zip(cfg.cells, cfg.cell_methods)):
+            recs = records_at((ens[t] for t in by_cell.get(c, [])), cfg, at)
+            out.append(cell_summary(p, recs, method=m))
+        return out, list(cfg.scan) + (["method"] if cfg.method_scan else []), cfg.realizations
 
 
-def summary_table(path) -> list[dict]:
+def summary_table(path, at: float | None = None) -> list[dict]:
     """One row per parameter cell: the scanned keys (native types: str, bool, float),
     counts, flow fraction with its Wilson interval, and the per-cell means (None where
-    a value does not apply)."""
-    return summary_rows(*cell_summaries(path))
+    a value does not apply); at: as they stood at time T (cell_summaries)."""
+    return summary_rows(*cell_summaries(path, at))
 
 
 def summary_rows(cells, scan, realizations) -> list[dict]:
     """summary_table's rows from cell_summaries' result."""
     rows = []
     for c, cs in enumerate(cells):
-        row = {k: getattr(cs.params, k) for k in scan} or {"cell": c}
+        row = {k: cs.method if k == "method" else getattr(cs.params, k)
+               for k in scan} or {"cell": c}
         row.update(realizations=realizations, finished=cs.finished, **cs.counts,
                    flow_fraction=cs.flow_fraction, ff_low=cs.ff_low, ff_high=cs.ff_high,
                    mean_arrest_time=cs.mean_arrest_time, mean_drag=cs.drag[0],
@@ -58,12 +71,16 @@ def summary_rows(cells, scan, realizations) -> list[dict]:
     return rows
 
 
-def critical_forces(path_or_cells) -> list[str]:
-    """One line per line of cells (every parameter but f_ext that differs): f_c with
-    its interval, or what the scan resolves of it."""
+def critical_forces(path_or_cells, at: float | None = None) -> list[str]:
+    """One line per line of cells (every parameter but f_ext that differs, and the
+    method when it does): f_c with its interval, or what the scan resolves of it.
+    at: read at time T (a store path only: CellSummaries are read already)."""
     cells = path_or_cells
     if not isinstance(cells, list):
-        cells = cell_summaries(path_or_cells)[0]
+        cells = cell_summaries(path_or_cells, at)[0]
+    elif at is not None:
+        raise ValueError("critical_forces(cells, at=...): the cells are read already; give "
+                         "the store's path, or cells from cell_summaries(path, at)")
     if len({c.params.f_ext for c in cells}) < 2:
         return []
     out = []
@@ -84,3 +101,35 @@ def format_table(rows: list[dict]) -> str:
     widths = [max(len(x) for x in col) for col in cols]
     return "\n".join("  ".join(col[i].rjust(w) for col, w in zip(cols, widths))
                      for i in range(len(rows) + 1))
+
+
+def summary_command(argv) -> int:
+    """``python -m pyflow.ensemble summary``: prints the table (or --json rows, or the
+    stored --config); returns the exit code (2: an unreadable store or a bad --at)."""
+    ap = argparse.ArgumentParser(prog="python -m pyflow.ensemble summary",
+                                 description="Flow-fraction table of an ensemble file.")
+    ap.add_argument("store", help="OUT.h5")
+    ap.add_argument("--config", action="store_true", help="print the stored config")
+    ap.add_argument("--json", action="store_true", help="rows as JSON")
+    ap.add_argument("--at", type=float, metavar="T",
+                    help="the verdicts, means and f_c as they stood at time T (a whole "
+                    "number of energy_every, 0 < T <= t_max), from the stored traces")
+    a = ap.parse_args(argv)
+    try:
+        if a.config:
+            print(store.stored_config(a.store))
+            return 0
+        cells = cell_summaries(a.store, at=a.at)
+        rows = summary_rows(*cells)
+    except (OSError, store.StoreError, ConfigError) as exc:
+        print(f"pyflow.ensemble summary: error: {exc}", file=sys.stderr)
+        return 2
+    if a.json:
+        print(json.dumps(rows, indent=1))
+        return 0
+    if a.at is not None:
+        print(f"as read at t = {a.at:g} (pyflow/ensemble/reading_time.py):")
+    print(format_table(rows))
+    for line in critical_forces(cells[0]):
+        print(line)
+    return 0

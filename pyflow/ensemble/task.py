@@ -95,7 +95,7 @@ class TaskRun:
         self.buffer = TraceBuffer(int(self.cfg.t_max / self.cfg.energy_every) + 2)
         try:
             self.sim = Simulation(p, seed=self.task.seed_sequence(), skin=self.cfg.skin,
-                                  method=self.cfg.method, stability=self.cfg.stability,
+                                  method=self.task.method, stability=self.cfg.stability,
                                   monitor=self.cfg.monitor, cg_maxiter=self.cfg.cg_maxiter)
         except ValueError as exc:      # e.g. this seed's diameters: recorded, never fatal
             self.sim, self.status, self.error = None, "failed", str(exc)
@@ -139,7 +139,10 @@ class TaskRun:
         return ck
 
     def restore(self, ck: dict) -> None:
-        """Continue from store.read_checkpoint's joined record."""
+        """Continue from store.read_checkpoint's joined record, or from a finished
+        record being extended to a longer t_max (ck['from_record'], built by
+        pyflow.ensemble.extend.resume_point: its samples are in no checkpoint segment
+        yet, so the first segment written from here holds the whole history)."""
         self.sim.set_state(ck["state"])
         self.buffer = TraceBuffer(len(ck["traces"]["t"]) + self._end // self._k + 2)
         self.buffer.append({k: np.asarray(v) for k, v in ck["traces"].items()})
@@ -150,6 +153,8 @@ class TaskRun:
         self.wall_seconds = float(ck["wall_seconds"])
         self._seq = int(ck["seq"])
         self._ck_samples, self._ck_snaps = len(self.buffer), len(self.snap_t)
+        if ck.get("from_record"):
+            self._ck_samples = self._ck_snaps = 0
         self._good = self.sim.get_state()
 
     # ---- running -----------------------------------------------------------------
@@ -256,4 +261,6 @@ class TaskRun:
                               -1, self.task.params.N)},
             "final": {"positions": pos, "image": img[:, 0], "image_y": img[:, 1],
                       "diameters": self.sim.diameters, "box": np.asarray(self.sim.box)},
+            # the full state (Simulation.get_state): a longer t_max continues from it
+            "state": self.sim.get_state(),
         }

@@ -19,17 +19,18 @@ __all__ = ["store_lines", "fig_flow_fraction", "fig_drag", "fig_drag_velocity",
 
 
 def _pooled_cells(enss, select) -> list:
-    """CellSummaries over several stores of one model: a cell present in several
-    stores pools their runs."""
+    """CellSummaries over several stores of one model: a cell (parameters and method)
+    present in several stores pools their runs."""
     groups: dict = {}
     for ens in enss:
         try:
             recs = ens.select(**select) if select else list(ens)
         except StoreError as exc:
             raise PlotError(f"--{exc}") from None
-        for p, ids in red.group_cells(recs):
-            groups.setdefault(red.cell_key(p), (p, []))[1].extend((ens, t) for t in ids)
-    return [red.cell_summary(p, (e[t] for e, t in refs)) for p, refs in groups.values()]
+        for rec in recs:
+            key = red.cell_key(rec.params, rec.method)
+            groups.setdefault(key, (rec.params, rec.method, []))[2].append((ens, rec.task_id))
+    return [red.cell_summary(p, (e[t] for e, t in refs), m) for p, m, refs in groups.values()]
 
 
 def _select(ens, select):
@@ -156,16 +157,12 @@ def fig_drag_velocity(enss, opt, ax=None):
 
 
 def anisotropy_data(ens, lags, select=None, local_bins=None) -> dict:
-    """pyflow.analysis.ensemble.abar_table of a store that varies delta only (after
-    select); a store that also varies another parameter is refused."""
+    """pyflow.analysis.ensemble.abar_lines of a store (after select): one A-bar table
+    per combination of the other parameters it varies (key () when only delta
+    varies)."""
     recs = ens.select(**select) if select else list(ens)
-    other = red.other_varying(recs, "delta")
-    if other:
-        raise PlotError(f"{ens.path}: A-bar pools the runs of one delta value, but the tasks "
-                        f"also differ in {', '.join(other)}; use a store that scans delta "
-                        "only, or --select")
     try:
-        return red.abar_table(recs, lags, "delta", local_bins)
+        return red.abar_lines(recs, lags, "delta", local_bins)
     except ValueError as exc:                 # irregular snapshots: the message says
         raise PlotError(str(exc)) from None
 
@@ -179,17 +176,23 @@ def fig_anisotropy(ens, opt, ax=None):
     t = with_snaps[0].snapshot_times
     spacing = float(np.median(np.diff(t)))
     lags = opt.lags or tuple(spacing * m for m in (1, 4, 16) if m < len(t))
-    table = anisotropy_data(ens, lags, opt.select)
-    if not any(lag in per for per in table.values() for lag in lags):
+    lines = anisotropy_data(ens, lags, opt.select)
+    if not any(lag in per for table in lines.values() for per in table.values()
+               for lag in lags):
         raise PlotError(f"no snapshot pair at lags {lags} inside the steady windows of "
                         f"{ens.path}")
     fig, ax = new_axes(ax, wide=False)
-    for lag in lags:
-        pts = [(dl, *table[dl][lag][:2]) for dl in sorted(table) if lag in table[dl]]
-        if pts:
-            x, y, e = np.array(pts).T
-            ax.errorbar(x, y, yerr=np.nan_to_num(e), marker="o", capsize=3,
-                        label=rf"$\Delta t$ = {lag:g}")
+    styles = ("-", "--", ":", "-.")
+    for n, (combo, table) in enumerate(lines.items()):
+        pre = line_label(combo) + ", " if combo else ""
+        for i, lag in enumerate(lags):
+            pts = [(dl, *table[dl][lag][:2]) for dl in sorted(table) if lag in table[dl]]
+            if pts:
+                x, y, e = np.array(pts).T
+                ax.errorbar(x, y, yerr=np.nan_to_num(e), marker="o", capsize=3,
+                            color=f"C{n}" if combo else None,
+                            ls=styles[i % len(styles)] if combo else "-",
+                            label=pre + rf"$\Delta t$ = {lag:g}")
     ax.set_xlabel(r"polydispersity $\delta$")
     ax.set_ylabel(r"$\overline{A}$")
     ax.set_ylim(bottom=0)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -69,15 +70,17 @@ class FinalState:
 
 
 class TaskRecord:
-    """One finished task of a store (see the module docstring)."""
+    """One finished task of a store (see the module docstring).  default_method is the
+    method of records written before tasks recorded theirs (the store's [run] method)."""
 
-    def __init__(self, source: _Source):
+    def __init__(self, source: _Source, default_method: str = "euler"):
         self._src = source
         self._traces = None
-        a = source.read(lambda g: dict(g.attrs))
+        a, self.has_state = source.read(lambda g: (dict(g.attrs), "state" in g))
         self.task_id = source.name
         self.status = text(a["status"])
         self.error = text(a["error"])
+        self.method = text(a["method"]) if "method" in a else default_method
         for k in ("arrest_time", "detect_time", "t_end", "wall_seconds"):
             setattr(self, k, float(a[k]))
         for k in ("steps", "n_builds", "cell", "realization", "task_index", "seed_entropy"):
@@ -120,6 +123,14 @@ class TaskRecord:
                                           "box"))))
 
     @property
+    def state(self) -> dict[str, np.ndarray] | None:
+        """The full Simulation state at t_end (get_state: x, img, xref, xs, ctr, est,
+        diameters, v), or None for a record written before finished tasks kept it."""
+        if not self.has_state:
+            return None
+        return self._src.read(lambda g: {k: v[()] for k, v in g["state"].items()})
+
+    @property
     def box(self) -> tuple[float, float]:
         return tuple(float(v) for v in self._src.read(lambda g: g["final/box"][()]))
 
@@ -128,11 +139,11 @@ class TaskRecord:
         return Geometry.of(self.params, self.box)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """Every array of the task by its path ('traces/t', 'final/box', ...), for
-        comparisons bit for bit."""
+        """Every array of the task by its path ('traces/t', 'final/box', 'state/x'
+        where the record has its state, ...), for comparisons bit for bit."""
         def read(g):
-            return {f"{part}/{k}": v[()] for part in ("traces", "snapshots", "final")
-                    for k, v in g[part].items()}
+            return {f"{part}/{k}": v[()] for part in ("traces", "snapshots", "final", "state")
+                    if part in g for k, v in g[part].items()}
         return self._src.read(read)
 
     def matches(self, **criteria) -> bool:
@@ -146,6 +157,16 @@ class TaskRecord:
             if not any(_same(v, u) for u in vals):
                 return False
         return True
+
+
+def _config_method(config_text: str) -> str:
+    """[run] method of a stored config when it is one string (records written before
+    tasks recorded their method ran with it), else 'euler' (the default)."""
+    try:
+        m = tomllib.loads(config_text).get("run", {}).get("method", "euler")
+    except tomllib.TOMLDecodeError:
+        return "euler"
+    return m if isinstance(m, str) else "euler"
 
 
 def _same(v, u) -> bool:
@@ -186,6 +207,7 @@ class Ensemble:
         self.provenance = {k: (text(x) if isinstance(x, (bytes, str)) else x)
                            for k, x in fh.attrs.items()}
         self.config_text = text(fh["config"][()])
+        self._method = _config_method(self.config_text)
         self._sources: dict[str, _Source] = {}
         for name in fh["tasks"]:
             if isinstance(fh["tasks"].get(name, getlink=True), h5py.HardLink):
@@ -222,7 +244,8 @@ class Ensemble:
         if tid not in self._sources:
             raise KeyError(f"task {tid!r} is not in {self.path} ({len(self)} tasks, e.g. "
                            f"{self.task_ids[:3]})")
-        return TaskRecord(self._sources[tid])     # not cached: a record holds its arrays
+        # not cached: a record holds its arrays
+        return TaskRecord(self._sources[tid], self._method)
 
     def get(self, tid: str):
         return self[tid] if tid in self else None

@@ -63,8 +63,11 @@ def _write_task_group(g, task, result) -> None:
     a["seed_entropy"] = task.seed_entropy
     a["seed_spawn_key"] = np.asarray(task.seed_key, dtype=np.int64)
     a["params"] = _identity(task)
+    a["method"] = getattr(task, "method", "euler")
     for part in ("traces", "snapshots", "final"):
         _write_arrays(g, part, result[part])
+    if result.get("state") is not None:          # the full state, to extend t_max from
+        _write_arrays(g, "state", result["state"])
 
 
 def write_task(path, task, result) -> None:
@@ -147,19 +150,20 @@ def _finished_files(path) -> dict[str, Path]:
     return {f.name[len("task_"):-len(".h5")]: f for f in sorted(d.glob("task_*.h5"))}
 
 
-def merge(path, provenance_update: dict | None = None) -> int:
+def merge(path, provenance_update: dict | None = None, config_text: str | None = None) -> int:
     """Rewrite the index OUT.h5 (atomically) so that it links every finished task;
     returns the number of tasks newly linked.  Task data is never copied, except the
-    embedded groups of a schema-1 index, which are carried over once as they are."""
+    embedded groups of a schema-1 index, which are carried over once as they are.
+    config_text replaces the stored config (an extension of t_max: --extend)."""
     path = Path(path)
     files = _finished_files(path)
     with h5py.File(path, "r") as src:
         linked = set(src["tasks"])
         new = [t for t in files if t not in linked]
-        if not new and not provenance_update:
+        if not new and not provenance_update and config_text is None:
             return 0
         with atomic(path) as dst:
-            _write_header(dst, text(src["config"][()]),
+            _write_header(dst, text(src["config"][()]) if config_text is None else config_text,
                           {**dict(src.attrs), **(provenance_update or {})})
             tasks = dst.create_group("tasks")
             for name in src["tasks"]:

@@ -7,7 +7,8 @@ physical time run with every cg_tol from it; the reference is cg_tol = 1e-12.  R
 per run, as pyflow.accuracy does against dt: the cost per unit of physical time, the
 error of the positions after t = 3.2 (before chaos decorrelates the trajectories), the
 relative errors of the time-averaged energy, mean velocity and obstacle drag, and the
-conjugate-gradient iterations per step.  The errors of the means include the
+conjugate-gradient iterations per step (the cost in seconds is the benchmark's:
+docs/benchmarks.md).  The errors of the means include the
 statistical difference of decorrelated trajectories: the reference's own noise floor
 is estimated from the scatter of its four quarter-window means.
 """
@@ -83,21 +84,23 @@ def _md(tables: list[list[dict]], t_relax: float, t_avg: float, elapsed: float) 
            "(the same state for every cg_tol); reference cg_tol = 1e-12. Errors are "
            "relative; 'noise' is the reference's own statistical error of the mean "
            "(scatter of its four quarter-window means / 2): an error of a mean below it "
-           "is not resolved by this window.",
+           "is not resolved by this window. The cost of each setting is in "
+           "docs/benchmarks.md (`python -m pyflow.bench --friction`, measured alone); "
+           "the iterations per step here are its machine-independent measure.",
            ""]
     for rows in tables:
         ref = next(r for r in rows if r["reference"])
         out += [f"## b / zeta = {ref['b_over_zeta']:g}", "",
-                "| cg_tol | iterations / step | cost (s per t0) | position error at "
-                "t = 3.2 | energy | v_x | drag |",
-                "|---|---|---|---|---|---|---|"]
+                "| cg_tol | iterations / step | position error at t = 3.2 | energy | v_x "
+                "| drag |",
+                "|---|---|---|---|---|---|"]
         for r in rows:
             if r["reference"]:
                 out.append(f"| {r['cg_tol']:.0e} (reference) | {r['cg_iters']:.1f} | "
-                           f"{r['cost']:.4f} | - | noise {ref['floor_energy']:.1e} | "
+                           f"- | noise {ref['floor_energy']:.1e} | "
                            f"noise {ref['floor_v_x']:.1e} | noise {ref['floor_drag']:.1e} |")
             else:
-                out.append(f"| {r['cg_tol']:.0e} | {r['cg_iters']:.1f} | {r['cost']:.4f} | "
+                out.append(f"| {r['cg_tol']:.0e} | {r['cg_iters']:.1f} | "
                            f"{r['err_pos']:.1e} | {r['err_energy']:.1e} | "
                            f"{r['err_v_x']:.1e} | {r['err_drag']:.1e} |")
         out.append("")

@@ -92,7 +92,7 @@ def _store_cells(paths) -> list:
     for path in paths:
         with store.open(path) as ens:
             for c in red.cells_of(ens):
-                key = red.cell_key(c.params)
+                key = red.cell_key(c.params, c.method)
                 if key in seen:
                     raise ResultsError(f"the stores hold the same cell twice (f_ext = "
                                        f"{c.params.f_ext:g}, phi = {c.params.phi:g}): pool "
@@ -244,16 +244,11 @@ def anisotropy_report(path, lags=(100.0, 300.0, 1200.0), local_bins=None) -> dic
     analysis.mean_anisotropy."""
     out = {}
     with store.open(path) as ens:
-        recs = list(ens)
-        vary = red.other_varying(recs, "delta")
-        combos: dict = {}
-        for r in recs:
-            combos.setdefault(tuple((k, getattr(r.params, k)) for k in vary), []).append(r)
-        for combo, rs in sorted(combos.items(), key=lambda kv: str(kv[0])):
-            try:
-                table = red.abar_table(rs, lags, "delta", local_bins)
-            except ValueError as exc:
-                raise ResultsError(str(exc)) from None
+        try:
+            lines = red.abar_lines(list(ens), lags, "delta", local_bins)
+        except ValueError as exc:
+            raise ResultsError(str(exc)) from None
+        for combo, table in lines.items():
             if any(isinstance(k, float) for per in table.values() for k in per):
                 out[combo] = table
     if not out:
