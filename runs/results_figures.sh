@@ -36,3 +36,16 @@ done
 plot displacement "$D/results_drive_maps.h5" --task c0000_r0000 --lag 300 --scale 2 -o "$O/drive_1e-3.png"
 plot displacement "$D/results_drive_maps.h5" --task c0001_r0000 --lag 300 --scale 0.25 -o "$O/drive_1e-2.png"
 plot displacement "$D/results_drive_maps.h5" --task c0002_r0000 --lag 50 --scale 0.125 -o "$O/drive_1e-1.png"
+
+# 5. bubble-bubble friction (b = 0 from the section 1 stores; results_friction_anisotropy.h5:
+# cells c0004..c0007 are delta = 0.15 with b / zeta = 0, 0.1, 1, 10)
+plot flow-fraction "$D/results_yield_drag.h5" "$D/results_drag_curve.h5" "$D/results_friction.h5" \
+    "$D/results_friction_drag_curve.h5" --pool --select phi=1.2 -o "$O/friction_flow_fraction.png"
+plot drag-velocity "$D/results_yield_drag.h5" "$D/results_drag_curve.h5" "$D/results_friction.h5" \
+    "$D/results_friction_drag_curve.h5" --pool --select phi=1.2 -o "$O/friction_drag_velocity.png"
+plot anisotropy "$D/results_friction_anisotropy.h5" --lags 100 1200 -o "$O/friction_abar.png"
+for c in 4 6 7; do
+  t=c000${c}_r0000
+  plot displacement "$D/results_friction_anisotropy.h5" --task $t --lag 900 --scale 2 -o "$O/friction_disp_$t.png"
+  plot d2min "$D/results_friction_anisotropy.h5" --task $t --lag 900 -o "$O/friction_d2min_$t.png"
+done
