@@ -108,6 +108,21 @@ def reference(tmp_path_factory):
     return ref
 
 
+@pytest.fixture(scope="module")
+def chain_reference(tmp_path_factory):
+    """CHAIN_STUDY run by `mpirun -n 2` outside any batch system (the studies that must
+    outlast a job: the SLURM chain and the PBS stop)."""
+    d = tmp_path_factory.mktemp("chain_reference")
+    (d / "chain.toml").write_text(CHAIN_STUDY)
+    r = subprocess.run([str(MPIRUN), "-n", "2", sys.executable, "-m", "pyflow.ensemble",
+                        "chain.toml", "-o", "chain_ref.h5"], cwd=d, capture_output=True,
+                       text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    ref = store_arrays(d / "chain_ref.h5")
+    assert len(ref) == N_TASKS
+    return ref
+
+
 def submit(cluster, cwd: Path, out: str, *opts, config="study.toml", **env) -> str:
     """sbatch the project's script as a user would; returns the job id."""
     if not (cwd / config).exists():
@@ -237,16 +252,11 @@ def follow_chain(cluster, d, first) -> list[tuple[str, str, dict]]:
     return jobs
 
 
-def test_chain_completes_a_study_longer_than_a_job(cluster, reference, tmp_path):
+def test_chain_completes_a_study_longer_than_a_job(cluster, chain_reference, tmp_path):
     # --time=1 and STOP_MARGIN=50: each job computes ~10 s, the study 40 to 60 s on 2 ranks.
     # The script's --signal=TERM@300 would fire at once in a 1-minute job: lowered too.
     d = tmp_path
     (d / "chain.toml").write_text(CHAIN_STUDY)
-    r = subprocess.run([str(MPIRUN), "-n", "2", sys.executable, "-m", "pyflow.ensemble",
-                        "chain.toml", "-o", "chain_ref.h5"], cwd=d, capture_output=True,
-                       text=True, timeout=900)
-    assert r.returncode == 0, r.stderr
-    chain_reference = store_arrays(d / "chain_ref.h5")
     first = submit(cluster, d, "chain.h5", "--ntasks=2", "--time=1", config="chain.toml",
                    RESUBMIT=1, STOP_MARGIN=50, SBATCH_SIGNAL="TERM@10")
     jobs = follow_chain(cluster, d, first)
@@ -311,7 +321,9 @@ def _pbs_env(d: Path, jobid: str, **extra) -> dict:
     return env
 
 
-def test_pbs_script_stops_resubmits_and_resumes(reference, tmp_path):
+def test_pbs_script_stops_resubmits_and_resumes(chain_reference, tmp_path):
+    # the chain's longer study: the 24 tasks of STUDY finished inside the first job's
+    # 9 s on an idle machine (seen once in CI), and then nothing is left to stop
     import platform
     d = tmp_path
     (d / "bin").mkdir()
@@ -319,7 +331,7 @@ def test_pbs_script_stops_resubmits_and_resumes(reference, tmp_path):
         (d / "bin" / name).write_text(text)
         (d / "bin" / name).chmod(0o755)
     (d / "nodefile").write_text(f"{platform.node()}\n" * 2)     # 2 MPI processes
-    (d / "study.toml").write_text(STUDY)
+    (d / "study.toml").write_text(CHAIN_STUDY)
     job1 = dict(VENV=VENV, CONFIG="study.toml", OUT="pbs.h5", RESUBMIT=1, LOG_EVERY=0,
                 STOP_MARGIN=12, FAKE_WALLTIME="00:00:22", SCRIPT=PBS_SCRIPT)
     r = subprocess.run(["bash", str(PBS_SCRIPT)], cwd="/", env=_pbs_env(d, "1.fakepbs", **job1),
@@ -345,4 +357,4 @@ def test_pbs_script_stops_resubmits_and_resumes(reference, tmp_path):
     assert r.returncode == 0, r.stderr
     assert f"{stopped_at} already finished" in r.stderr and "the study is complete" in r.stderr
     assert not (d / "qsub.args").exists()                         # no resubmission
-    assert_same_store(reference, d / "pbs.h5")
+    assert_same_store(chain_reference, d / "pbs.h5")
