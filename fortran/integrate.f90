@@ -15,9 +15,7 @@
 !   ctr, est   the packed counters and estimates (slots c_* and e_* of pyflow_layout)
 !   v(n,2,3)   the friction model's velocities at the last three step starts (b > 0
 !              only; ctr(c_vhist) of them valid): the next solve starts from their
-!              quadratic extrapolation, O(dt^3) from the solution (measured at
-!              phi = 1.2, f_ext = 1e-3, b = zeta: 2.5e-8 relative, against 1e-6 for
-!              the linear one and 3e-4 for the last velocities alone)
+!              extrapolation (pyflow_friction extrapolate)
 ! The trajectory does not depend on how the steps are split into calls nor on the
 ! sampling: measurements use their own force evaluation and never feed the update.
 !
@@ -29,7 +27,7 @@ module pyflow_integrate
   use pyflow_layout
   use pyflow_cells, only: wrap_x, build_list
   use pyflow_forces, only: compute_forces, sample_state, boundary_substep
-  use pyflow_friction, only: contact_graph, solve_velocities
+  use pyflow_friction, only: contact_graph, solve_velocities, extrapolate
   implicit none
   private
   public :: run_steps
@@ -319,22 +317,14 @@ contains
       real(8), intent(out) :: sol(n, 2)
       logical, intent(in) :: ahead
       integer :: nc, it
-      if (ahead) then
-        if (ctr(c_vhist) >= 2) then
-          sol = 3d0 * (vp - v(:, :, 1)) + v(:, :, 2)
-        else if (ctr(c_vhist) == 1) then
-          sol = 2d0 * vp - v(:, :, 1)
-        else
-          sol = vp
-        end if
-      else if (ctr(c_vhist) >= 3) then
-        sol = 3d0 * (v(:, :, 1) - v(:, :, 2)) + v(:, :, 3)
-      else if (ctr(c_vhist) == 2) then
-        sol = 2d0 * v(:, :, 1) - v(:, :, 2)
-      else if (ctr(c_vhist) == 1) then
-        sol = v(:, :, 1)
+      real(8), allocatable :: lev(:, :, :)
+      if (ahead) then                  ! the levels vp, v(1), v(2)
+        allocate (lev(n, 2, 3))
+        lev(:, :, 1) = vp
+        lev(:, :, 2:3) = v(:, :, 1:2)
+        call extrapolate(n, lev, int(min(3_8, ctr(c_vhist) + 1)), sol)
       else
-        sol = 0d0
+        call extrapolate(n, v, int(ctr(c_vhist)), sol)
       end if
       call contact_graph(n, xa, maxpairs, np, pi, pj, shx, shy, ivs, ci, cj, nc)
       call solve_velocities(n, nc, ci(1:nc), cj(1:nc), zeta, b, fa, sol, cg_tol, &

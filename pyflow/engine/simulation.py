@@ -364,14 +364,9 @@ class Simulation:
         return np.array(v, order="C")
 
     def _guess(self) -> np.ndarray:
-        """The friction solve's start at this state: the history's extrapolation (as
-        the kernels make it)."""
-        h, v = self._ctr.vhist, self._v
-        if h >= 3:
-            return 3.0 * (v[:, :, 0] - v[:, :, 1]) + v[:, :, 2]
-        if h == 2:
-            return 2.0 * v[:, :, 0] - v[:, :, 1]
-        return v[:, :, 0].copy() if h == 1 else np.zeros((self.N, 2))
+        """The friction solve's start at this state: the kernels' extrapolation of
+        the history."""
+        return friction.extrapolate(hist=self._v, h=self._ctr.vhist)
 
     def energy(self) -> float:
         """Total potential energy (pairs + walls + obstacle; not per particle)."""

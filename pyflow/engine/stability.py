@@ -119,11 +119,11 @@ def hessian(sim) -> sp.csr_matrix:
     pos = sim.positions
     diag = np.zeros((n, 2))
     L_x, L_y = sim.box
-    if sim._walls:
+    if p.walls and p.K > 0:              # as the kernels' switch (Simulation)
         inside = (pos[:, 1] < p.w) | (pos[:, 1] > L_y - p.w)
         diag[inside, 1] = p.K
     H = H + sp.diags(diag.ravel())
-    if sim._obstacle:
+    if p.sigma_obs_eff > 0 and p.K > 0:
         R = 0.5 * p.sigma_obs_eff
         c = np.array([0.5 * L_x, 0.5 * L_y])
         d = pos - c
