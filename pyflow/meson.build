@@ -15,6 +15,7 @@ py.install_sources(
   [
     'analysis/__init__.py',
     'analysis/_geometry.py',
+    'analysis/convergence.py',
     'analysis/d2min.py',
     'analysis/displacement.py',
     'analysis/ensemble.py',
@@ -84,6 +85,8 @@ py.install_sources(
     'studies/bench.py',
     'studies/bench_friction.py',
     'studies/bench_store.py',
+    'studies/contact_stability.py',
+    'studies/convergence.py',
     'studies/friction.py',
     'studies/results.py',
     'studies/stability.py',

@@ -188,7 +188,11 @@ def test_reading_time_rule_on_synthetic_records():
     quiet = _fake(cfg, "arrested", 420.0, quiet_from=300.0)
     r = record_at(quiet, 1000.0, cfg)          # samples 300..400 are the first quiet window
     assert (r.status, r.detect_time, r.arrest_time) == ("arrested", 400.0, 300.0)
-    assert r.traces["t"][-1] == 420.0          # the last sample at or before T
+    # a run stops at the end of the chunk (500 steps = 50 here) in which its rule fired
+    assert r.traces["t"][-1] == 400.0
+    later = _fake(cfg, "arrested", 480.0, quiet_from=310.0)
+    r = record_at(later, 1000.0, cfg)          # fired at 410: that chunk ends at 450
+    assert (r.detect_time, r.traces["t"][-1]) == (410.0, 450.0)
     r = record_at(quiet, 400.0, cfg)
     assert r.status == "arrested" and r.traces["t"][-1] == 400.0
     assert record_at(quiet, 390.0, cfg).status == "undecided"     # v = 0: no flux

@@ -15,7 +15,8 @@ import pytest
 
 from pyflow import Params, Simulation
 from pyflow.engine.kernels import SimulationError, friction
-from pyflow.engine.stability import friction_matrix, hessian, rate_max, stability_bound
+from pyflow.engine.stability import (LAM_EFF, friction_matrix, hessian, rate_max,
+                                     stability_bound)
 from reference import forces_energy, pair_separations
 
 
@@ -267,7 +268,7 @@ def test_contact_bound_with_friction_at_its_edge(b):
         assert (abs(amp[-1]) > abs(amp[0])) == grows
     est = stability_bound(sim.params, sim.diameters, walls=False, obstacle=False)
     assert est["dt_contact"] <= edge * (1 + 1e-12)        # the estimate is on the safe side
-    assert math.isclose(est["dt_contact"], 2 * (1 + 12 * b) / 12)
+    assert math.isclose(est["dt_contact"], 2 * (1 + LAM_EFF * b) / LAM_EFF)
 
 
 @pytest.mark.parametrize("b", [0.0, 10.0])

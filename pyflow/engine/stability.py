@@ -38,10 +38,16 @@ from scipy.sparse.linalg import eigsh
 from .params import Params
 
 __all__ = ["stability_bound", "rate_max", "hessian", "friction_matrix", "PHI_J",
-           "Z_CONTACTS"]
+           "Z_CONTACTS", "LAM_EFF"]
 
 PHI_J = 0.84
 Z_CONTACTS = 6
+#: the estimate's lambda_max(L), calibrated: Gershgorin's 2 z = 12 bounds it, but the
+#: largest lambda_contact / k measured (pyflow.studies.contact_stability, docs/stability.md:
+#: phi 1.2 to 1.6, delta 0.15 and 0.3, alpha 2.5 and 2, the Poisson start and the flow)
+#: is 8.7; 10 keeps a margin for other seeds.  At 2 z the warning fired on the paper's
+#: own phi = 1.3, where the exact bound of the flowing states is 0.47
+LAM_EFF = 10.0
 
 
 def stability_bound(p: Params, diameters: np.ndarray, walls: bool = True,
@@ -56,7 +62,7 @@ def stability_bound(p: Params, diameters: np.ndarray, walls: bool = True,
     u = u_max if p.alpha >= 2.0 else 0.05
     s = 0.5 * (float(np.min(diameters)) + 1.0)
     k = (p.alpha - 1.0) * p.eps / s**2 * u ** (p.alpha - 2.0)
-    lam_L = 2 * Z_CONTACTS
+    lam_L = LAM_EFF
     lam = lam_L * k
     dt_contact = 2.0 * (p.zeta + p.b * lam_L) / lam if lam > 0 else math.inf
     return {"dt_wall": dt_wall, "dt_contact": dt_contact,
@@ -102,10 +108,11 @@ def _radial(sep, dvdr, d2vdr2):
     return d2vdr2[:, None, None] * nn + (dvdr / r)[:, None, None] * (eye - nn)
 
 
-def hessian(sim) -> sp.csr_matrix:
+def hessian(sim, boundaries: bool = True) -> sp.csr_matrix:
     """The (2N, 2N) Hessian of the potential energy at sim's state (pairs, walls,
     obstacle; components interleaved: row 2i + a is disk i, component a).  Paper's
-    Eq. for the pair potential and the harmonic walls and obstacle."""
+    Eq. for the pair potential and the harmonic walls and obstacle; boundaries=False:
+    the contacts' part alone."""
     p, n = sim.params, sim.N
     pairs, sep, s = _contacts(sim)
     r = np.hypot(sep[:, 0], sep[:, 1])
@@ -116,6 +123,8 @@ def hessian(sim) -> sp.csr_matrix:
     i, j = pairs[:, 0], pairs[:, 1]
     H = _blocks(np.concatenate([i, j, i, j]), np.concatenate([i, j, j, i]),
                 np.concatenate([blk, blk, -blk, -blk]), n)
+    if not boundaries:
+        return H
     pos = sim.positions
     diag = np.zeros((n, 2))
     L_x, L_y = sim.box
@@ -150,16 +159,22 @@ def friction_matrix(sim) -> sp.csr_matrix:
     return (p.zeta * sp.identity(2 * n) + p.b * sp.kron(lap, sp.identity(2))).tocsr()
 
 
+def _lambda_max(H, A, p) -> float:
+    if H.nnz == 0:
+        return 0.0
+    if p.b == 0.0:
+        return float(eigsh(H / p.zeta, k=1, which="LA", return_eigenvectors=False)[0])
+    return float(eigsh(H, k=1, M=A, which="LA", return_eigenvectors=False)[0])
+
+
 def rate_max(sim) -> dict:
     """The exact largest eigenvalue of A^-1 H at sim's state (Lanczos, scipy eigsh on
     the generalised problem H u = lambda A u) and the Euler bound it gives:
-    {'lambda_max', 'dt_max' = 2 / lambda_max}."""
-    H, A = hessian(sim), friction_matrix(sim)
-    if H.nnz == 0:
-        return {"lambda_max": 0.0, "dt_max": math.inf}
-    if sim.params.b == 0.0:
-        lam = eigsh(H / sim.params.zeta, k=1, which="LA", return_eigenvectors=False)[0]
-    else:
-        lam = eigsh(H, k=1, M=A, which="LA", return_eigenvectors=False)[0]
-    lam = float(lam)
-    return {"lambda_max": lam, "dt_max": 2.0 / lam if lam > 0 else math.inf}
+    {'lambda_max', 'dt_max' = 2 / lambda_max}, and the same of the contacts' Hessian
+    alone: {'lambda_contact', 'dt_contact'} (what stability_bound estimates)."""
+    A, p = friction_matrix(sim), sim.params
+    lam = _lambda_max(hessian(sim), A, p)
+    lam_c = _lambda_max(hessian(sim, boundaries=False), A, p)
+    bound = lambda x: 2.0 / x if x > 0 else math.inf  # noqa: E731
+    return {"lambda_max": lam, "dt_max": bound(lam), "lambda_contact": lam_c,
+            "dt_contact": bound(lam_c)}

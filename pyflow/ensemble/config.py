@@ -138,9 +138,19 @@ class EnsembleConfig:
         return int(round(t / p.dt))
 
 
+#: the numerical choices a realization does not depend on: a cell's seed reads its
+#: identity with these at their defaults, so a scan of dt (or cg_tol) runs the same
+#: initial states (docs/convergence.md pairs verdicts across them).  dt = 0.1 is the
+#: default, so stores made before this rule keep their seeds.
+SEED_FREE = ("dt", "cg_tol")
+
+
 def _cell_hash(p: Params) -> int:
     """A stable 32-bit identity of the physical parameters (for the seed): a task
-    keeps its seed when other values are added to the scan."""
+    keeps its seed when other values are added to the scan, and under every dt,
+    cg_tol and method (SEED_FREE)."""
+    base = Params()
+    p = p.replace(**{k: getattr(base, k) for k in SEED_FREE})
     text = json.dumps(p.identity(), sort_keys=True)
     return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")
 

@@ -102,6 +102,7 @@ def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int,
                         raise ConfigError(why)
                     check_states(ens, cfg)
                     new_prov = extension_provenance(ens, old, cfg, now())
+                _check_seeds(ens, cfg, out)
                 if new_prov is not None or "extensions" in ens.provenance:
                     recs = list(ens)
                     pend = {r.task_id for r in recs if pending(r, cfg)}
@@ -124,6 +125,22 @@ def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int,
     prov["config_canonical"] = canonical(cfg)
     store.create(out, cfg.text, prov)
     return set(), set()
+
+
+def _check_seeds(ens, cfg: EnsembleConfig, out: Path) -> None:
+    """Refuse to add runs to a store whose finished tasks were seeded otherwise than
+    this version seeds them (a store made by a version with another seed rule):
+    mixing the two would silently pair different initial states."""
+    want = {t.task_id: (t.seed_entropy, tuple(t.seed_key)) for t in cfg.tasks()}
+    for rec in ens:
+        have = (rec.seed_entropy, rec.seed_spawn_key)
+        if rec.task_id in want and have != want[rec.task_id]:
+            raise ConfigError(
+                f"{out}: task {rec.task_id} was seeded with spawn key {have[1]} but this "
+                f"version seeds it with {want[rec.task_id][1]} (the seed rule changed: a "
+                "cell's seed no longer depends on dt or cg_tol, see "
+                "pyflow/ensemble/config.py SEED_FREE); finish this store with the version "
+                "that made it, or start a new one with -o or --force")
 
 
 def dispatch_order(tasks, finished) -> list:

@@ -15,6 +15,14 @@ sampling does not change the bits), so its samples up to T are those of the shor
   samples; a flowing or undecided one short of T (an extension of t_max in progress,
   pyflow.ensemble.extend) has no verdict at T yet and is left out, like an unfinished task.
 
+Another arrest rule (check_rule): the verdicts a run with that rule would have recorded,
+from the same traces.  A rule is readable when it is no stricter than the store's
+(window <= the stored one, energy_rtol and disp_tol >= the stored ones; flow_vfrac any):
+over a shorter window both the energy spread and the summed displacement are at most
+those over the longer one, so such a rule fires at or before the stored rule did, inside
+the trace of a run the stored rule stopped.  A stricter rule could need samples after
+that stop, and is refused.
+
 The per-run means then follow pyflow.analysis.ensemble.run_means on the samples up to T:
 arrested, the last sample at or before T; otherwise the second half of [0, T].
 
@@ -28,13 +36,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .arrest import final_status, first_arrest
+from .arrest import ArrestRule, final_status, first_arrest
 from .config import ConfigError, EnsembleConfig
 from .extend import pending
+from .task import chunk_end
 from ..analysis.ensemble import cell_summary, group_cells
 from ..engine.observables import total_energy
 
-__all__ = ["RecordAt", "check_reading_time", "record_at", "records_at", "cells_at"]
+__all__ = ["RecordAt", "check_reading_time", "check_rule", "record_at", "records_at",
+           "cells_at"]
 
 
 @dataclass(frozen=True)
@@ -73,11 +83,44 @@ def check_reading_time(at, cfg: EnsembleConfig) -> float:
     return float(at)
 
 
-def record_at(rec, at: float, cfg: EnsembleConfig) -> RecordAt | None:
+def check_rule(rule, cfg: EnsembleConfig) -> ArrestRule:
+    """`rule` (an ArrestRule, or a mapping of some of its fields: the others are the
+    store's) checked readable from the traces of a store made with `cfg`, or
+    ConfigError naming the field and its allowed range (see the module docstring)."""
+    stored = cfg.arrest
+    if rule is None:
+        return stored
+    if not isinstance(rule, ArrestRule):
+        unknown = sorted(set(rule) - set(ArrestRule.__dataclass_fields__))
+        if unknown:
+            raise ConfigError(f"arrest rule: unknown field(s) {unknown}: allowed "
+                              f"{sorted(ArrestRule.__dataclass_fields__)}")
+        try:
+            rule = ArrestRule(**{**stored.__dict__, **rule})
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"arrest rule: {exc}") from None
+    ev = cfg.energy_every
+    n = rule.window / ev
+    if not 2 * ev <= rule.window <= stored.window * (1 + 1e-12) or abs(n - round(n)) > 1e-9 * n:
+        raise ConfigError(f"arrest rule window = {rule.window!r}: allowed a whole number of "
+                          f"energy_every = {ev:g} in the range {2 * ev:g} <= window <= the "
+                          f"store's {stored.window:g} (a longer window is stricter: its "
+                          "verdicts are not in the traces of runs the stored rule stopped)")
+    for name in ("energy_rtol", "disp_tol"):
+        if getattr(rule, name) < getattr(stored, name) * (1 - 1e-12):
+            raise ConfigError(f"arrest rule {name} = {getattr(rule, name)!r}: allowed range "
+                              f">= the store's {getattr(stored, name)!r} (a smaller tolerance "
+                              "is stricter: its verdicts are not in the traces of runs the "
+                              "stored rule stopped)")
+    return rule
+
+
+def record_at(rec, at: float, cfg: EnsembleConfig, rule: ArrestRule | None = None
+              ) -> RecordAt | None:
     """`rec` (a TaskRecord of a store made with `cfg`) read at time `at` (checked by
-    check_reading_time), or None when it has no verdict at `at` yet (see the module
-    docstring)."""
-    p, rule = rec.params, cfg.arrest
+    check_reading_time) under `rule` (checked by check_rule; None: the store's), or
+    None when it has no verdict at `at` yet (see the module docstring)."""
+    p, rule = rec.params, (cfg.arrest if rule is None else rule)
     tr = rec.traces
     t = tr["t"]
     n = int(np.searchsorted(t, at + 1e-9 * max(1.0, at), side="right"))   # samples <= at
@@ -89,9 +132,13 @@ def record_at(rec, at: float, cfg: EnsembleConfig) -> RecordAt | None:
         m = cfg.steps(p, rule.window) // every                   # as TaskRun counts them
         k = first_arrest(total_energy(cut), cut["max_disp"], m, rule)
         if k is not None:
-            # a run stopped at t_max = at ends at the end of the chunk that detected the
-            # arrest, or at `at`: its samples are `cut`
+            # a run stopped at t_max = at, under `rule`, ends at the end of the chunk in
+            # which the rule fired (or at `at`): its samples are those up to that stop
+            # (all of them when the stored run ended sooner: it sat arrested to round-off)
             detect = float(t[k])
+            stop = chunk_end(cfg, p, cfg.steps(p, detect) - 1, cfg.steps(p, at), rule)
+            cut = {key: v[:min(n, k + (stop - cfg.steps(p, detect)) // every + 1)]
+                   for key, v in cut.items()}
             return RecordAt(**keep, status="arrested", error="", detect_time=detect,
                             arrest_time=detect - m * every * p.dt, t_end=float(cut["t"][-1]),
                             traces=cut)
@@ -106,26 +153,34 @@ def record_at(rec, at: float, cfg: EnsembleConfig) -> RecordAt | None:
                     arrest_time=rec.arrest_time, t_end=rec.t_end, traces=dict(tr))
 
 
-def records_at(records, cfg: EnsembleConfig, at: float | None = None):
+def records_at(records, cfg: EnsembleConfig, at: float | None = None,
+               rule: ArrestRule | None = None):
     """The records of a store made with `cfg` as they stood at `at` (None: as stored,
-    leaving out flowing or undecided ones whose extension to t_max is pending)."""
+    leaving out flowing or undecided ones whose extension to t_max is pending), under
+    `rule` (checked by check_rule; None: the store's; with a rule, at = None is t_max)."""
+    if rule is not None and at is None:
+        at = cfg.t_max
     for rec in records:
         if at is None:
             if not pending(rec, cfg):
                 yield rec
             continue
-        r = record_at(rec, at, cfg)
+        r = record_at(rec, at, cfg, rule)
         if r is not None:
             yield r
 
 
-def cells_at(ens, at: float | None, select: dict | None = None) -> list:
-    """pyflow.analysis.ensemble.cells_of read at time `at`: the CellSummary of every
-    parameter cell (and method) of an open store, from its stored traces."""
+def cells_at(ens, at: float | None, select: dict | None = None, rule=None) -> list:
+    """pyflow.analysis.ensemble.cells_of read at time `at` (None: as stored) under the
+    arrest `rule` (an ArrestRule or a mapping of some of its fields; None: the
+    store's): the CellSummary of every parameter cell (and method) of an open store,
+    from its stored traces."""
     from .config import parse_config
     cfg = parse_config(ens.config_text)
     if at is not None:
         at = check_reading_time(at, cfg)
+    rule = None if rule is None else check_rule(rule, cfg)
     recs = ens.select(**select) if select else list(ens)
-    return [cell_summary(p, records_at((ens[t] for t in ids), cfg, at), ens[ids[0]].method)
+    return [cell_summary(p, records_at((ens[t] for t in ids), cfg, at, rule),
+                         ens[ids[0]].method)
             for p, ids in group_cells(recs)]

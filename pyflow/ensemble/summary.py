@@ -1,10 +1,12 @@
 """The flow-fraction table of a store: ``python -m pyflow.ensemble summary OUT.h5
-[--at T] [--json] [--config]``.
+[--at T] [--window W] [--energy-rtol R] [--disp-tol D] [--flow-vfrac F] [--json]
+[--config]``.
 
 Every number comes from pyflow.analysis.ensemble (cell_summary, line_critical_force);
 this module only lays them out.  A value that does not apply (the mean arrest time of
 a cell where no run arrested) prints as '-', never 'nan'.  at = T reads the verdicts
-and means as they stood at time T (pyflow/ensemble/reading_time.py).
+and means as they stood at time T, and rule = {...} (the --window ... options) under
+another arrest rule no stricter than the stored one (pyflow/ensemble/reading_time.py).
 """
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ from .. import store
 from ..analysis.ensemble import (cell_summary, fmt_value, line_critical_force, line_label,
                                  lines)
 from .config import ConfigError, parse_config
-from .reading_time import check_reading_time, records_at
+from .reading_time import check_reading_time, check_rule, records_at
 
 __all__ = ["cell_summaries", "summary_table", "summary_rows", "critical_forces", "format_table",
            "fmt_value", "summary_command"]
@@ -29,31 +31,35 @@ _HEAD = {"realizations": "real", "finished": "fin", "flowing": "flow", "arrested
          "mean_velocity": "<v_x>", "mean_energy": "<E/N>"}
 
 
-def cell_summaries(path, at: float | None = None) -> tuple[list, list, int]:
+def cell_summaries(path, at: float | None = None, rule=None) -> tuple[list, list, int]:
     """([CellSummary] in cell order, scanned keys, realizations) of a store.  Cells come from the
     stored config (so cells without a finished task still show); records are read one
     at a time.  The scanned keys end with 'method' when [run] method is a list.
     at: the verdicts and means as they stood at time T (ConfigError naming --at if T
-    is not a sampled time in 0 < T <= t_max)."""
+    is not a sampled time in 0 < T <= t_max).  rule: the verdicts under another arrest
+    rule (an ArrestRule or a mapping of some of its fields), no stricter than the
+    stored one (ConfigError naming the field otherwise; reading_time.check_rule)."""
     with store.open(path) as ens:
         cfg = parse_config(ens.config_text)
         if at is not None:
             at = check_reading_time(at, cfg)
+        rule = None if rule is None else check_rule(rule, cfg)
         by_cell: dict = {}
         for rec in ens:
             by_cell.setdefault(rec.cell, []).append(rec.task_id)
         out = []
         for c, (p, m) in enumerate(zip(cfg.cells, cfg.cell_methods)):
-            recs = records_at((ens[t] for t in by_cell.get(c, [])), cfg, at)
+            recs = records_at((ens[t] for t in by_cell.get(c, [])), cfg, at, rule)
             out.append(cell_summary(p, recs, method=m))
         return out, list(cfg.scan) + (["method"] if cfg.method_scan else []), cfg.realizations
 
 
-def summary_table(path, at: float | None = None) -> list[dict]:
+def summary_table(path, at: float | None = None, rule=None) -> list[dict]:
     """One row per parameter cell: the scanned keys (native types: str, bool, float),
     counts, flow fraction with its Wilson interval, and the per-cell means (None where
-    a value does not apply); at: as they stood at time T (cell_summaries)."""
-    return summary_rows(*cell_summaries(path, at))
+    a value does not apply); at: as they stood at time T, rule: under another arrest
+    rule (cell_summaries)."""
+    return summary_rows(*cell_summaries(path, at, rule))
 
 
 def summary_rows(cells, scan, realizations) -> list[dict]:
@@ -71,16 +77,18 @@ def summary_rows(cells, scan, realizations) -> list[dict]:
     return rows
 
 
-def critical_forces(path_or_cells, at: float | None = None) -> list[str]:
+def critical_forces(path_or_cells, at: float | None = None, rule=None) -> list[str]:
     """One line per line of cells (every parameter but f_ext that differs, and the
     method when it does): f_c with its interval, or what the scan resolves of it.
-    at: read at time T (a store path only: CellSummaries are read already)."""
+    at, rule: read at time T, under another arrest rule (a store path only:
+    CellSummaries are read already)."""
     cells = path_or_cells
     if not isinstance(cells, list):
-        cells = cell_summaries(path_or_cells, at)[0]
-    elif at is not None:
-        raise ValueError("critical_forces(cells, at=...): the cells are read already; give "
-                         "the store's path, or cells from cell_summaries(path, at)")
+        cells = cell_summaries(path_or_cells, at, rule)[0]
+    elif at is not None or rule is not None:
+        raise ValueError("critical_forces(cells, at=..., rule=...): the cells are read "
+                         "already; give the store's path, or cells from "
+                         "cell_summaries(path, at, rule)")
     if len({c.params.f_ext for c in cells}) < 2:
         return []
     out = []
@@ -114,12 +122,19 @@ def summary_command(argv) -> int:
     ap.add_argument("--at", type=float, metavar="T",
                     help="the verdicts, means and f_c as they stood at time T (a whole "
                     "number of energy_every, 0 < T <= t_max), from the stored traces")
+    for opt, field in (("--window", "window"), ("--energy-rtol", "energy_rtol"),
+                       ("--disp-tol", "disp_tol"), ("--flow-vfrac", "flow_vfrac")):
+        ap.add_argument(opt, type=float, dest=field, metavar="X",
+                        help=f"read the verdicts with the arrest rule's {field} = X (no "
+                        "stricter than the stored rule: pyflow/ensemble/reading_time.py)")
     a = ap.parse_args(argv)
+    rule = {k: getattr(a, k) for k in ("window", "energy_rtol", "disp_tol", "flow_vfrac")
+            if getattr(a, k) is not None} or None
     try:
         if a.config:
             print(store.stored_config(a.store))
             return 0
-        cells = cell_summaries(a.store, at=a.at)
+        cells = cell_summaries(a.store, at=a.at, rule=rule)
         rows = summary_rows(*cells)
     except (OSError, store.StoreError, ConfigError) as exc:
         print(f"pyflow.ensemble summary: error: {exc}", file=sys.stderr)
@@ -129,6 +144,9 @@ def summary_command(argv) -> int:
         return 0
     if a.at is not None:
         print(f"as read at t = {a.at:g} (pyflow/ensemble/reading_time.py):")
+    if rule is not None:
+        print("read with the arrest rule " + ", ".join(f"{k} = {v:g}" for k, v in rule.items())
+              + " (the others as stored; pyflow/ensemble/reading_time.py):")
     print(format_table(rows))
     for line in critical_forces(cells[0]):
         print(line)

@@ -20,7 +20,7 @@ from ..engine.observables import total_energy
 from ..store import TRACE_NAMES
 from ..engine.simulation import Simulation, SimulationError
 
-__all__ = ["TRACE_KEYS", "TaskRun", "Stopped", "chunk_steps"]
+__all__ = ["TRACE_KEYS", "TaskRun", "Stopped", "chunk_steps", "chunk_end"]
 
 #: per-sample traces kept for every task (named once, by the store's layout)
 TRACE_KEYS = TRACE_NAMES
@@ -60,12 +60,24 @@ class Stopped(Exception):
     """Raised inside a run when the driver asked it to stop (signal)."""
 
 
-def chunk_steps(cfg: EnsembleConfig, p) -> int:
+def chunk_steps(cfg: EnsembleConfig, p, rule=None) -> int:
     """Steps per kernel call: about 2 million particle-steps (tens of ms), at most half
-    an arrest window, at least one sample interval."""
+    an arrest window (of `rule`, default the config's), at least one sample interval."""
     k = cfg.steps(p, cfg.energy_every)
-    w = cfg.steps(p, cfg.arrest.window)
+    w = cfg.steps(p, (cfg.arrest if rule is None else rule).window)
     return max(k, min(w // 2, 2_000_000 // p.N))
+
+
+def chunk_end(cfg: EnsembleConfig, p, step: int, end: int, rule=None) -> int:
+    """The first chunk end after `step` of a run of `p` ending at step `end`, under the
+    arrest `rule` (default the config's): the next multiple of the chunk length or of
+    the checkpoint interval, snapshot step or `end`.  A run stops at the end of the
+    chunk in which its rule fired (pyflow/ensemble/reading_time.py reads that stop)."""
+    chunk = chunk_steps(cfg, p, rule)
+    ckpt = cfg.steps(p, cfg.checkpoint_every)
+    cands = [end, (step // chunk + 1) * chunk, (step // ckpt + 1) * ckpt]
+    cands += [cfg.steps(p, t) for t in cfg.snapshot_times]
+    return min(c for c in cands if c > step)
 
 
 @dataclass
@@ -104,7 +116,6 @@ class TaskRun:
         self._k = self.cfg.steps(p, self.cfg.energy_every)
         self._m = self.cfg.steps(p, self.cfg.arrest.window) // self._k
         self._end = self.cfg.steps(p, self.cfg.t_max)
-        self._chunk = chunk_steps(self.cfg, p)
         self._snaps = [self.cfg.steps(p, t) for t in self.cfg.snapshot_times]
         self._ckpt = self.cfg.steps(p, self.cfg.checkpoint_every)
 
@@ -159,11 +170,7 @@ class TaskRun:
 
     # ---- running -----------------------------------------------------------------
     def next_stop(self) -> int:
-        s = self.step
-        cands = [self._end, (s // self._chunk + 1) * self._chunk,
-                 (s // self._ckpt + 1) * self._ckpt]
-        cands += [t for t in self._snaps if t > s]
-        return min(c for c in cands if c > s)
+        return chunk_end(self.cfg, self.task.params, self.step, self._end)
 
     def at_checkpoint(self) -> bool:
         return not self.done and self.step % self._ckpt == 0

@@ -1,0 +1,361 @@
+"""Is the yield drag converged?  ``python -m pyflow.studies.convergence STORE.h5 ...
+[--long LONG.h5] [--figures DIR]`` prints docs/convergence.md's tables (issue 12).
+
+The stores are those of runs/convergence_*.toml: the same drives and realizations (the
+same initial states: a cell's seed does not depend on dt or the method) under every
+setting (method, dt), recorded with the strictest arrest rule read (window 2000,
+energy_rtol 1e-12), so that every looser rule's verdicts are in the traces
+(pyflow/ensemble/reading_time.py).  Unless a table says otherwise, verdicts are read
+with the default rule (docs/arrest.md: window 1000, energy_rtol 1e-10, disp_tol 1e-7).
+
+Every f_c printed is pyflow.analysis.convergence.critical_force_of on the setting's
+verdicts, which is the summary's f_c line (pyflow.ensemble summary --window ...:
+tests/test_convergence_rules.py checks that they agree); shifts, changed verdicts and
+their intervals are the functions of pyflow.analysis.convergence.  Costs are the
+stored wall-clock seconds of the runs (one core each).
+"""
+from __future__ import annotations
+
+from .. import _threads  # noqa: F401  (before numpy: one core)
+
+import argparse
+import math
+from pathlib import Path
+
+import numpy as np
+
+from matplotlib.figure import Figure
+
+from .. import store
+from ..analysis.convergence import critical_force_of, fc_shift, paired_changes, verdict_counts
+from ..analysis.flow import flow_curve
+from ..ensemble.arrest import ArrestRule
+from ..ensemble.config import parse_config
+from ..ensemble.reading_time import check_reading_time, check_rule, records_at
+
+__all__ = ["DEFAULT_RULE", "READ_TIMES", "RULES", "settings", "fc_text", "dt_table",
+           "reading_table", "rule_table", "draw_fc_dt", "draw_flow_fraction",
+           "draw_reading_time", "main"]
+
+DEFAULT_RULE = ArrestRule()
+READ_TIMES = (1e4, 2.5e4, 5e4, 1e5)
+RULES = [(w, r) for w in (500.0, 1000.0, 2000.0) for r in (1e-8, 1e-10, 1e-12)]
+
+
+def settings(paths, at=None, rule=DEFAULT_RULE, by=("method", "dt")) -> dict:
+    """{setting: {'verdicts': {(f_ext, realization): status}, 'seconds': stored wall
+    seconds of the runs, 'steps_read': steps the runs take when stopped as read,
+    'steps': steps they took}} of the stores, read at `at` under `rule`; a setting is
+    the tuple of the `by` values of a run ('method' or a Params field)."""
+    out: dict = {}
+    for path in paths:
+        with store.open(path) as ens:
+            cfg = parse_config(ens.config_text)
+            t = None if at is None else check_reading_time(at, cfg)
+            ru = check_rule(rule, cfg)
+            full = {r.task_id: r for r in ens}
+            for rec in records_at(full.values(), cfg, t if t is not None else cfg.t_max, ru):
+                p = rec.params
+                key = tuple(rec.method if k == "method" else getattr(p, k) for k in by)
+                s = out.setdefault(key, {"verdicts": {}, "seconds": 0.0, "steps": 0,
+                                         "steps_read": 0})
+                if (p.f_ext, rec.realization) in s["verdicts"]:
+                    raise ValueError(f"{path}: setting {key} has f_ext = {p.f_ext:g}, "
+                                     f"realization {rec.realization} twice (stores overlap)")
+                s["verdicts"][(p.f_ext, rec.realization)] = rec.status
+                whole = full[rec.task_id]
+                s["seconds"] += whole.wall_seconds
+                s["steps"] += whole.steps
+                s["steps_read"] += int(round(rec.t_end / p.dt))
+    return out
+
+
+def fc_text(fc: dict) -> str:
+    """'f_c (low to high)' with open ends said as such."""
+    if fc.get("below_range"):
+        return "below the scan"
+    if math.isnan(fc["f_c"]):
+        return "above the scan"
+    lo = "open" if math.isnan(fc["low"]) else f"{fc['low']:.3g}"
+    hi = "open" if math.isnan(fc["high"]) else f"{fc['high']:.3g}"
+    return f"{fc['f_c']:.3g} ({lo} to {hi})"
+
+
+def _shift_text(sh: dict) -> str:
+    if not math.isfinite(sh["ratio"]):
+        return "-"
+    if math.isnan(sh["low"]):
+        return f"{sh['ratio'] - 1:+.0%} (interval open: {sh['open']:.0%} of resamples)"
+    return f"{sh['ratio'] - 1:+.0%} ({sh['low'] - 1:+.0%} to {sh['high'] - 1:+.0%})"
+
+
+def reference(sets: dict) -> tuple:
+    """The finest setting: Heun at its smallest dt if present, else Euler's smallest."""
+    heun = sorted(dt for m, dt in sets if m == "heun")
+    return ("heun", heun[0]) if heun else ("euler", min(dt for _, dt in sets))
+
+
+def dt_rows(sets: dict, n_boot: int = 2000) -> list[dict]:
+    ref = reference(sets)
+    rows = []
+    for key in sorted(sets, key=lambda k: (k[0], -k[1])):
+        v = sets[key]["verdicts"]
+        row = {"method": key[0], "dt": key[1], "runs": len(v),
+               "fc": critical_force_of(v), "reference": key == ref,
+               "core_hours": sets[key]["seconds"] / 3600.0}
+        if key != ref:
+            row["shift"] = fc_shift(v, sets[ref]["verdicts"], n_boot=n_boot)
+            row["changed"] = paired_changes(v, sets[ref]["verdicts"])
+        rows.append(row)
+    return rows
+
+
+def dt_table(sets: dict, n_boot: int = 2000) -> str:
+    rows = dt_rows(sets, n_boot)
+    ref = reference(sets)
+    out = [f"| method | dt | runs | f_c (95% interval) | f_c shift against {ref[0]} "
+           f"{ref[1]:g} (95% paired) | verdicts changed (95%) | core-hours |",
+           "| --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        if r["reference"]:
+            sh = ch = "reference"
+        else:
+            sh = _shift_text(r["shift"])
+            c = r["changed"]
+            ch = f"{c['changed']}/{c['pairs']} ({c['low']:.0%} to {c['high']:.0%})"
+        out.append(f"| {r['method']} | {r['dt']:g} | {r['runs']} | {fc_text(r['fc'])} | "
+                   f"{sh} | {ch} | {r['core_hours']:.2f} |")
+    return "\n".join(out)
+
+
+def by_drive_table(sets: dict) -> str:
+    """Verdicts changed against the reference, per drive."""
+    ref = reference(sets)
+    fs = sorted({f for f, _ in sets[ref]["verdicts"]})
+    out = ["| method, dt | " + " | ".join(f"{f:.3g}" for f in fs) + " |",
+           "| --- |" + " --- |" * len(fs)]
+    for key in sorted(sets, key=lambda k: (k[0], -k[1])):
+        if key == ref:
+            continue
+        by = paired_changes(sets[key]["verdicts"], sets[ref]["verdicts"])["by_drive"]
+        out.append(f"| {key[0]} {key[1]:g} | " + " | ".join(
+            f"{by[f][1]}/{by[f][0]}" if f in by else "-" for f in fs) + " |")
+    return "\n".join(out)
+
+
+def reading_rows(paths, key=("euler", 0.1), times=READ_TIMES) -> list[dict]:
+    last = settings(paths, times[-1])[key]
+    rows = []
+    for t in times:
+        s = settings(paths, t)[key]
+        ch = paired_changes(s["verdicts"], last["verdicts"])
+        rows.append({"T": t, "runs": len(s["verdicts"]), "fc": critical_force_of(s["verdicts"]),
+                     "changed": ch, "cost": s["steps_read"] / last["steps_read"]})
+    return rows
+
+
+def reading_table(paths, key=("euler", 0.1), times=READ_TIMES) -> str:
+    out = [f"| read at T | runs | f_c (95% interval) | verdicts changed by t = {times[-1]:g} "
+           "(flowing at T, arrested later) | cost of t_max = T (of t_max = "
+           f"{times[-1]:g}) |", "| --- | --- | --- | --- | --- |"]
+    for r in reading_rows(paths, key, times):
+        c = r["changed"]
+        out.append(f"| {r['T']:g} | {r['runs']} | {fc_text(r['fc'])} | {c['changed']} "
+                   f"({c['to_flow']}) of {c['pairs']} | {r['cost']:.0%} |")
+    return "\n".join(out)
+
+
+def rule_table(paths, keys=None) -> str:
+    base = settings(paths)
+    keys = keys or sorted(base, key=lambda k: (k[0], -k[1]))
+    out = ["| window | energy_rtol | " + " | ".join(f"{m} {dt:g}: f_c, changed"
+                                                 for m, dt in keys) + " |",
+           "| --- | --- |" + " --- |" * len(keys)]
+    for w, r in RULES:
+        sets = settings(paths, rule=ArrestRule(window=w, energy_rtol=r))
+        cells = []
+        for k in keys:
+            c = paired_changes(sets[k]["verdicts"], base[k]["verdicts"])
+            cells.append(f"{fc_text(critical_force_of(sets[k]['verdicts']))}, "
+                         f"{c['changed']}/{c['pairs']}")
+        out.append(f"| {w:g} | {r:g} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
+def same_runs(long_path, paths, key=("euler", 0.1)) -> tuple[int, int]:
+    """(runs of the long store found in `paths` under the same setting, drive and
+    realization, those whose traces are bit for bit those of the long run over the
+    shorter run's samples): the same seeds give the same trajectory whatever t_max."""
+    found = same = 0
+    with store.open(long_path) as lo:
+        longs = {(r.params.f_ext, r.realization): r for r in lo
+                 if (r.method, r.params.dt) == key}
+        for path in paths:
+            with store.open(path) as ens:
+                for rec in ens:
+                    k = (rec.params.f_ext, rec.realization)
+                    if (rec.method, rec.params.dt) != key or k not in longs:
+                        continue
+                    found += 1
+                    a, b = rec.traces, longs[k].traces
+                    n = len(a["t"])
+                    same += all(np.array_equal(a[x], b[x][:n]) for x in a)
+    return found, same
+
+
+def line_rows(paths, rule=DEFAULT_RULE) -> list[dict]:
+    """Per line of cells (every parameter but f_ext that differs, and the method) of the
+    pooled stores, read under `rule`: f_c and the yield drag D_0 of the Herschel-Bulkley
+    fit over the cells where every run moves (pyflow.studies.results' line report, the
+    numbers of docs/results.md), with the runs per drive and their stored cost."""
+    from ..analysis.ensemble import line_label, lines
+    from ..ensemble.reading_time import cells_at
+    from .results import _line_report
+    cells, seconds = [], {}
+    for path in paths:
+        with store.open(path) as ens:
+            cfg = parse_config(ens.config_text)
+            cells += cells_at(ens, None, rule=check_rule(rule, cfg))
+            for rec in ens:
+                k = (rec.params.N, rec.params.sigma_obs)
+                seconds[k] = seconds.get(k, 0.0) + rec.wall_seconds
+    rows = []
+    for key, cs in lines(cells, "f_ext").items():
+        rep = _line_report(cs)
+        p = cs[0].params
+        rows.append({"line": line_label(key, tex=False) or "all", "N": p.N,
+                     "sigma_obs": p.sigma_obs, "runs": [c.decided for c in cs],
+                     "drives": [c.params.f_ext for c in cs], "fc": rep["f_c"],
+                     "fit": rep["drag_fit"],
+                     "core_hours": seconds.get((p.N, p.sigma_obs), 0.0) / 3600.0})
+    return rows
+
+
+def size_table(paths, rule=DEFAULT_RULE) -> str:
+    out = ["| line | N | sigma_obs | drives | runs per drive | f_c (95% interval) | yield "
+           "drag D_0 (fit points) | core-hours (the N's runs) |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in line_rows(paths, rule):
+        fit = r["fit"]
+        d0 = ("-" if not math.isfinite(fit["D_0"]) else
+              f"{fit['D_0']:.3g} +- {fit['D_0_err']:.2g} ({fit['points']})")
+        runs = sorted(set(r["runs"]))
+        out.append(f"| {r['line']} | {r['N']} | {r['sigma_obs']:g} | {min(r['drives']):.3g} to "
+                   f"{max(r['drives']):.3g} ({len(r['drives'])}) | "
+                   f"{'-'.join(map(str, (runs[0], runs[-1]))) if len(runs) > 1 else runs[0]} | "
+                   f"{fc_text(r['fc'])} | {d0} | {r['core_hours']:.2f} |")
+    return "\n".join(out)
+
+
+# ---- figures --------------------------------------------------------------------------
+
+def fc_points(sets: dict) -> dict:
+    """{method: [(dt, f_c, low, high)]}: what draw_fc_dt plots (dt_table's numbers)."""
+    out: dict = {}
+    for (m, dt), s in sorted(sets.items()):
+        fc = critical_force_of(s["verdicts"])
+        out.setdefault(m, []).append((dt, fc["f_c"], fc["low"], fc["high"]))
+    return out
+
+
+def draw_fc_dt(sets: dict, path) -> dict:
+    pts = fc_points(sets)
+    fig = Figure(figsize=(5, 3.6))
+    ax = fig.subplots()
+    for i, (m, rows) in enumerate(sorted(pts.items())):
+        dt = [r[0] * (1.0 + 0.03 * i) for r in rows]       # offset: the bars do not hide
+        fc = [r[1] for r in rows]
+        lo = [r[1] - r[2] if math.isfinite(r[2]) else 0.0 for r in rows]
+        hi = [r[3] - r[1] if math.isfinite(r[3]) else 0.0 for r in rows]
+        ax.errorbar(dt, fc, yerr=[lo, hi], marker="os"[i % 2], capsize=3, label=m)
+    ax.set_xscale("log")
+    ax.set_xlabel(r"$\Delta t$")
+    ax.set_ylabel(r"$f_c$ (95% interval)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    return pts
+
+
+def flow_points(sets: dict) -> dict:
+    """{(method, dt): (f_ext, fraction, low, high)} (flow.flow_curve of the counts)."""
+    return {k: flow_curve(*verdict_counts(s["verdicts"])) for k, s in sets.items()}
+
+
+def draw_flow_fraction(sets: dict, path, label="") -> dict:
+    pts = flow_points(sets)
+    fig = Figure(figsize=(5, 3.6))
+    ax = fig.subplots()
+    for (m, dt), (f, fr, lo, hi) in sorted(pts.items()):
+        line, = ax.plot(f, fr, marker="o", label=f"{m} {label}{dt:g}")
+        ax.fill_between(f, lo, hi, color=line.get_color(), alpha=0.12)
+    ax.set_xscale("log")
+    ax.set_xlabel(r"$f_{ext}$")
+    ax.set_ylabel("flow fraction")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    return pts
+
+
+def draw_reading_time(paths, path, key=("euler", 0.1), times=READ_TIMES) -> list:
+    rows = reading_rows(paths, key, times)
+    fig = Figure(figsize=(8, 3.2))
+    a, b = fig.subplots(1, 2)
+    t = [r["T"] for r in rows]
+    fc = [r["fc"]["f_c"] for r in rows]
+    lo = [r["fc"]["f_c"] - r["fc"]["low"] if math.isfinite(r["fc"]["low"]) else 0 for r in rows]
+    hi = [r["fc"]["high"] - r["fc"]["f_c"] if math.isfinite(r["fc"]["high"]) else 0
+          for r in rows]
+    a.errorbar(t, fc, yerr=[lo, hi], marker="o", capsize=3)
+    a.set_xscale("log")
+    a.set_xlabel("reading time T")
+    a.set_ylabel(r"$f_c$ read at T")
+    b.plot(t, [r["changed"]["changed"] / max(r["changed"]["pairs"], 1) for r in rows],
+           marker="o")
+    b.set_xscale("log")
+    b.set_xlabel("reading time T")
+    b.set_ylabel(f"verdicts changed by t = {times[-1]:g}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m pyflow.studies.convergence",
+                                 description=__doc__.split("\n")[0])
+    ap.add_argument("stores", nargs="+", help="the stores of runs/convergence_*.toml")
+    ap.add_argument("--long", help="the store of runs/convergence_long.toml (t_max = 3e5)")
+    ap.add_argument("--size", nargs="+", help="the stores of runs/convergence_size_*.toml")
+    ap.add_argument("--figures", help="write the figures into this folder")
+    ap.add_argument("--boot", type=int, default=2000, help="bootstrap resamples")
+    a = ap.parse_args(argv)
+    sets = settings(a.stores)
+    print("## dt and integrator (default arrest rule)\n")
+    print(dt_table(sets, a.boot))
+    print("\nVerdicts changed against the reference, per drive:\n")
+    print(by_drive_table(sets))
+    print("\n## Reading time (Euler, dt = 0.1)\n")
+    print(reading_table(a.stores))
+    if a.size:
+        print("\n## System size (default arrest rule)\n")
+        print(size_table(a.size))
+    if a.long:
+        print(f"\n## Runs extended to t = 3e5 ({a.long})\n")
+        print(reading_table([a.long], times=(1e5, 2e5, 3e5)))
+        found, same = same_runs(a.long, a.stores)
+        print(f"\n{same} of the {found} runs also in {', '.join(a.stores)} have the same "
+              "traces bit for bit over the shorter run's samples")
+    print("\n## Arrest rule (verdicts changed against the default rule)\n")
+    print(rule_table(a.stores))
+    if a.figures:
+        d = Path(a.figures)
+        d.mkdir(parents=True, exist_ok=True)
+        draw_fc_dt(sets, d / "convergence_fc_dt.png")
+        draw_flow_fraction(sets, d / "convergence_flow_fraction_dt.png", "dt = ")
+        draw_reading_time(a.stores, d / "convergence_reading_time.png")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
