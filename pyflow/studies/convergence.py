@@ -210,7 +210,7 @@ def line_rows(paths, rule=DEFAULT_RULE) -> list[dict]:
     numbers of docs/results.md), with the runs per drive and their stored cost."""
     from ..analysis.ensemble import line_label, lines
     from ..ensemble.reading_time import cells_at
-    from .results import _line_report
+    from .results import line_report
     cells, seconds = [], {}
     for path in paths:
         with store.open(path) as ens:
@@ -221,7 +221,7 @@ def line_rows(paths, rule=DEFAULT_RULE) -> list[dict]:
                 seconds[k] = seconds.get(k, 0.0) + rec.wall_seconds
     rows = []
     for key, cs in lines(cells, "f_ext").items():
-        rep = _line_report(cs)
+        rep = line_report(cs)
         p = cs[0].params
         rows.append({"line": line_label(key, tex=False) or "all", "N": p.N,
                      "sigma_obs": p.sigma_obs, "runs": [c.decided for c in cs],

@@ -34,7 +34,8 @@ from ..analysis import ensemble as red
 from ..plot.draw import line_label
 from .wake import format_wake, wake_checks, wake_density, wake_report  # noqa: F401
 
-__all__ = ["PAPER", "yield_drag_report", "anisotropy_report", "wake_report", "main"]
+__all__ = ["PAPER", "yield_drag_report", "line_report", "yield_drag_fit", "anisotropy_report",
+           "wake_report", "main"]
 
 #: what the paper states (section "Results: Effect of External Driving" and
 #: "Anisotropy of plastic rearrangements"); None where it gives no number
@@ -104,7 +105,7 @@ def _store_cells(paths) -> list:
     return cells
 
 
-def _line_report(cs) -> dict:
+def line_report(cs) -> dict:
     """f_c (also strict), the paper's value, drag bounds and the drag fit of a line."""
     phi = cs[0].params.phi
     flowing = [c for c in cs if c.counts["arrested"] == 0 and c.counts["flowing"] > 0]
@@ -129,7 +130,7 @@ def yield_drag_report(path) -> dict:
     between the cells, scanned or fixed, in any of the pooled stores: models are never
     mixed).  `path` may be a list of stores of one model at different drives."""
     paths = list(path) if isinstance(path, (list, tuple)) else [path]
-    return {key: _line_report(cs)
+    return {key: line_report(cs)
             for key, cs in red.lines(_store_cells(paths), "f_ext").items()}
 
 
