@@ -343,6 +343,24 @@ def test_quick_far_from_f_c_no_verdict_changes_with_dt(tmp_path):
             c = paired_changes(s["verdicts"], ref)
             assert f"| {key[0]} | {key[1]:g} | 6 |" in text
             assert f"| {c['changed']}/{c['pairs']} (" in text
+    # the figures plot the tables' numbers
+    pts = study.draw_fc_dt(sets, tmp_path / "fc.png")
+    rows = {(r["method"], r["dt"]): r["fc"] for r in study.dt_rows(sets, n_boot=100)}
+    for m, line in pts.items():
+        for dt, fc, lo, hi in line:
+            want = rows[(m, dt)]
+            assert (fc, lo, hi) == (want["f_c"], want["low"], want["high"]) or \
+                all(math.isnan(x) and math.isnan(y) for x, y in
+                    zip((fc, lo, hi), (want["f_c"], want["low"], want["high"])))
+    flow = study.draw_flow_fraction(sets, tmp_path / "ff.png")
+    for key, (f, frac, lo, hi) in flow.items():
+        fs, k, n = verdict_counts(sets[key]["verdicts"])
+        assert list(f) == fs and list(frac) == [a / b for a, b in zip(k, n)]
+    reading = study.draw_reading_time(paths, tmp_path / "rt.png", key=("euler", 0.1),
+                                      times=(6000.0, 12000.0), rule=ArrestRule(window=100.0))
+    assert [r["T"] for r in reading] == [6000.0, 12000.0]
+    assert reading[-1]["cost"] == 1.0 and reading[0]["cost"] < 1.0
+    assert all((tmp_path / n).stat().st_size > 0 for n in ("fc.png", "ff.png", "rt.png"))
 
 
 # ---- the contact warning (issue 12, point 5; docs/stability.md) ------------------------

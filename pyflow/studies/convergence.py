@@ -143,11 +143,14 @@ def by_drive_table(sets: dict) -> str:
     return "\n".join(out)
 
 
-def reading_rows(paths, key=("euler", 0.1), times=READ_TIMES) -> list[dict]:
-    last = settings(paths, times[-1])[key]
+def reading_rows(paths, key=("euler", 0.1), times=READ_TIMES, rule=DEFAULT_RULE
+                 ) -> list[dict]:
+    """Per reading time: f_c, the verdicts changed by the last time, and the cost of
+    t_max = T against t_max = the last time (the steps of the runs as read)."""
+    last = settings(paths, times[-1], rule)[key]
     rows = []
     for t in times:
-        s = settings(paths, t)[key]
+        s = settings(paths, t, rule)[key]
         ch = paired_changes(s["verdicts"], last["verdicts"])
         rows.append({"T": t, "runs": len(s["verdicts"]), "fc": critical_force_of(s["verdicts"]),
                      "changed": ch, "cost": s["steps_read"] / last["steps_read"]})
@@ -282,12 +285,13 @@ def flow_points(sets: dict) -> dict:
     return {k: flow_curve(*verdict_counts(s["verdicts"])) for k, s in sets.items()}
 
 
-def draw_flow_fraction(sets: dict, path, label="") -> dict:
+def draw_flow_fraction(sets: dict, path, by=("method", "dt")) -> dict:
     pts = flow_points(sets)
     fig = Figure(figsize=(5, 3.6))
     ax = fig.subplots()
-    for (m, dt), (f, fr, lo, hi) in sorted(pts.items()):
-        line, = ax.plot(f, fr, marker="o", label=f"{m} {label}{dt:g}")
+    for key, (f, fr, lo, hi) in sorted(pts.items()):
+        text = ", ".join(f"{k} = {v:g}" if k != "method" else v for k, v in zip(by, key))
+        line, = ax.plot(f, fr, marker="o", label=text)
         ax.fill_between(f, lo, hi, color=line.get_color(), alpha=0.12)
     ax.set_xscale("log")
     ax.set_xlabel(r"$f_{ext}$")
@@ -298,8 +302,9 @@ def draw_flow_fraction(sets: dict, path, label="") -> dict:
     return pts
 
 
-def draw_reading_time(paths, path, key=("euler", 0.1), times=READ_TIMES) -> list:
-    rows = reading_rows(paths, key, times)
+def draw_reading_time(paths, path, key=("euler", 0.1), times=READ_TIMES,
+                      rule=DEFAULT_RULE) -> list:
+    rows = reading_rows(paths, key, times, rule)
     fig = Figure(figsize=(8, 3.2))
     a, b = fig.subplots(1, 2)
     t = [r["T"] for r in rows]
@@ -352,7 +357,14 @@ def main(argv=None) -> int:
         d = Path(a.figures)
         d.mkdir(parents=True, exist_ok=True)
         draw_fc_dt(sets, d / "convergence_fc_dt.png")
-        draw_flow_fraction(sets, d / "convergence_flow_fraction_dt.png", "dt = ")
+        draw_flow_fraction(sets, d / "convergence_flow_fraction_dt.png")
+        if a.size:
+            size = settings(a.size, by=("N", "sigma_obs"))
+            # N = 900: the paper's numerics (Euler, dt = 0.1) of the dt study
+            base = settings(a.stores, by=("N", "sigma_obs", "method", "dt"))
+            size.update({k[:2]: v for k, v in base.items() if k[2:] == ("euler", 0.1)})
+            draw_flow_fraction(size, d / "convergence_flow_fraction_size.png",
+                               by=("N", "sigma_obs"))
         draw_reading_time(a.stores, d / "convergence_reading_time.png")
     return 0
 
