@@ -293,24 +293,9 @@ def test_fc_shift_against_an_analytic_case():
         fc_shift(base, base, n_boot=50)
 
 
-QUICK_DT = """
-[model]
-N = 120
-sigma_obs = 3.0
-phi = 1.2
-f_ext = [1e-5, 3e-2]
-dt = [0.1, 0.05, 0.025]
-[run]
-realizations = 3
-t_max = 12000.0
-seed = 5
-energy_every = 10.0
-snapshot_times = []
-checkpoint_every = 2000.0
-[arrest]
-window = 200.0
-energy_rtol = 1e-12
-"""
+# SCAN with a dt scan, the strict rule and a drive far above the threshold
+QUICK_DT = SCAN.format(**STRICT).replace("f_ext = [1e-5, 3e-3]",
+                                         "f_ext = [1e-5, 3e-2]\ndt = [0.1, 0.05, 0.025]")
 
 
 def test_quick_far_from_f_c_no_verdict_changes_with_dt(tmp_path):
