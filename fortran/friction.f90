@@ -5,18 +5,23 @@
 ! i.e. (zeta I + b L) v = F, L the Laplacian of the contact graph, both components
 ! alike.  The matrix is symmetric positive definite for zeta > 0 (L is positive
 ! semi-definite), so the velocities are found by conjugate gradients, preconditioned by
-! its diagonal zeta + b deg_i and warm-started from the caller's v (the previous step's
-! velocities).  b = 0 never reaches this module (run_steps keeps today's update).
+! symmetric Gauss-Seidel (in Eisenstat's form) and warm-started from the caller's v
+! (the extrapolation of the previous steps' velocities).  b = 0 never reaches this
+! module (run_steps keeps today's update).
 ! No state is kept between calls.
 module pyflow_friction
   use pyflow_layout, only: st_ok, st_cg
   implicit none
   private
-  public :: contact_graph, solve_velocities, friction_velocities, extrapolate
+  public :: contact_graph, contact_flags, contacts_from_forces, rows_setup, solve_rows, solve_velocities, friction_velocities, &
+            extrapolate, wl
+  integer, parameter :: wl = 5          ! contact slots per disk and direction (ELL rows)
+  integer, parameter :: sgs_stride = 16 ! the sweeps' order (rows_setup)
 
 contains
 
-  ! The pairs of the Verlet list in contact at x (rho = r/s_ij < 1), compacted into
+  ! The pairs of the Verlet list in contact at x (rho = r/s_ij < 1, rho computed as
+  ! the forces compute it), compacted into
   ! ci(1:nc), cj(1:nc) in the list's order: the edges of L.  Branch-free (each pair
   ! is written at nc + 1 and kept by advancing nc): about half the list's pairs are
   ! contacts, an unpredictable branch.
@@ -35,53 +40,281 @@ contains
       dy = x(i, 2) - x(j, 2) + shy(k)
       ci(nc + 1) = i
       cj(nc + 1) = j
-      nc = nc + merge(1, 0, (dx * dx + dy * dy) * ivs(k)**2 < 1d0)
+      nc = nc + merge(1, 0, sqrt((dx * dx + dy * dy) * (ivs(k) * ivs(k))) < 1d0)
     end do
   end subroutine contact_graph
 
-  ! y = (zeta I + b L) p = zeta p + b sum over edges of (p_i - p_j) (to i, minus to j)
-  ! over the contact edges (ci, cj); vectors as (2, n), a disk's two components side
-  ! by side, so that each edge is one packed load, subtraction and update per disk.
-  ! The edges are visited with a stride: consecutive edges of the list share their
-  ! first disk, and updating it edge after edge is a chain of dependent loads and
-  ! stores that set the product's speed; edges stride apart belong to different disks.
-  ! (Measured against a row-wise gather over compressed rows and against summing the
-  ! first disk's part in registers, which lost to its branch mispredictions.)
-  ! With beta /= 0, p is first updated to z + beta p in the same pass (the
-  ! conjugate-gradient direction update fused with the product).
-  pure subroutine apply(n, nc, ci, cj, zeta, b, z, beta, p, y)
-    integer, intent(in) :: n, nc, ci(nc), cj(nc)
-    real(8), intent(in) :: zeta, b, z(2, n), beta
-    real(8), intent(inout) :: p(2, n)
-    real(8), intent(out) :: y(2, n)
-    integer, parameter :: stride = 8
-    integer :: i, j, k, s
-    real(8) :: g(2)
-    if (beta /= 0d0) then
-      do i = 1, n
-        p(:, i) = z(:, i) + beta * p(:, i)
-        y(:, i) = zeta * p(:, i)
-      end do
-    else
-      do i = 1, n
-        y(:, i) = zeta * p(:, i)
-      end do
-    end if
-    do s = 1, stride
-      do k = s, nc, stride
-        i = ci(k)
-        j = cj(k)
-        g = b * (p(:, i) - p(:, j))
-        y(:, i) = y(:, i) + g
-        y(:, j) = y(:, j) - g
-      end do
+  ! flag(k): pair k of the list in contact (its force in work nonzero, as in
+  ! contacts_from_forces), and nchg the number of flags this changed: 0 when the
+  ! contacts are those of the flags' last call on the same list.
+  pure subroutine contact_flags(npmax, npairs, work, flag, nchg)
+    integer, intent(in) :: npmax, npairs
+    real(8), intent(in) :: work(npmax, 2)
+    logical(1), intent(inout) :: flag(npmax)
+    integer, intent(out) :: nchg
+    integer :: k
+    logical(1) :: c
+    nchg = 0
+    do k = 1, npairs
+      c = abs(work(k, 1)) + abs(work(k, 2)) > 0d0    ! (one compare: no branch)
+      nchg = nchg + merge(1, 0, c .neqv. flag(k))
+      flag(k) = c
     end do
-  end subroutine apply
+  end subroutine contact_flags
+
+  ! The same edges from the pair forces of the same positions (pyflow_forces
+  ! compute_forces' work): a pair is in contact exactly when its force is nonzero
+  ! (u = 1 - rho > 0 makes it so), which needs no distances.  Used by run_steps, right
+  ! after the forces.
+  subroutine contacts_from_forces(npmax, npairs, pi, pj, work, ci, cj, nc)
+    integer, intent(in) :: npmax, npairs, pi(npmax), pj(npmax)
+    real(8), intent(in) :: work(npmax, 2)
+    integer, intent(out) :: ci(npmax), cj(npmax), nc
+    integer :: k
+    nc = 0
+    do k = 1, npairs
+      ci(nc + 1) = pi(k)
+      cj(nc + 1) = pj(k)
+      nc = nc + merge(1, 0, abs(work(k, 1)) + abs(work(k, 2)) > 0d0)
+    end do
+  end subroutine contacts_from_forces
+
+  ! The start of an iteration in one pass: r = f - (zeta I + b L) x and rr = r . r,
+  ! the product gathered over the contact rows (contact_rows; x(:, n + 1) and
+  ! yw(:, n + 1) the padding's zeros), and at the same disk the forward sweep of r
+  ! (sweep_fwd): rh = sd (D + E)^(-1) r, the transformed residual, rrh = rh . rh.
+  ! Every disk's gathers are the same 3 wl loads, no scatter.
+  pure subroutine residual_fwd(n, m, up, dn, ous, ou, ods, od, b, dg, di, sd, f, x, yw, &
+                               rh, rr, rrh)
+    integer, intent(in) :: n, m, up(wl, n), dn(wl, n), ous(n + 1), ou(m), ods(n + 1), &
+                           od(m)
+    real(8), intent(in) :: b, dg(n), di(n), sd(n), f(2, n), x(2, n + 1)
+    real(8), intent(out) :: yw(2, n + 1), rh(2, n), rr, rrh
+    integer :: i, k, k1, k2, k3, k4, k5, l1, l2, l3, l4, l5
+    real(8) :: s1, s2, g1, g2, r1, r2, y1, y2, a1, a2, c1, c2
+    a1 = 0d0
+    a2 = 0d0
+    c1 = 0d0
+    c2 = 0d0
+    yw(:, n + 1) = 0d0
+    do i = 1, n                ! (components as scalars: see sweep_back)
+      k1 = up(1, i)
+      k2 = up(2, i)
+      k3 = up(3, i)
+      k4 = up(4, i)
+      k5 = up(5, i)
+      l1 = dn(1, i)
+      l2 = dn(2, i)
+      l3 = dn(3, i)
+      l4 = dn(4, i)
+      l5 = dn(5, i)
+      s1 = (((x(1, k1) + x(1, k2)) + (x(1, k3) + x(1, k4))) + x(1, k5)) + &
+           (((x(1, l1) + x(1, l2)) + (x(1, l3) + x(1, l4))) + x(1, l5))
+      s2 = (((x(2, k1) + x(2, k2)) + (x(2, k3) + x(2, k4))) + x(2, k5)) + &
+           (((x(2, l1) + x(2, l2)) + (x(2, l3) + x(2, l4))) + x(2, l5))
+      g1 = ((yw(1, l1) + yw(1, l2)) + (yw(1, l3) + yw(1, l4))) + yw(1, l5)
+      g2 = ((yw(2, l1) + yw(2, l2)) + (yw(2, l3) + yw(2, l4))) + yw(2, l5)
+      do k = ous(i), ous(i + 1) - 1
+        s1 = s1 + x(1, ou(k))
+        s2 = s2 + x(2, ou(k))
+      end do
+      do k = ods(i), ods(i + 1) - 1
+        s1 = s1 + x(1, od(k))
+        s2 = s2 + x(2, od(k))
+        g1 = g1 + yw(1, od(k))
+        g2 = g2 + yw(2, od(k))
+      end do
+      r1 = f(1, i) - (dg(i) * x(1, i) - b * s1)
+      r2 = f(2, i) - (dg(i) * x(2, i) - b * s2)
+      a1 = a1 + r1 * r1
+      a2 = a2 + r2 * r2
+      y1 = (r1 + b * g1) * di(i)
+      y2 = (r2 + b * g2) * di(i)
+      yw(1, i) = y1
+      yw(2, i) = y2
+      y1 = sd(i) * y1
+      y2 = sd(i) * y2
+      rh(1, i) = y1
+      rh(2, i) = y2
+      c1 = c1 + y1 * y1
+      c2 = c2 + y2 * y2
+    end do
+    rr = a1 + a2
+    rrh = c1 + c2
+  end subroutine residual_fwd
+
+  ! The contacts as rows: up(:, i) the disks k > i in contact with i, dn(:, i) those
+  ! k < i, each in wl slots padded with the zero slot n + 1 (ELL rows: every disk's
+  ! gather is the same wl loads, with no loop exit to mispredict; a disk's contacts
+  ! vary from 0 to 6 and a loop over its own count cost the sweeps twice their loads),
+  ! those beyond wl in the overflow rows ou(ous(i):ous(i+1)-1), od(ods(i):...).
+  ! dg the diagonal zeta + b deg_i.  With the disks in index order this splits
+  ! A = zeta I + b L into D + E + E^T, E strictly lower (E_ik = -b for k in dn(:, i)),
+  ! the splitting the symmetric Gauss-Seidel preconditioner is built on.
+  pure subroutine contact_rows(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, dg)
+    integer, intent(in) :: n, nc, ci(nc), cj(nc)
+    real(8), intent(in) :: zeta, b
+    integer, intent(out) :: up(wl, n), dn(wl, n), ous(n + 1), ou(max(1, nc)), &
+                            ods(n + 1), od(max(1, nc))
+    real(8), intent(out) :: dg(n)
+    integer :: i, k, lo, hi, cu(n), cd(n)
+    cu = 0
+    cd = 0
+    dg = zeta
+    do k = 1, nc
+      lo = min(ci(k), cj(k))
+      hi = max(ci(k), cj(k))
+      cu(lo) = cu(lo) + 1
+      cd(hi) = cd(hi) + 1
+    end do
+    ous(1) = 1
+    ods(1) = 1
+    do i = 1, n
+      dg(i) = zeta + b * (cu(i) + cd(i))
+      ous(i + 1) = ous(i) + max(0, cu(i) - wl)
+      ods(i + 1) = ods(i) + max(0, cd(i) - wl)
+    end do
+    up = n + 1
+    dn = n + 1
+    cu = 0
+    cd = 0
+    do k = 1, nc
+      lo = min(ci(k), cj(k))
+      hi = max(ci(k), cj(k))
+      cu(lo) = cu(lo) + 1
+      cd(hi) = cd(hi) + 1
+      if (cu(lo) <= wl) then
+        up(cu(lo), lo) = hi
+      else
+        ou(ous(lo) + cu(lo) - wl - 1) = hi
+      end if
+      if (cd(hi) <= wl) then
+        dn(cd(hi), hi) = lo
+      else
+        od(ods(hi) + cd(hi) - wl - 1) = lo
+      end if
+    end do
+  end subroutine contact_rows
+
+  ! t = (D + E^T)^(-1) (sd u): the backward sweep, disks n down to 1, each gathering
+  ! its contacts k > i, final when it is reached.  t(:, n + 1) is the padding's zero.
+  ! u is first set to z + beta u at each disk (the conjugate-gradient direction,
+  ! fused; with beta = 0 to z, whatever u held).
+  pure subroutine sweep_back(n, m, up, ous, ou, b, di, sd, z, beta, u, t)
+    integer, intent(in) :: n, m, up(wl, n), ous(n + 1), ou(m)
+    real(8), intent(in) :: b, di(n), sd(n), z(2, n), beta
+    real(8), intent(inout) :: u(2, n)
+    real(8), intent(out) :: t(2, n + 1)
+    integer :: i, k, k1, k2, k3, k4, k5
+    real(8) :: s1, s2, u1, u2
+    ! (the two components as scalars: array sections of length 2 compiled to loops
+    ! and shuffles, twice the time)
+    t(:, n + 1) = 0d0
+    do i = n, 1, -1
+      if (beta /= 0d0) then
+        u1 = z(1, i) + beta * u(1, i)
+        u2 = z(2, i) + beta * u(2, i)
+      else                     ! the first direction: z itself
+        u1 = z(1, i)
+        u2 = z(2, i)
+      end if
+      u(1, i) = u1
+      u(2, i) = u2
+      k1 = up(1, i)
+      k2 = up(2, i)
+      k3 = up(3, i)
+      k4 = up(4, i)
+      k5 = up(5, i)
+      s1 = ((t(1, k1) + t(1, k2)) + (t(1, k3) + t(1, k4))) + t(1, k5)
+      s2 = ((t(2, k1) + t(2, k2)) + (t(2, k3) + t(2, k4))) + t(2, k5)
+      do k = ous(i), ous(i + 1) - 1
+        s1 = s1 + t(1, ou(k))
+        s2 = s2 + t(2, ou(k))
+      end do
+      t(1, i) = (sd(i) * u1 + b * s1) * di(i)
+      t(2, i) = (sd(i) * u2 + b * s2) * di(i)
+    end do
+  end subroutine sweep_back
+
+  ! The forward sweep yw = (D + E)^(-1) w, disks 1 to n, each gathering its contacts
+  ! k < i (yw(:, n + 1) the padding's zero), for w = sd p - dg t: Eisenstat's
+  ! product y = sd (t + yw), with p . y in pq.
+  pure subroutine sweep_fwd(n, m, dn, ods, od, b, dg, di, sd, p, t, yw, y, pq)
+    integer, intent(in) :: n, m, dn(wl, n), ods(n + 1), od(m)
+    real(8), intent(in) :: b, dg(n), di(n), sd(n), p(2, n), t(2, n + 1)
+    real(8), intent(out) :: yw(2, n + 1), y(2, n), pq
+    integer :: i, k, k1, k2, k3, k4, k5
+    real(8) :: w1, w2, s1, s2, a1, a2, y1, y2
+    yw(:, n + 1) = 0d0
+    a1 = 0d0
+    a2 = 0d0
+    do i = 1, n
+      w1 = sd(i) * p(1, i) - dg(i) * t(1, i)
+      w2 = sd(i) * p(2, i) - dg(i) * t(2, i)
+      k1 = dn(1, i)
+      k2 = dn(2, i)
+      k3 = dn(3, i)
+      k4 = dn(4, i)
+      k5 = dn(5, i)
+      s1 = ((yw(1, k1) + yw(1, k2)) + (yw(1, k3) + yw(1, k4))) + yw(1, k5)
+      s2 = ((yw(2, k1) + yw(2, k2)) + (yw(2, k3) + yw(2, k4))) + yw(2, k5)
+      do k = ods(i), ods(i + 1) - 1
+        s1 = s1 + yw(1, od(k))
+        s2 = s2 + yw(2, od(k))
+      end do
+      y1 = (w1 + b * s1) * di(i)
+      y2 = (w2 + b * s2) * di(i)
+      yw(1, i) = y1
+      yw(2, i) = y2
+      y1 = sd(i) * (t(1, i) + y1)
+      y2 = sd(i) * (t(2, i) + y2)
+      a1 = a1 + p(1, i) * y1
+      a2 = a2 + p(2, i) * y2
+      y(1, i) = y1
+      y(2, i) = y2
+    end do
+    pq = a1 + a2
+  end subroutine sweep_fwd
+
+  ! s = || C rh ||^2 with C = (D + E) D^(-1/2): the residual f - A v of the original
+  ! system whose transformed residual is rh (rh = C^(-1) r).  zw is work space.
+  pure subroutine true_res2(n, m, dn, ods, od, b, di, sd, rh, zw, s)
+    integer, intent(in) :: n, m, dn(wl, n), ods(n + 1), od(m)
+    real(8), intent(in) :: b, di(n), sd(n), rh(2, n)
+    real(8), intent(out) :: zw(2, n + 1), s
+    real(8) :: o1, o2, g1, g2, a1, a2, w
+    integer :: i, k, k1, k2, k3, k4, k5
+    do i = 1, n
+      w = sd(i) * di(i)                   ! 1 / sd without a division
+      zw(1, i) = rh(1, i) * w
+      zw(2, i) = rh(2, i) * w
+    end do
+    zw(:, n + 1) = 0d0
+    a1 = 0d0
+    a2 = 0d0
+    do i = 1, n                ! (components as scalars: see sweep_back)
+      k1 = dn(1, i)
+      k2 = dn(2, i)
+      k3 = dn(3, i)
+      k4 = dn(4, i)
+      k5 = dn(5, i)
+      g1 = ((zw(1, k1) + zw(1, k2)) + (zw(1, k3) + zw(1, k4))) + zw(1, k5)
+      g2 = ((zw(2, k1) + zw(2, k2)) + (zw(2, k3) + zw(2, k4))) + zw(2, k5)
+      do k = ods(i), ods(i + 1) - 1
+        g1 = g1 + zw(1, od(k))
+        g2 = g2 + zw(2, od(k))
+      end do
+      o1 = sd(i) * rh(1, i) - b * g1
+      o2 = sd(i) * rh(2, i) - b * g2
+      a1 = a1 + o1 * o1
+      a2 = a2 + o2 * o2
+    end do
+    s = a1 + a2
+  end subroutine true_res2
 
   ! a . c over m components, in four interleaved partial sums: a single running sum
   ! is one long chain of dependent additions (the compiler may not reorder them
-  ! without fast-math), and the solve's time went to those chains.  The order is
-  ! fixed, so the result is reproducible bit for bit.
+  ! without fast-math).  The order is fixed, so the result is reproducible bit for bit.
   pure function dot(m, a, c) result(s)
     integer, intent(in) :: m
     real(8), intent(in) :: a(m), c(m)
@@ -101,84 +334,101 @@ contains
     s = (s1 + s2) + (s3 + s4)
   end function dot
 
-  ! One conjugate-gradient update, x += al p, r -= al q, z = di r, returning r . r and
-  ! r . z from the same pass, in interleaved partial sums as dot.
-  pure subroutine update(n, al, p, q, di, x, r, z, rr, rz)
+  ! One conjugate-gradient update, x += al p, r -= al q, returning r . r from the same
+  ! pass, in four interleaved partial sums (a single running sum is one long chain of
+  ! dependent additions; the order is fixed, so the result is reproducible bit for bit;
+  ! p: the direction in x's variables).
+  pure subroutine update(n, al, p, q, x, r, rr)
     integer, intent(in) :: n
-    real(8), intent(in) :: al, p(2, n), q(2, n), di(n)
-    real(8), intent(inout) :: x(2, n), r(2, n), z(2, n)
-    real(8), intent(out) :: rr, rz
-    real(8) :: a1(2), a2(2), c1(2), c2(2)
-    integer :: i, n2
-    a1 = 0d0; a2 = 0d0; c1 = 0d0; c2 = 0d0
-    n2 = n - mod(n, 2)
-    do i = 1, n2, 2
-      x(:, i) = x(:, i) + al * p(:, i)
-      r(:, i) = r(:, i) - al * q(:, i)
-      z(:, i) = di(i) * r(:, i)
-      a1 = a1 + r(:, i) * r(:, i)
-      c1 = c1 + r(:, i) * z(:, i)
-      x(:, i + 1) = x(:, i + 1) + al * p(:, i + 1)
-      r(:, i + 1) = r(:, i + 1) - al * q(:, i + 1)
-      z(:, i + 1) = di(i + 1) * r(:, i + 1)
-      a2 = a2 + r(:, i + 1) * r(:, i + 1)
-      c2 = c2 + r(:, i + 1) * z(:, i + 1)
+    real(8), intent(in) :: al, p(2 * n), q(2 * n)
+    real(8), intent(inout) :: x(2 * n), r(2 * n)
+    real(8), intent(out) :: rr
+    real(8) :: a1, a2, a3, a4, r1, r2, r3, r4
+    integer :: i, m, m4
+    a1 = 0d0; a2 = 0d0; a3 = 0d0; a4 = 0d0
+    m = 2 * n                  ! flat over both components, four partial sums
+    m4 = m - mod(m, 4)
+    do i = 1, m4, 4
+      x(i) = x(i) + al * p(i)
+      x(i + 1) = x(i + 1) + al * p(i + 1)
+      x(i + 2) = x(i + 2) + al * p(i + 2)
+      x(i + 3) = x(i + 3) + al * p(i + 3)
+      r1 = r(i) - al * q(i)
+      r2 = r(i + 1) - al * q(i + 1)
+      r3 = r(i + 2) - al * q(i + 2)
+      r4 = r(i + 3) - al * q(i + 3)
+      r(i) = r1
+      r(i + 1) = r2
+      r(i + 2) = r3
+      r(i + 3) = r4
+      a1 = a1 + r1 * r1
+      a2 = a2 + r2 * r2
+      a3 = a3 + r3 * r3
+      a4 = a4 + r4 * r4
     end do
-    do i = n2 + 1, n
-      x(:, i) = x(:, i) + al * p(:, i)
-      r(:, i) = r(:, i) - al * q(:, i)
-      z(:, i) = di(i) * r(:, i)
-      a1 = a1 + r(:, i) * r(:, i)
-      c1 = c1 + r(:, i) * z(:, i)
+    do i = m4 + 1, m
+      x(i) = x(i) + al * p(i)
+      r(i) = r(i) - al * q(i)
+      a1 = a1 + r(i) * r(i)
     end do
-    rr = (a1(1) + a2(1)) + (a1(2) + a2(2))
-    rz = (c1(1) + c2(1)) + (c1(2) + c2(2))
+    rr = (a1 + a2) + (a3 + a4)
   end subroutine update
 
-  ! Solve (zeta I + b L) v = f by conjugate gradients preconditioned with the diagonal
-  ! zeta + b deg_i, from the given v (the caller's guess), until ||f - A v|| <=
-  ! tol ||f|| (2-norm over all 2n components).  The recurrence's residual drifts from
-  ! the true one by about iters eps kappa ||f|| (kappa <= 1 + 2 b deg_max / zeta); where
-  ! that could reach a tenth of the target the true residual is recomputed and the
-  ! iteration restarted from it, so the stop is always on the true residual to 10%.
-  ! iters: matrix-vector products of the iteration (the residual checks excluded).
-  ! status st_cg: not converged within maxit iterations (v is the last iterate; the
-  ! caller does not take the step).  A non-finite f is passed through (v = f / diag)
+  ! Solve (zeta I + b L) v = f by conjugate gradients preconditioned with symmetric
+  ! Gauss-Seidel, M = (D + E) D^(-1) (D + E^T) (upper_rows), from the given v (the
+  ! caller's guess), until ||f - A v|| <= tol ||f|| (2-norm over all 2n components).
+  ! The iteration runs on the correction v - v0 in Eisenstat's form: CG on
+  ! C^(-1) A C^(-T), C = (D + E) D^(-1/2), whose product is one backward and one
+  ! forward sweep (the backward one gives the direction C^(-T) p in the original
+  ! variables, so v itself is updated) (together one pass over the contacts, as one product with A), so a
+  ! preconditioned iteration costs what a Jacobi one did, and takes about half as many
+  ! (measured: docs/benchmarks.md).  Its residual rh = C^(-1) r; the stop is on the
+  ! original residual r = C rh (true_res2), evaluated when ||rh|| times the last
+  ! measured ratio ||r|| / ||rh|| says it may be reached.  The recurrence drifts from
+  ! the true residual by about iters eps kappa ||f|| (kappa <= 1 + 2 b deg_max /
+  ! zeta); where that could reach a tenth of the target, the true residual f - A v is
+  ! recomputed and the iteration restarted from it, so the stop is on the true residual
+  ! to 10%.  iters: preconditioned products of the iteration (the checks excluded).
+  ! res: the relative residual ||f - A v|| / ||f|| of the returned v, as the stop
+  ! measured it (to the recurrence's drift).  status st_cg: not converged within
+  ! maxit iterations (v is the last iterate; the caller does not take the step).  A non-finite f is passed through (v = f / diag)
   ! for the caller's non-finite check to name the particle.
-  subroutine solve_velocities(n, nc, ci, cj, zeta, b, f, v, tol, maxit, iters, status)
-    integer, intent(in) :: n, nc, ci(nc), cj(nc), maxit
-    real(8), intent(in) :: zeta, b, f(n, 2), tol
+  subroutine solve_rows(n, nc, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, perm, f, v, &
+                        tol, maxit, iters, res, status)
+    integer, intent(in) :: n, nc, maxit
+    integer, intent(in) :: up(wl, n), dn(wl, n), ous(n + 1), ou(max(1, nc)), &
+                           ods(n + 1), od(max(1, nc)), perm(n)
+    real(8), intent(in) :: zeta, b, dg(n), di(n), sd(n), f(n, 2), tol
     real(8), intent(inout) :: v(n, 2)
     integer, intent(out) :: iters, status
-    integer :: i, k, m
-    real(8) :: fn2, target2, rz, rzn, rr, pq, al, beta, kappa
+    real(8), intent(out) :: res
+    integer :: i, m
+    real(8) :: fn2, target2, rr, rrh, rrn, pq, al, beta, kappa, ratio, sv(2)
     logical :: verified
-    ! (2, n) working copies: rhs, solution, residual, preconditioned residual,
-    ! direction, product; dg the diagonal, di its inverse
-    real(8), allocatable :: fb(:, :), x(:, :), r(:, :), z(:, :), p(:, :), q(:, :), &
-                            dg(:), di(:)
+    ! (2, n): rhs, solution, transformed residual, direction, product, the
+    ! direction in the original variables (sweep_back's t = C^(-T) p), sweeps' work
+    real(8), allocatable :: fb(:, :), x(:, :), rh(:, :), p(:, :), q(:, :), t(:, :), &
+                            yw(:, :)
     status = st_ok
     iters = 0
+    res = 0d0
     m = 2 * n
-    allocate (dg(n), di(n))
-    allocate (fb(2, n), x(2, n), r(2, n), z(2, n), p(2, n), q(2, n))
-    dg = zeta
-    do k = 1, nc
-      dg(ci(k)) = dg(ci(k)) + b
-      dg(cj(k)) = dg(cj(k)) + b
-    end do
+    allocate (fb(2, n), x(2, n + 1), rh(2, n), p(2, n), q(2, n), t(2, n + 1), &
+              yw(2, n + 1))
     kappa = 1d0 + 2d0 * (maxval(dg) - zeta) / zeta
-    do i = 1, n
-      di(i) = 1d0 / dg(i)
-      fb(1, i) = f(i, 1)
-      fb(2, i) = f(i, 2)
-      x(1, i) = v(i, 1)
-      x(2, i) = v(i, 2)
+    do i = 1, n                                 ! into the sweeps' order
+      fb(1, i) = f(perm(i), 1)
+      fb(2, i) = f(perm(i), 2)
+      x(1, i) = v(perm(i), 1)
+      x(2, i) = v(perm(i), 2)
     end do
+    x(:, n + 1) = 0d0
     fn2 = dot(m, fb, fb)
     if (.not. (fn2 <= huge(1d0))) then
-      v(:, 1) = f(:, 1) * di
-      v(:, 2) = f(:, 2) * di
+      do i = 1, n
+        v(perm(i), :) = f(perm(i), :) * di(i)
+      end do
+      res = fn2                                 ! (non-finite as f)
       return
     end if
     if (fn2 == 0d0) then
@@ -189,38 +439,101 @@ contains
     verified = .false.
     outer: do                                   ! restarts on the true residual
       if (verified) exit outer
-      call apply(n, nc, ci, cj, zeta, b, z, 0d0, x, q)
-      do i = 1, n
-        r(:, i) = fb(:, i) - q(:, i)
-        z(:, i) = di(i) * r(:, i)
-        p(:, i) = z(:, i)
-      end do
-      rr = dot(m, r, r)
+      call residual_fwd(n, nc, up, dn, ous, ou, ods, od, b, dg, di, sd, fb, x, yw, rh, &
+                        rr, rrh)
       if (rr <= target2) exit outer
       if (iters >= maxit) then
         status = st_cg
         exit outer
       end if
-      rz = dot(m, r, z)
+      ratio = rr / rrh
       beta = 0d0
       do while (iters < maxit)
-        call apply(n, nc, ci, cj, zeta, b, z, beta, p, q)
+        call sweep_back(n, nc, up, ous, ou, b, di, sd, rh, beta, p, t)
+        call sweep_fwd(n, nc, dn, ods, od, b, dg, di, sd, p, t, yw, q, pq)
         iters = iters + 1
-        pq = dot(m, p, q)
-        al = rz / pq
-        call update(n, al, p, q, di, x, r, z, rr, rzn)
-        if (rr <= target2) then
-          verified = iters * epsilon(1d0) * kappa < 0.1d0 * tol
-          exit
+        al = rrh / pq
+        call update(n, al, t, q, x, rh, rrn)      ! t = C^(-T) p: x moves by al t
+        if (rrn * ratio <= target2) then        ! may be there: measure r = C rh
+          call true_res2(n, nc, dn, ods, od, b, di, sd, rh, yw, rr)
+          ratio = rr / rrn
+          if (rr <= target2) then
+            verified = iters * epsilon(1d0) * kappa < 0.1d0 * tol
+            exit
+          end if
         end if
-        beta = rzn / rz
-        rz = rzn
+        beta = rrn / rrh
+        rrh = rrn
       end do
     end do outer
+    ! The friction is internal: 1^T A = zeta 1^T (L's columns sum to zero), so the
+    ! residual's sum is sum f - zeta sum v exactly, and adding its share to every disk
+    ! removes it (A 1 = zeta 1) without raising ||r||: zeta sum v = sum f to rounding,
+    ! whatever the tolerance (the centre of mass moves as the forces say).
+    sv = 0d0
     do i = 1, n
-      v(i, 1) = x(1, i)
-      v(i, 2) = x(2, i)
+      sv = sv + (fb(:, i) - zeta * x(:, i))
     end do
+    sv = sv / (n * zeta)
+    ! rr: ||r||^2 the stop was decided on (to the drift); the sum's removal takes
+    ! n |zeta sv|^2 from it (r - mean r is orthogonal to the mean)
+    res = sqrt(max(0d0, rr - n * zeta**2 * (sv(1)**2 + sv(2)**2)) / fn2)
+    do i = 1, n
+      v(perm(i), 1) = x(1, i) + sv(1)
+      v(perm(i), 2) = x(2, i) + sv(2)
+    end do
+  end subroutine solve_rows
+
+  ! The contact rows and the diagonal, its inverse and square root, for solve_rows:
+  ! a function of the contact graph alone (b and zeta constant), so a caller may keep
+  ! them while the contacts do not change.  The rows are in the sweeps' order, perm(r)
+  ! the disk at position r: disks taken with a stride of sgs_stride in index order.
+  ! Contacts join disks of nearby index (the list is built cell by cell; median index
+  ! gap 4 at N = 900), and a sweep in index order waits at every disk for the one just
+  ! computed; strided, a disk's contacts were computed long before (the order leaves
+  ! the iterations as they were: 2.71 against 2.74 per step, measured in numpy).
+  pure subroutine rows_setup(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, &
+                             perm)
+    integer, intent(in) :: n, nc, ci(nc), cj(nc)
+    real(8), intent(in) :: zeta, b
+    integer, intent(out) :: up(wl, n), dn(wl, n), ous(n + 1), ou(max(1, nc)), &
+                            ods(n + 1), od(max(1, nc)), perm(n)
+    real(8), intent(out) :: dg(n), di(n), sd(n)
+    integer :: i, k, r, rank(n), ri(nc), rj(nc)
+    r = 0
+    do k = 1, sgs_stride
+      do i = k, n, sgs_stride
+        r = r + 1
+        perm(r) = i
+        rank(i) = r
+      end do
+    end do
+    do k = 1, nc
+      ri(k) = rank(ci(k))
+      rj(k) = rank(cj(k))
+    end do
+    call contact_rows(n, nc, ri, rj, zeta, b, up, dn, ous, ou, ods, od, dg)
+    do i = 1, n
+      sd(i) = sqrt(dg(i))
+      di(i) = 1d0 / dg(i)
+    end do
+  end subroutine rows_setup
+
+  ! solve_rows with its rows set up here (one solve).
+  subroutine solve_velocities(n, nc, ci, cj, zeta, b, f, v, tol, maxit, iters, res, status)
+    integer, intent(in) :: n, nc, ci(nc), cj(nc), maxit
+    real(8), intent(in) :: zeta, b, f(n, 2), tol
+    real(8), intent(inout) :: v(n, 2)
+    integer, intent(out) :: iters, status
+    real(8), intent(out) :: res
+    real(8), allocatable :: dg(:), di(:), sd(:)
+    integer, allocatable :: up(:, :), dn(:, :), ous(:), ou(:), ods(:), od(:)
+    integer, allocatable :: perm(:)
+    allocate (dg(n), di(n), sd(n), up(wl, n), dn(wl, n), ous(n + 1), ods(n + 1), &
+              ou(max(1, nc)), od(max(1, nc)), perm(n))
+    call rows_setup(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, perm)
+    call solve_rows(n, nc, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, perm, f, v, &
+                    tol, maxit, iters, res, status)
   end subroutine solve_velocities
 
   ! The solve's start: the extrapolation to the next step start of the h (0 to 3)
@@ -248,15 +561,16 @@ contains
 
   ! The velocities of the friction model at the state x for the forces f (Python's
   ! Simulation.velocities and the tests): contacts from the list, then the solve from
-  ! the given v.  status st_cg as above.
+  ! the given v.  res and status as solve_rows'.
   subroutine friction_velocities(n, x, npmax, npairs, pi, pj, shx, shy, ivs, zeta, b, &
-                                 f, v, tol, maxit, iters, status)
+                                 f, v, tol, maxit, iters, res, status)
     integer, intent(in) :: n, npmax, npairs, maxit
     real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax), zeta, b, tol
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(8), intent(in) :: f(n, 2)
     real(8), intent(inout) :: v(n, 2)
     integer, intent(out) :: iters, status
+    real(8), intent(out) :: res
 !f2py integer intent(hide), depend(x) :: n = shape(x, 0)
 !f2py integer intent(hide), depend(pi) :: npmax = len(pi)
     integer, allocatable :: ci(:), cj(:)
@@ -264,7 +578,7 @@ contains
     allocate (ci(npmax), cj(npmax))
     call contact_graph(n, x, npmax, npairs, pi, pj, shx, shy, ivs, ci, cj, nc)
     call solve_velocities(n, nc, ci(1:nc), cj(1:nc), zeta, b, f, v, tol, maxit, iters, &
-                          status)
+                          res, status)
   end subroutine friction_velocities
 
 end module pyflow_friction

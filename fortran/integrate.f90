@@ -27,7 +27,7 @@ module pyflow_integrate
   use pyflow_layout
   use pyflow_cells, only: wrap_x, build_list
   use pyflow_forces, only: compute_forces, sample_state, boundary_substep
-  use pyflow_friction, only: contact_graph, solve_velocities, extrapolate
+  use pyflow_friction, only: contact_flags, contacts_from_forces, rows_setup, solve_rows, extrapolate, wl
   implicit none
   private
   public :: run_steps
@@ -93,6 +93,14 @@ contains
     logical :: fresh, enlarge, redo, fric
     real(8), allocatable :: work(:, :), xp(:, :), fp(:, :), vp(:, :), vc(:, :)
     integer, allocatable :: ci(:), cj(:)
+    ! the friction solve's contact rows and diagonal (pyflow_friction rows_setup), kept
+    ! while the contacts stay: the list's contact flags (cflag) unchanged since the
+    ! rows were made from list build rows_build, nc of them
+    integer, allocatable :: up(:, :), dn(:, :), ous(:), ou(:), ods(:), od(:), perm(:)
+    real(8), allocatable :: dg(:), di(:), sd(:)
+    logical(1), allocatable :: cflag(:)
+    integer(8) :: rows_build
+    integer :: nc
 
     status = st_ok
     bad = 0
@@ -117,7 +125,13 @@ contains
       return
     end if
     allocate (work(maxpairs, 2))
-    if (fric) allocate (ci(maxpairs), cj(maxpairs), vp(n, 2), vc(n, 2))
+    if (fric) then
+      allocate (ci(maxpairs), cj(maxpairs), vp(n, 2), vc(n, 2), cflag(maxpairs), &
+                up(wl, n), dn(wl, n), ous(n + 1), ods(n + 1), &
+                ou(maxpairs), od(maxpairs), dg(n), di(n), sd(n), perm(n))
+      rows_build = -1
+      cflag = .false.
+    end if
     if (method == 2) allocate (xp(n, 2), fp(n, 2))
     dtz = dt / zeta
     perl = max(pery, pairy)            ! the list sees the y images
@@ -316,7 +330,8 @@ contains
       real(8), intent(inout) :: fa(n, 2)
       real(8), intent(out) :: sol(n, 2)
       logical, intent(in) :: ahead
-      integer :: nc, it
+      integer :: it, nchg
+      real(8) :: res
       real(8), allocatable :: lev(:, :, :)
       if (ahead) then                  ! the levels vp, v(1), v(2)
         allocate (lev(n, 2, 3))
@@ -326,9 +341,15 @@ contains
       else
         call extrapolate(n, v, int(ctr(c_vhist)), sol)
       end if
-      call contact_graph(n, xa, maxpairs, np, pi, pj, shx, shy, ivs, ci, cj, nc)
-      call solve_velocities(n, nc, ci(1:nc), cj(1:nc), zeta, b, fa, sol, cg_tol, &
-                            cg_maxit, it, status)
+      call contact_flags(maxpairs, np, work, cflag, nchg)        ! (xa's pair forces)
+      if (nchg /= 0 .or. ctr(c_builds) /= rows_build) then
+        call contacts_from_forces(maxpairs, np, pi, pj, work, ci, cj, nc)
+        call rows_setup(n, nc, ci(1:nc), cj(1:nc), zeta, b, up, dn, ous, ou, ods, od, &
+                        dg, di, sd, perm)
+        rows_build = ctr(c_builds)
+      end if
+      call solve_rows(n, nc, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, perm, fa, &
+                      sol, cg_tol, cg_maxit, it, res, status)
       ctr(c_cg) = ctr(c_cg) + it
       if (status /= st_ok) return
       fa = zeta * sol

@@ -43,15 +43,25 @@ def brute_contacts(sim):
     return i, j, d
 
 
-def dense_velocities(sim, F, i, j):
-    """numpy's solve of (zeta I + b L) v = F (the same matrix for both components)."""
+def dense_matrix(sim, i, j):
+    """zeta I + b L over the contacts (i, j), dense (the same for both components)."""
     n, p = sim.N, sim.params
     lap = np.zeros((n, n))
     np.add.at(lap, (i, i), 1.0)
     np.add.at(lap, (j, j), 1.0)
     np.add.at(lap, (i, j), -1.0)
     np.add.at(lap, (j, i), -1.0)
-    return np.linalg.solve(p.zeta * np.eye(n) + p.b * lap, F)
+    return p.zeta * np.eye(n) + p.b * lap
+
+
+def dense_velocities(sim, F, i, j):
+    """numpy's solve of (zeta I + b L) v = F."""
+    return np.linalg.solve(dense_matrix(sim, i, j), F)
+
+
+def relative_residual(sim, F, i, j, v):
+    """||F - A v|| / ||F|| with numpy's A: the quantity cg_tol bounds."""
+    return np.linalg.norm(F - dense_matrix(sim, i, j) @ v) / np.linalg.norm(F)
 
 
 # ---- b = 0 is today's model ---------------------------------------------------------
@@ -107,6 +117,7 @@ def test_cg_velocities_equal_a_dense_solve(b, walls):
     want = dense_velocities(sim, F, i, j)
     err = np.linalg.norm(v - want)
     assert err <= 1.1 * sim.params.cg_tol * np.linalg.norm(F) / sim.params.zeta
+    assert relative_residual(sim, F, i, j, v) <= 1.1 * sim.params.cg_tol
     assert np.linalg.norm(want - F / sim.params.zeta) > 1e3 * err       # friction matters
 
 
@@ -123,6 +134,23 @@ def random_graph(rng, n, m):
     return x, lst, pi - 1, pj - 1
 
 
+def hub_graph(rng, n, hubs, spokes):
+    """Random edges plus `hubs` disks in the middle of the numbering, each in contact
+    with `spokes` disks on both sides of it: more contacts per disk, below and above it
+    in index order, than the solver's rows hold in place (its overflow rows)."""
+    x, lst, i, j = random_graph(rng, n, 2 * n)
+    hi, hj = [], []
+    for h in rng.choice(np.arange(n // 4, 3 * n // 4), hubs, replace=False):
+        others = rng.choice(np.delete(np.arange(n), h), spokes, replace=False)
+        hi += [h] * spokes
+        hj += list(others)
+    pi = np.concatenate([lst["pi"], np.array(hi, np.int32) + 1])
+    pj = np.concatenate([lst["pj"], np.array(hj, np.int32) + 1])
+    lst = dict(pi=pi, pj=pj, shx=np.zeros(len(pi)), shy=np.zeros(len(pi)),
+               ivs=np.full(len(pi), 1e-3))
+    return x, lst, pi - 1, pj - 1
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_cg_on_random_contact_graphs(seed):
     """Random graphs (repeated edges and isolated disks included) and random forces:
@@ -130,7 +158,10 @@ def test_cg_on_random_contact_graphs(seed):
     start; a uniform velocity field feels no friction."""
     rng = np.random.default_rng(seed)
     n, zeta, b, tol = 60, 0.7, 3.0, 1e-11
-    x, lst, i, j = random_graph(rng, n, 150)
+    x, lst, i, j = random_graph(rng, n, 150) if seed < 2 else hub_graph(rng, n, 3, 20)
+    lo, hi = np.minimum(i, j), np.maximum(i, j)
+    if seed >= 2:       # some disk has more than 4 contacts above and below it
+        assert np.bincount(lo).max() > 8 and np.bincount(hi).max() > 8
     F = np.asfortranarray(rng.normal(size=(n, 2)))
 
     class Box:
@@ -138,10 +169,11 @@ def test_cg_on_random_contact_graphs(seed):
     want = dense_velocities(Box, F, i, j)
     for start in (np.zeros((n, 2)), rng.normal(size=(n, 2))):
         v = np.asfortranarray(start)
-        it, status = friction.friction_velocities(x=x, npairs=len(i), zeta=zeta, b=b, f=F,
-                                                  v=v, tol=tol, maxit=500, **lst)
+        it, res, status = friction.friction_velocities(x=x, npairs=len(i), zeta=zeta, b=b,
+                                                       f=F, v=v, tol=tol, maxit=500, **lst)
         assert status == 0 and it > 0
         assert np.linalg.norm(v - want) <= 1.1 * tol * np.linalg.norm(F) / zeta
+        assert relative_residual(Box, F, i, j, v) <= 1.1 * tol
     c = rng.normal(size=2)
     v = np.asfortranarray(np.zeros((n, 2)))
     friction.friction_velocities(x=x, npairs=len(i), zeta=zeta, b=b,
@@ -150,15 +182,57 @@ def test_cg_on_random_contact_graphs(seed):
     assert np.allclose(v, c, rtol=0, atol=1e-10)
 
 
-def test_friction_forces_cancel_pairwise():
-    """zeta sum_i v_i = sum_i F_i: the friction is internal (and the sampled mean
-    velocity, sum F / (N zeta), stays the mean velocity)."""
-    sim = compressed(b=3.0)
+def test_the_stop_is_on_the_true_residual():
+    """cg_tol bounds ||F - A v|| / ||F|| of the original system, whatever the
+    preconditioned iteration's own residual says: over 200 random graphs (hubs with
+    more contacts than a row holds in place among them), zeta, b, tolerances from 1e-2
+    to 1e-11 and zero or random starts, numpy's residual of the returned velocities
+    stays within the tolerance (the drift allowance of 10% included), and the residual
+    the kernel reports as its stop is numpy's."""
+    worst = 0.0
+    for seed in range(200):
+        rng = np.random.default_rng(1000 + seed)
+        n = int(rng.integers(20, 200))
+        zeta, b, tol = 10 ** rng.uniform(-1, 0.5), 10 ** rng.uniform(-1, 1.5), \
+            10 ** rng.uniform(-11, -2)
+        if seed % 2:
+            x, lst, i, j = random_graph(rng, n, int(n * rng.uniform(0.5, 3)))
+        else:
+            x, lst, i, j = hub_graph(rng, n, 2, 15)
+
+        class Box:
+            N, params = n, Params(zeta=zeta, b=b)
+        F = np.asfortranarray(rng.normal(size=(n, 2)))
+        v = np.asfortranarray(rng.normal(size=(n, 2)) if seed % 3 == 0 else np.zeros((n, 2)))
+        it, res, status = friction.friction_velocities(x=x, npairs=len(i), zeta=zeta, b=b,
+                                                       f=F, v=v, tol=tol, maxit=2000, **lst)
+        assert status == 0
+        true = relative_residual(Box, F, i, j, v)
+        worst = max(worst, true / tol)
+        # the residual the solve reports is numpy's, to the recurrence's drift
+        assert abs(res - true) <= 1e-5 * true + 1e-14
+    assert worst <= 1.1
+
+
+@pytest.mark.parametrize("cg_tol", [1e-4, 1e-8])
+def test_friction_forces_cancel_pairwise(cg_tol):
+    """zeta sum_i v_i = sum_i F_i to rounding, whatever cg_tol: the friction is
+    internal, and the solve removes its residual's sum exactly (so the sampled mean
+    velocity, sum F / (N zeta), is the mean velocity).  Along a trajectory the centre
+    of mass then moves by dt sum F / (N zeta) per step."""
+    sim = compressed(b=3.0, cg_tol=cg_tol)
     F, v = sim.forces(), sim.velocities()
+    scale = np.abs(F).sum()
     assert np.allclose(sim.params.zeta * v.sum(axis=0), F.sum(axis=0), rtol=0,
-                       atol=1e-10 * np.abs(F).sum())
+                       atol=1e-13 * scale)
     s = sim.run(1, sample_every=1)
     assert np.isclose(s.v_x[0], v[:, 0].mean(), rtol=1e-9)
+    x0, moved = sim.unwrapped_positions.mean(axis=0), np.zeros(2)
+    for _ in range(20):
+        moved += sim.params.dt * sim.forces().sum(axis=0) / (sim.N * sim.params.zeta)
+        sim.run(1)
+    assert np.allclose(sim.unwrapped_positions.mean(axis=0) - x0, moved, rtol=0,
+                       atol=1e-8 * np.abs(moved).max())
 
 
 def test_an_unconverged_solve_stops_the_run_with_a_named_error():
@@ -422,14 +496,15 @@ def test_the_solve_starts_from_the_extrapolated_history():
     quadratic extrapolation of the last three steps, the solve needs a fraction of the
     iterations of a cold start at the same state (a lost or stale history, or a
     lower-order guess, costs iterations, not accuracy: only a count sees it).  Measured
-    here: 4.4 iterations per step against 34 cold; the linear extrapolation gives 11.9,
-    and the per-step count of the samples equals the steps' own."""
+    here: 2.2 iterations per step against 16 cold (4.4 against 34 with the diagonal
+    preconditioner used before), and the per-step count of the samples equals the
+    steps' own."""
     sim = compressed(b=1.0, steps=20000, f_ext=1e-5)
     sim.params = sim.params.replace(cg_tol=1e-10)
     s = sim.run(400, sample_every=100)
     warm = s.cg_iters[1:].mean()
     v = np.asfortranarray(np.zeros((sim.N, 2)))
-    cold, status = friction.friction_velocities(
+    cold, _, status = friction.friction_velocities(
         x=sim._x, npairs=sim.n_pairs, zeta=1.0, b=1.0, f=sim.forces(), v=v, tol=1e-10,
         maxit=1000, **sim._list.arrays)
     assert status == 0 and warm < 0.25 * cold, (warm, cold)

@@ -356,7 +356,7 @@ class Simulation:
         if p.b == 0.0:
             return np.array(f, order="C") / p.zeta
         v = np.asfortranarray(self._guess())
-        iters, status = friction.friction_velocities(
+        iters, _, status = friction.friction_velocities(
             x=self._x, npairs=self.n_pairs, zeta=p.zeta, b=p.b, f=f, v=v, tol=p.cg_tol,
             maxit=self.cg_maxiter, **self._list.arrays)
         if status != Status.OK:
