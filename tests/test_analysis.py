@@ -276,3 +276,19 @@ def test_bulk_box_analysis_uses_the_y_image():
     pts = np.random.default_rng(23).uniform(0, 40.0, (8000, 2))
     c, g = analysis.rdf(pts, L, r_max=3.0, bin_width=0.1, w=0.0, sigma_obs=0.0, periodic_y=True)
     assert abs(g[5:].mean() - 1) < 0.01
+
+
+def test_fc_text_is_the_one_formatter_of_f_c():
+    """docs/convergence.md's and docs/results.md's f_c texts come from one function,
+    differing only in digits, brackets and the scan's name."""
+    from pyflow.analysis.flow import critical_force, fc_text
+    from pyflow.studies import convergence, results
+    fc = critical_force([1e-4, 1e-3, 1e-2], [0, 3, 3], [3, 3, 3])
+    assert fc_text(fc) == convergence.fc_text(fc)
+    assert fc_text(fc).startswith(f"{fc['f_c']:.3g} (")
+    assert results._fmt_fc(fc) == fc_text(fc, digits=2, brackets=True, scan="scanned range")
+    below = critical_force([1e-4, 1e-3], [3, 3], [3, 3])
+    assert below["below_range"] and fc_text(below) == "below the scan"
+    assert results._fmt_fc(below) == "below the scanned range"
+    above = critical_force([1e-4, 1e-3], [0, 0], [3, 3])
+    assert fc_text(above, scan="scanned range") == "above the scanned range"

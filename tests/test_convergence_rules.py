@@ -399,3 +399,53 @@ def test_the_contact_warning_fires_where_the_exact_bound_is_below_dt_only():
         assert _warns(Params(phi=phi)) == [], phi
     msg = _warns(Params(phi=1.2, delta=0.3, alpha=2.0))
     assert len(msg) == 1 and "dt = 0.1 is above the estimated contact stability bound" in msg[0]
+
+
+SIZES = """
+[model]
+N = {N}
+sigma_obs = [2.5, 3.0]
+phi = 1.2
+f_ext = [1e-5, 3e-3]
+[run]
+realizations = 2
+t_max = 6000.0
+seed = 5
+energy_every = 10.0
+snapshot_times = []
+checkpoint_every = 2000.0
+"""
+
+
+def test_the_size_table_and_figure_per_family(tmp_path):
+    """Study 4's table and figure from stores of two N, two obstacle sizes each: per
+    (N, sigma_obs) line, f_c in both readings equals the summary's f_c line of that
+    line (undecided counted as flowing, and as not: the one function of both), the
+    runs per drive and the line's cost are the stored ones, and the figure draws one
+    flow-fraction curve per line with the flow fractions of the summary."""
+    from pyflow.analysis import ensemble as red
+    from pyflow.analysis.flow import fc_text
+    from pyflow.studies import convergence as conv
+    paths = [_run(tmp_path, f"n{n}", SIZES.format(N=n)) for n in (100, 160)]
+    table = conv.size_table(paths).splitlines()
+    assert table[0].count("|") == 10 and len(table) == 2 + 4
+    want = {}
+    for path in paths:
+        cells = cell_summaries(path)[0]
+        with store.open(path) as ens:
+            for key, cs in red.lines(cells, "f_ext").items():
+                p = cs[0].params
+                secs = sum(r.wall_seconds for r in ens if r.params.sigma_obs == p.sigma_obs)
+                want[(p.N, p.sigma_obs)] = (fc_text(red.line_critical_force(cs)),
+                                            fc_text(red.line_critical_force(cs, strict=True)),
+                                            secs / 3600, [c.flow_fraction for c in cs])
+    for row in table[2:]:
+        col = [c.strip() for c in row.strip("|").split("|")]
+        fc, strict, secs, _ = want[(int(col[1]), float(col[2]))]
+        assert col[4] == "2" and col[5] == fc and col[6] == strict
+        assert float(col[8]) == pytest.approx(secs, abs=0.006)
+    sets = conv.settings(paths, by=("N", "sigma_obs"))
+    pts = conv.draw_flow_fraction(sets, tmp_path / "size.png", by=("N", "sigma_obs"))
+    assert (tmp_path / "size.png").stat().st_size > 0 and set(pts) == set(want)
+    for key, (f, frac, lo, hi) in pts.items():
+        assert list(frac) == pytest.approx(want[key][3])

@@ -380,3 +380,12 @@ def test_dispatch_is_realization_major():
         assert max(per_cell) - min(per_cell) <= 2    # two were done out of order already
     reals = [t.realization for t in order]
     assert reals == sorted(reals)
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).parent.parent / "runs")
+                                        .rglob("*.toml")), ids=lambda p: p.name)
+def test_every_shipped_config_is_valid(path):
+    """Every config in runs/ parses (keys, ranges, times on whole steps): a config
+    written for a study nobody has run yet fails here, not on a cluster."""
+    cfg = parse_config(path.read_text())
+    assert len(cfg.cells) * cfg.realizations >= 1

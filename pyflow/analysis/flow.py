@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-__all__ = ["wilson_interval", "critical_force", "flow_curve"]
+__all__ = ["wilson_interval", "critical_force", "flow_curve", "fc_text"]
 
 
 def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -62,3 +62,21 @@ def critical_force(f_ext, flowing, total) -> dict:
     clean = lambda v: math.nan if v == -math.inf else v  # noqa: E731
     return {"f_c": clean(fc), "low": clean(low), "high": clean(high),
             "below_range": fc == -math.inf}
+
+
+def fc_text(fc: dict, digits: int = 3, brackets: bool = False,
+            scan: str = "scan") -> str:
+    """critical_force's result as text, 'f_c (low to high)' (or 'f_c [low, high]'
+    with brackets) in `digits` significant digits, open ends said as such, and 'below
+    the scan' / 'above the scan' when the step is outside it (`scan` names it).  The
+    one formatter of f_c: docs/convergence.md's tables and docs/results.md's f_c lines
+    differ only in these arguments."""
+    if fc.get("below_range"):
+        return f"below the {scan}"
+    if math.isnan(fc["f_c"]):
+        return f"above the {scan}"
+    lo = "open" if math.isnan(fc["low"]) else f"{fc['low']:.{digits}g}"
+    hi = "open" if math.isnan(fc["high"]) else f"{fc['high']:.{digits}g}"
+    if brackets:
+        return f"{fc['f_c']:.{digits}g} [{lo}, {hi}]"
+    return f"{fc['f_c']:.{digits}g} ({lo} to {hi})"

@@ -28,7 +28,7 @@ from matplotlib.figure import Figure
 
 from .. import store
 from ..analysis.convergence import critical_force_of, fc_shift, paired_changes, verdict_counts
-from ..analysis.flow import flow_curve
+from ..analysis.flow import fc_text, flow_curve
 from ..ensemble.arrest import ArrestRule
 from ..ensemble.config import parse_config
 from ..ensemble.reading_time import check_reading_time, check_rule, records_at
@@ -68,17 +68,6 @@ def settings(paths, at=None, rule=DEFAULT_RULE, by=("method", "dt")) -> dict:
                 s["steps"] += whole.steps
                 s["steps_read"] += int(round(rec.t_end / p.dt))
     return out
-
-
-def fc_text(fc: dict) -> str:
-    """'f_c (low to high)' with open ends said as such."""
-    if fc.get("below_range"):
-        return "below the scan"
-    if math.isnan(fc["f_c"]):
-        return "above the scan"
-    lo = "open" if math.isnan(fc["low"]) else f"{fc['low']:.3g}"
-    hi = "open" if math.isnan(fc["high"]) else f"{fc['high']:.3g}"
-    return f"{fc['f_c']:.3g} ({lo} to {hi})"
 
 
 def _shift_text(sh: dict) -> str:
@@ -229,15 +218,16 @@ def line_rows(paths, rule=DEFAULT_RULE) -> list[dict]:
         rows.append({"line": line_label(key, tex=False) or "all", "N": p.N,
                      "sigma_obs": p.sigma_obs, "runs": [c.decided for c in cs],
                      "drives": [c.params.f_ext for c in cs], "fc": rep["f_c"],
-                     "fit": rep["drag_fit"],
+                     "fc_strict": rep["f_c_strict"], "fit": rep["drag_fit"],
                      "core_hours": seconds.get((p.N, p.sigma_obs), 0.0) / 3600.0})
     return rows
 
 
 def size_table(paths, rule=DEFAULT_RULE) -> str:
-    out = ["| line | N | sigma_obs | drives | runs per drive | f_c (95% interval) | yield "
-           "drag D_0 (fit points) | core-hours (the N's runs) |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    out = ["| line | N | sigma_obs | drives | runs per drive | f_c (95% interval) | f_c, "
+           "undecided as not flowing | yield drag D_0 (fit points) | core-hours (the line's "
+           "runs) |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in line_rows(paths, rule):
         fit = r["fit"]
         d0 = ("-" if not math.isfinite(fit["D_0"]) else
@@ -246,7 +236,8 @@ def size_table(paths, rule=DEFAULT_RULE) -> str:
         out.append(f"| {r['line']} | {r['N']} | {r['sigma_obs']:g} | {min(r['drives']):.3g} to "
                    f"{max(r['drives']):.3g} ({len(r['drives'])}) | "
                    f"{'-'.join(map(str, (runs[0], runs[-1]))) if len(runs) > 1 else runs[0]} | "
-                   f"{fc_text(r['fc'])} | {d0} | {r['core_hours']:.2f} |")
+                   f"{fc_text(r['fc'])} | {fc_text(r['fc_strict'])} | {d0} | "
+                   f"{r['core_hours']:.2f} |")
     return "\n".join(out)
 
 

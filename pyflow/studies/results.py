@@ -31,6 +31,7 @@ import numpy as np
 
 from .. import store
 from ..analysis import ensemble as red
+from ..analysis.flow import fc_text
 from ..plot.draw import line_label
 from .wake import format_wake, wake_checks, wake_density, wake_report  # noqa: F401
 
@@ -193,13 +194,7 @@ def seed_code_checks(rep) -> list[tuple[str, bool, str]]:
 
 
 def _fmt_fc(fc) -> str:
-    if fc.get("below_range"):
-        return "below the scanned range"
-    if math.isnan(fc["f_c"]):
-        return "above the scanned range"
-    lo = "open" if math.isnan(fc["low"]) else f"{fc['low']:.2g}"
-    hi = "open" if math.isnan(fc["high"]) else f"{fc['high']:.2g}"
-    return f"{fc['f_c']:.2g} [{lo}, {hi}]"
+    return fc_text(fc, digits=2, brackets=True, scan="scanned range")
 
 
 def _row(c) -> str:
