@@ -145,10 +145,11 @@ contains
 
   ! The contacts as rows: up(:, i) the disks k > i in contact with i, dn(:, i) those
   ! k < i, each in wl slots padded with the zero slot n + 1 (ELL rows: every disk's
-  ! gather is the same wl loads, with no loop exit to mispredict; a disk's contacts
-  ! vary from 0 to 6 and a loop over its own count cost the sweeps twice their loads),
-  ! those beyond wl in the overflow rows ou(ous(i):ous(i+1)-1), od(ods(i):...).
-  ! dg the diagonal zeta + b deg_i.  With the disks in index order this splits
+  ! gather is the same wl loads, with no loop exit to mispredict; at phi = 1.2 a disk
+  ! has 0 to 6 contacts above it, 1% more than 5, and a loop over its own count made
+  ! an iteration twice as slow), those beyond wl in the overflow rows
+  ! ou(ous(i):ous(i+1)-1), od(ods(i):...).  i, k: positions in the sweep order
+  ! (rows_setup).  dg the diagonal zeta + b deg_i.  In this order this splits
   ! A = zeta I + b L into D + E + E^T, E strictly lower (E_ik = -b for k in dn(:, i)),
   ! the splitting the symmetric Gauss-Seidel preconditioner is built on.
   pure subroutine contact_rows(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, dg)
