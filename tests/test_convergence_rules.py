@@ -449,3 +449,32 @@ def test_the_size_table_and_figure_per_family(tmp_path):
     assert (tmp_path / "size.png").stat().st_size > 0 and set(pts) == set(want)
     for key, (f, frac, lo, hi) in pts.items():
         assert list(frac) == pytest.approx(want[key][3])
+
+
+def test_the_extension_table_and_the_same_runs(tmp_path):
+    """The N = 14,400 follow-up's report (studies.convergence --size-long): a store run
+    on past another's t_max with the same seeds.  Its table read at the shorter t_max
+    gives, drive by drive, the counts, mean velocity and f_c lines of the store that
+    stopped there (independent runs), and at its own t_max those of its own summary;
+    same_runs pairs the runs by N, sigma_obs, drive and realization (a store of another
+    N with the same drives pairs with none) and finds them the same bit for bit."""
+    from pyflow.analysis.ensemble import line_critical_force
+    from pyflow.analysis.flow import fc_text
+    from pyflow.studies import convergence as conv
+    one = SIZES.replace("sigma_obs = [2.5, 3.0]", "sigma_obs = 2.5")
+    short = _run(tmp_path, "short", one.format(N=100).replace("t_max = 6000.0", "t_max = 3000.0"))
+    other = _run(tmp_path, "other", one.format(N=160).replace("t_max = 6000.0", "t_max = 3000.0"))
+    long = _run(tmp_path, "long", one.format(N=100))
+    assert conv.same_runs(long, [short, other]) == (4, 4)
+    rows = conv.extension_rows(long, (3000.0, 6000.0))
+    for row, path in zip(rows, (short, long)):
+        cells = sorted(cell_summaries(path)[0], key=lambda c: c.params.f_ext)
+        assert [d[0] for d in row["drives"]] == [c.params.f_ext for c in cells]
+        for d, c in zip(row["drives"], cells):
+            assert d[1:4] == tuple(c.counts.get(s, 0) for s in ("arrested", "undecided",
+                                                                  "flowing"))
+            assert d[4] == pytest.approx(c.velocity[0] / c.params.f_ext, rel=1e-12)
+        assert fc_text(row["fc"]) == fc_text(line_critical_force(cells))
+        assert fc_text(row["fc_strict"]) == fc_text(line_critical_force(cells, strict=True))
+    table = conv.extension_table(long, (3000.0, 6000.0)).splitlines()
+    assert len(table) == 4 and table[2].startswith("| 3000 |") and table[3].count("|") == 6

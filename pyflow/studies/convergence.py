@@ -1,5 +1,5 @@
 """Is the yield drag converged?  ``python -m pyflow.studies.convergence STORE.h5 ...
-[--long LONG.h5] [--figures DIR]`` prints docs/convergence.md's tables (issue 12).
+[--long LONG.h5] [--size SIZE.h5 ...] [--size-long SIZE_LONG.h5] [--figures DIR]`` prints docs/convergence.md's tables (issue 12).
 
 The stores are those of runs/convergence_*.toml: the same drives and realizations (the
 same initial states: a cell's seed does not depend on dt or the method) under every
@@ -34,7 +34,7 @@ from ..ensemble.config import parse_config
 from ..ensemble.reading_time import check_reading_time, check_rule, records_at
 
 __all__ = ["DEFAULT_RULE", "READ_TIMES", "RULES", "settings", "fc_text", "dt_table",
-           "reading_table", "rule_table", "draw_fc_dt", "draw_flow_fraction",
+           "reading_table", "rule_table", "extension_rows", "extension_table", "draw_fc_dt", "draw_flow_fraction",
            "draw_reading_time", "main"]
 
 DEFAULT_RULE = ArrestRule()
@@ -175,17 +175,17 @@ def rule_table(paths, keys=None) -> str:
 
 
 def same_runs(long_path, paths, key=("euler", 0.1)) -> tuple[int, int]:
-    """(runs of the long store found in `paths` under the same setting, drive and
-    realization, those whose traces are bit for bit those of the long run over the
+    """(runs of the long store found in `paths` under the same setting, N, sigma_obs,
+    drive and realization, those whose traces are bit for bit those of the long run over the
     shorter run's samples): the same seeds give the same trajectory whatever t_max."""
     found = same = 0
+    cell = lambda r: (r.params.N, r.params.sigma_obs, r.params.f_ext, r.realization)
     with store.open(long_path) as lo:
-        longs = {(r.params.f_ext, r.realization): r for r in lo
-                 if (r.method, r.params.dt) == key}
+        longs = {cell(r): r for r in lo if (r.method, r.params.dt) == key}
         for path in paths:
             with store.open(path) as ens:
                 for rec in ens:
-                    k = (rec.params.f_ext, rec.realization)
+                    k = cell(rec)
                     if (rec.method, rec.params.dt) != key or k not in longs:
                         continue
                     found += 1
@@ -238,6 +238,41 @@ def size_table(paths, rule=DEFAULT_RULE) -> str:
                    f"{'-'.join(map(str, (runs[0], runs[-1]))) if len(runs) > 1 else runs[0]} | "
                    f"{fc_text(r['fc'])} | {fc_text(r['fc_strict'])} | {d0} | "
                    f"{r['core_hours']:.2f} |")
+    return "\n".join(out)
+
+
+def extension_rows(path, times) -> list[dict]:
+    """Per reading time T of one store (runs extended past the t_max of another, same
+    seeds): per drive the runs arrested, undecided (still creeping below the flow
+    rule's speed) and flowing as the summary reads them at T, their mean velocity in
+    units of the free speed f_ext / zeta, and f_c in both readings of the undecided
+    runs (the summary's f_c lines at --at T)."""
+    from ..analysis.ensemble import line_critical_force
+    from ..ensemble.summary import cell_summaries
+    rows = []
+    for t in times:
+        cells = cell_summaries(path, at=t)[0]
+        cells = sorted(cells, key=lambda c: c.params.f_ext)
+        rows.append({"T": t, "fc": line_critical_force(cells),
+                     "fc_strict": line_critical_force(cells, strict=True),
+                     "drives": [(c.params.f_ext, c.counts.get("arrested", 0),
+                                 c.counts.get("undecided", 0), c.counts.get("flowing", 0),
+                                 c.velocity[0] * c.params.zeta / c.params.f_ext)
+                                for c in cells]})
+    return rows
+
+
+def extension_table(path, times=(1e5, 2e5, 3e5)) -> str:
+    rows = extension_rows(path, times)
+    fs = [d[0] for d in rows[0]["drives"]]
+    out = ["| read at T | " + " | ".join(f"f_ext = {f:.3g}: arrested / undecided / "
+                                           "flowing (mean v / free speed)" for f in fs)
+           + " | f_c (95% interval) | f_c, undecided as not flowing |",
+           "| --- |" + " --- |" * (len(fs) + 2)]
+    for r in rows:
+        cells = [f"{a} / {u} / {fl} ({v:.2g})" for _, a, u, fl, v in r["drives"]]
+        out.append(f"| {r['T']:g} | " + " | ".join(cells) +
+                   f" | {fc_text(r['fc'])} | {fc_text(r['fc_strict'])} |")
     return "\n".join(out)
 
 
@@ -323,6 +358,8 @@ def main(argv=None) -> int:
     ap.add_argument("stores", nargs="+", help="the stores of runs/convergence_*.toml")
     ap.add_argument("--long", help="the store of runs/convergence_long.toml (t_max = 3e5)")
     ap.add_argument("--size", nargs="+", help="the stores of runs/convergence_size_*.toml")
+    ap.add_argument("--size-long", help="the store of runs/convergence_size_14400_long.toml "
+                    "(the N = 14,400 runs near the step extended to t_max = 3e5)")
     ap.add_argument("--figures", help="write the figures into this folder")
     ap.add_argument("--boot", type=int, default=2000, help="bootstrap resamples")
     a = ap.parse_args(argv)
@@ -342,6 +379,13 @@ def main(argv=None) -> int:
         found, same = same_runs(a.long, a.stores)
         print(f"\n{same} of the {found} runs also in {', '.join(a.stores)} have the same "
               "traces bit for bit over the shorter run's samples")
+    if a.size_long:
+        print(f"\n## N = 14,400 runs extended to t = 3e5 ({a.size_long})\n")
+        print(extension_table(a.size_long))
+        if a.size:
+            found, same = same_runs(a.size_long, a.size)
+            print(f"\n{same} of the {found} runs also in {', '.join(a.size)} have the same "
+                  "traces bit for bit over the shorter run's samples")
     print("\n## Arrest rule (verdicts changed against the default rule)\n")
     print(rule_table(a.stores))
     if a.figures:
