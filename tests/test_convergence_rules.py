@@ -457,7 +457,9 @@ def test_the_extension_table_and_the_same_runs(tmp_path):
     gives, drive by drive, the counts, mean velocity and f_c lines of the store that
     stopped there (independent runs), and at its own t_max those of its own summary;
     same_runs pairs the runs by N, sigma_obs, drive and realization (a store of another
-    N with the same drives pairs with none) and finds them the same bit for bit."""
+    N with the same drives pairs with none) and finds them the same bit for bit; the
+    line with the extended runs in place of the same drives is the summary's cells of
+    the long store and the size store's other drives, through line_report."""
     from pyflow.analysis.ensemble import line_critical_force
     from pyflow.analysis.flow import fc_text
     from pyflow.studies import convergence as conv
@@ -478,3 +480,18 @@ def test_the_extension_table_and_the_same_runs(tmp_path):
         assert fc_text(row["fc_strict"]) == fc_text(line_critical_force(cells, strict=True))
     table = conv.extension_table(long, (3000.0, 6000.0)).splitlines()
     assert len(table) == 4 and table[2].startswith("| 3000 |") and table[3].count("|") == 6
+    # the line with the extended runs in place of the same drives: a size store with
+    # one more drive (1e-3) whose shared drives must be replaced by the long store's
+    wide = _run(tmp_path, "wide", one.format(N=100).replace("t_max = 6000.0", "t_max = 3000.0")
+                .replace("f_ext = [1e-5, 3e-3]", "f_ext = [1e-5, 1e-3, 3e-3]"))
+    row = conv.extended_line_row([wide, other], long)
+    want = sorted([c for c in cell_summaries(wide)[0] if c.params.f_ext == 1e-3] +
+                  cell_summaries(long)[0], key=lambda c: c.params.f_ext)
+    assert row["drives"] == [1e-5, 1e-3, 3e-3] and (row["N"], row["sigma_obs"]) == (100, 2.5)
+    assert fc_text(row["fc"]) == fc_text(line_critical_force(want))
+    assert fc_text(row["fc_strict"]) == fc_text(line_critical_force(want, strict=True))
+    from pyflow.studies.results import line_report
+    fit = line_report(want)["drag_fit"]
+    assert row["fit"]["points"] == fit["points"]
+    assert row["fit"]["D_0"] == pytest.approx(fit["D_0"], rel=1e-12, nan_ok=True)
+    assert "N = 100, sigma_obs = 2.5" in conv.extended_line_text([wide, other], long)

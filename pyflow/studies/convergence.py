@@ -34,7 +34,8 @@ from ..ensemble.config import parse_config
 from ..ensemble.reading_time import check_reading_time, check_rule, records_at
 
 __all__ = ["DEFAULT_RULE", "READ_TIMES", "RULES", "settings", "fc_text", "dt_table",
-           "reading_table", "rule_table", "extension_rows", "extension_table", "draw_fc_dt", "draw_flow_fraction",
+           "reading_table", "rule_table", "extension_rows", "extension_table",
+           "extended_line_row", "extended_line_text", "draw_fc_dt", "draw_flow_fraction",
            "draw_reading_time", "main"]
 
 DEFAULT_RULE = ArrestRule()
@@ -223,6 +224,47 @@ def line_rows(paths, rule=DEFAULT_RULE) -> list[dict]:
     return rows
 
 
+def extended_line_row(size_paths, long_path, rule=DEFAULT_RULE) -> dict:
+    """The line of `long_path`'s (N, sigma_obs) from the size stores, with the long
+    store's cells (runs extended past those stores' t_max, read at its own) in place of
+    the cells of the same drives: f_c in both readings and the yield drag D_0 of the
+    Herschel-Bulkley fit, by line_report as in line_rows."""
+    from ..ensemble.reading_time import cells_at
+    from .results import line_report
+    with store.open(long_path) as ens:
+        cfg = parse_config(ens.config_text)
+        long = cells_at(ens, None, rule=check_rule(rule, cfg))
+    keys = {(c.params.N, c.params.sigma_obs) for c in long}
+    if len(keys) != 1:
+        raise ValueError(f"{long_path}: expected one (N, sigma_obs) line, found {sorted(keys)}")
+    key = keys.pop()
+    drives = {c.params.f_ext for c in long}
+    cells = list(long)
+    for path in size_paths:
+        with store.open(path) as ens:
+            cfg = parse_config(ens.config_text)
+            cells += [c for c in cells_at(ens, None, rule=check_rule(rule, cfg))
+                      if (c.params.N, c.params.sigma_obs) == key
+                      and c.params.f_ext not in drives]
+    cells.sort(key=lambda c: c.params.f_ext)
+    rep = line_report(cells)
+    return {"N": key[0], "sigma_obs": key[1], "drives": [c.params.f_ext for c in cells],
+            "runs": [c.decided for c in cells], "fc": rep["f_c"],
+            "fc_strict": rep["f_c_strict"], "fit": rep["drag_fit"]}
+
+
+def extended_line_text(size_paths, long_path) -> str:
+    r = extended_line_row(size_paths, long_path)
+    fit = r["fit"]
+    d0 = ("-" if not math.isfinite(fit["D_0"]) else
+          f"{fit['D_0']:.3g} +- {fit['D_0_err']:.2g} ({fit['points']} points; D_0 / sigma_obs "
+          f"= {fit['D_0'] / r['sigma_obs']:.3g})")
+    return (f"N = {r['N']}, sigma_obs = {r['sigma_obs']:g} with the extended runs in place "
+            f"of the same drives ({min(r['drives']):.3g} to {max(r['drives']):.3g}, "
+            f"{len(r['drives'])} drives): f_c {fc_text(r['fc'])}; undecided as not flowing "
+            f"{fc_text(r['fc_strict'])}; yield drag D_0 {d0}")
+
+
 def size_table(paths, rule=DEFAULT_RULE) -> str:
     out = ["| line | N | sigma_obs | drives | runs per drive | f_c (95% interval) | f_c, "
            "undecided as not flowing | yield drag D_0 (fit points) | core-hours (the line's "
@@ -386,6 +428,7 @@ def main(argv=None) -> int:
             found, same = same_runs(a.size_long, a.size)
             print(f"\n{same} of the {found} runs also in {', '.join(a.size)} have the same "
                   "traces bit for bit over the shorter run's samples")
+            print("\n" + extended_line_text(a.size, a.size_long))
     print("\n## Arrest rule (verdicts changed against the default rule)\n")
     print(rule_table(a.stores))
     if a.figures:
