@@ -278,18 +278,15 @@ contains
   end subroutine sweep_fwd
 
   ! s = || C rh ||^2 with C = (D + E) D^(-1/2): the residual f - A v of the original
-  ! system whose transformed residual is rh (rh = C^(-1) r).  zw is work space.
+  ! system whose transformed residual is rh (rh = C^(-1) r).  zw is work space: zw(:, i)
+  ! = D^(-1/2) rh(:, i) is written when disk i is reached, after its own gather of the
+  ! disks k < i (already written: one pass).
   pure subroutine true_res2(n, m, dn, ods, od, b, di, sd, rh, zw, s)
     integer, intent(in) :: n, m, dn(wl, n), ods(n + 1), od(m)
     real(8), intent(in) :: b, di(n), sd(n), rh(2, n)
     real(8), intent(out) :: zw(2, n + 1), s
     real(8) :: o1, o2, g1, g2, a1, a2, w
     integer :: i, k, k1, k2, k3, k4, k5
-    do i = 1, n
-      w = sd(i) * di(i)                   ! 1 / sd without a division
-      zw(1, i) = rh(1, i) * w
-      zw(2, i) = rh(2, i) * w
-    end do
     zw(:, n + 1) = 0d0
     a1 = 0d0
     a2 = 0d0
@@ -309,6 +306,9 @@ contains
       o2 = sd(i) * rh(2, i) - b * g2
       a1 = a1 + o1 * o1
       a2 = a2 + o2 * o2
+      w = sd(i) * di(i)                   ! 1 / sd without a division
+      zw(1, i) = rh(1, i) * w
+      zw(2, i) = rh(2, i) * w
     end do
     s = a1 + a2
   end subroutine true_res2
@@ -394,12 +394,12 @@ contains
   ! measured it (to the recurrence's drift).  status st_cg: not converged within
   ! maxit iterations (v is the last iterate; the caller does not take the step).  A non-finite f is passed through (v = f / diag)
   ! for the caller's non-finite check to name the particle.
-  subroutine solve_rows(n, nc, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, perm, f, v, &
-                        tol, maxit, iters, res, status)
+  subroutine solve_rows(n, nc, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, dgmax, &
+                        perm, f, v, tol, maxit, iters, res, status)
     integer, intent(in) :: n, nc, maxit
     integer, intent(in) :: up(wl, n), dn(wl, n), ous(n + 1), ou(max(1, nc)), &
                            ods(n + 1), od(max(1, nc)), perm(n)
-    real(8), intent(in) :: zeta, b, dg(n), di(n), sd(n), f(n, 2), tol
+    real(8), intent(in) :: zeta, b, dg(n), di(n), sd(n), dgmax, f(n, 2), tol
     real(8), intent(inout) :: v(n, 2)
     integer, intent(out) :: iters, status
     real(8), intent(out) :: res
@@ -408,6 +408,8 @@ contains
     logical :: verified
     ! (2, n): rhs, solution, transformed residual, direction, product, the
     ! direction in the original variables (sweep_back's t = C^(-T) p), sweeps' work
+    ! (the solve's own: a work space kept by the caller across solves made a step 3%
+    ! slower in paired timings, this round and the one before, docs/benchmarks.md)
     real(8), allocatable :: fb(:, :), x(:, :), rh(:, :), p(:, :), q(:, :), t(:, :), &
                             yw(:, :)
     status = st_ok
@@ -416,7 +418,7 @@ contains
     m = 2 * n
     allocate (fb(2, n), x(2, n + 1), rh(2, n), p(2, n), q(2, n), t(2, n + 1), &
               yw(2, n + 1))
-    kappa = 1d0 + 2d0 * (maxval(dg) - zeta) / zeta
+    kappa = 1d0 + 2d0 * (dgmax - zeta) / zeta
     do i = 1, n                                 ! into the sweeps' order
       fb(1, i) = f(perm(i), 1)
       fb(2, i) = f(perm(i), 2)
@@ -471,10 +473,7 @@ contains
     ! residual's sum is sum f - zeta sum v exactly, and adding its share to every disk
     ! removes it (A 1 = zeta 1) without raising ||r||: zeta sum v = sum f to rounding,
     ! whatever the tolerance (the centre of mass moves as the forces say).
-    sv = 0d0
-    do i = 1, n
-      sv = sv + (fb(:, i) - zeta * x(:, i))
-    end do
+    call residual_sum(n, zeta, fb, x, sv)
     sv = sv / (n * zeta)
     ! rr: ||r||^2 the stop was decided on (to the drift); the sum's removal takes
     ! n |zeta sv|^2 from it (r - mean r is orthogonal to the mean)
@@ -485,6 +484,31 @@ contains
     end do
   end subroutine solve_rows
 
+  ! s = sum_i (f(:, i) - zeta x(:, i)) per component, in two interleaved partial sums
+  ! per component (one running sum is a chain of dependent additions); the order is
+  ! fixed, so the result is reproducible bit for bit.
+  pure subroutine residual_sum(n, zeta, f, x, s)
+    integer, intent(in) :: n
+    real(8), intent(in) :: zeta, f(2, n), x(2, n + 1)
+    real(8), intent(out) :: s(2)
+    real(8) :: a1, a2, c1, c2
+    integer :: i
+    a1 = 0d0; a2 = 0d0; c1 = 0d0; c2 = 0d0
+    do i = 1, n - 1, 2
+      a1 = a1 + (f(1, i) - zeta * x(1, i))
+      a2 = a2 + (f(2, i) - zeta * x(2, i))
+      c1 = c1 + (f(1, i + 1) - zeta * x(1, i + 1))
+      c2 = c2 + (f(2, i + 1) - zeta * x(2, i + 1))
+    end do
+    if (mod(n, 2) == 1) then
+      a1 = a1 + (f(1, n) - zeta * x(1, n))
+      a2 = a2 + (f(2, n) - zeta * x(2, n))
+    end if
+    s(1) = a1 + c1
+    s(2) = a2 + c2
+  end subroutine residual_sum
+
+
   ! The contact rows and the diagonal, its inverse and square root, for solve_rows:
   ! a function of the contact graph alone (b and zeta constant), so a caller may keep
   ! them while the contacts do not change.  The rows are in the sweeps' order, perm(r)
@@ -494,12 +518,12 @@ contains
   ! computed; strided, a disk's contacts were computed long before (the order leaves
   ! the iterations as they were: 2.71 against 2.74 per step, measured in numpy).
   pure subroutine rows_setup(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, &
-                             perm)
+                             dgmax, perm)
     integer, intent(in) :: n, nc, ci(nc), cj(nc)
     real(8), intent(in) :: zeta, b
     integer, intent(out) :: up(wl, n), dn(wl, n), ous(n + 1), ou(max(1, nc)), &
                             ods(n + 1), od(max(1, nc)), perm(n)
-    real(8), intent(out) :: dg(n), di(n), sd(n)
+    real(8), intent(out) :: dg(n), di(n), sd(n), dgmax
     integer :: i, k, r, rank(n), ri(nc), rj(nc)
     r = 0
     do k = 1, sgs_stride
@@ -514,9 +538,11 @@ contains
       rj(k) = rank(cj(k))
     end do
     call contact_rows(n, nc, ri, rj, zeta, b, up, dn, ous, ou, ods, od, dg)
+    dgmax = zeta
     do i = 1, n
       sd(i) = sqrt(dg(i))
       di(i) = 1d0 / dg(i)
+      dgmax = max(dgmax, dg(i))
     end do
   end subroutine rows_setup
 
@@ -530,19 +556,26 @@ contains
     real(8), allocatable :: dg(:), di(:), sd(:)
     integer, allocatable :: up(:, :), dn(:, :), ous(:), ou(:), ods(:), od(:)
     integer, allocatable :: perm(:)
+    real(8) :: dgmax
     allocate (dg(n), di(n), sd(n), up(wl, n), dn(wl, n), ous(n + 1), ods(n + 1), &
               ou(max(1, nc)), od(max(1, nc)), perm(n))
-    call rows_setup(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, perm)
-    call solve_rows(n, nc, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, perm, f, v, &
-                    tol, maxit, iters, res, status)
+    call rows_setup(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, dgmax, &
+                    perm)
+    call solve_rows(n, nc, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, dgmax, perm, f, &
+                    v, tol, maxit, iters, res, status)
   end subroutine solve_velocities
 
   ! The solve's start: the extrapolation to the next step start of the h (0 to 3)
   ! levels of velocities in hist (newest first, one step apart): quadratic from three,
   ! linear from two, the last from one, zero from none.  Quadratic is O(dt^3) from the
   ! solution (measured 2.5e-8 relative at phi = 1.2, f_ext = 1e-3, b = zeta, against
-  ! 1e-6 for linear and 3e-4 for the last velocities alone).  The one definition:
-  ! run_steps and Simulation.velocities call it.
+  ! 1e-6 for linear and 3e-4 for the last velocities alone).  Other starts measured
+  ! (python -m pyflow.studies.friction_starts, docs/benchmarks.md): a cubic takes more
+  ! iterations (its weights amplify the levels' own errors, each a solution to cg_tol);
+  ! the quadratic limited per disk where the history jumps takes 12% fewer at
+  ! N = 14,400, but its loop of selects, which gfortran does not vectorize, costs more
+  ! than that saves at N = 900.  The one definition: run_steps and
+  ! Simulation.velocities call it.
   subroutine extrapolate(n, hist, h, sol)
     integer, intent(in) :: n, h
     real(8), intent(in) :: hist(n, 2, 3)

@@ -89,7 +89,7 @@ contains
 !f2py integer intent(hide), depend(pi) :: maxpairs = len(pi)
     real(8) :: meas(nmeas), dtz, half2, dmax2, d2, ddx, ddy, x1, x2, sk
     real(8) :: cf(3)
-    integer :: i, np, perl, wstep, ostep, nsmp
+    integer :: i, c, np, perl, wstep, ostep, nsmp
     logical :: fresh, enlarge, redo, fric
     real(8), allocatable :: work(:, :), xp(:, :), fp(:, :), vp(:, :), vc(:, :)
     integer, allocatable :: ci(:), cj(:)
@@ -98,6 +98,7 @@ contains
     ! rows were made from list build rows_build, nc of them
     integer, allocatable :: up(:, :), dn(:, :), ous(:), ou(:), ods(:), od(:), perm(:)
     real(8), allocatable :: dg(:), di(:), sd(:)
+    real(8) :: dgmax
     logical(1), allocatable :: cflag(:)
     integer(8) :: rows_build
     integer :: nc
@@ -187,9 +188,13 @@ contains
         if (.not. (d2 <= huge(1d0))) bad = i   ! NaN or Inf: caught, never carried on
       end do
       if (fric) then                       ! the step is taken: shift the history
-        v(:, :, 3) = v(:, :, 2)
-        v(:, :, 2) = v(:, :, 1)
-        v(:, :, 1) = vp
+        do c = 1, 2                        ! (one pass, not three copies)
+          do i = 1, n
+            v(i, c, 3) = v(i, c, 2)
+            v(i, c, 2) = v(i, c, 1)
+            v(i, c, 1) = vp(i, c)
+          end do
+        end do
         ctr(c_vhist) = min(3_8, ctr(c_vhist) + 1)
       end if
       if (split /= 0 .and. bad == 0) then
@@ -345,11 +350,11 @@ contains
       if (nchg /= 0 .or. ctr(c_builds) /= rows_build) then
         call contacts_from_forces(maxpairs, np, pi, pj, work, ci, cj, nc)
         call rows_setup(n, nc, ci(1:nc), cj(1:nc), zeta, b, up, dn, ous, ou, ods, od, &
-                        dg, di, sd, perm)
+                        dg, di, sd, dgmax, perm)
         rows_build = ctr(c_builds)
       end if
-      call solve_rows(n, nc, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, perm, fa, &
-                      sol, cg_tol, cg_maxit, it, res, status)
+      call solve_rows(n, nc, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, dgmax, perm, &
+                      fa, sol, cg_tol, cg_maxit, it, res, status)
       ctr(c_cg) = ctr(c_cg) + it
       if (status /= st_ok) return
       fa = zeta * sol

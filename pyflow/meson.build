@@ -88,6 +88,7 @@ py.install_sources(
     'studies/contact_stability.py',
     'studies/convergence.py',
     'studies/friction.py',
+    'studies/friction_starts.py',
     'studies/results.py',
     'studies/stability.py',
     'studies/wake.py',

@@ -512,6 +512,38 @@ def test_the_solve_starts_from_the_extrapolated_history():
     steps1.set_state(sim.get_state())
     one = [steps1.run(1, sample_every=1).cg_iters[-1] for _ in range(10)]
     assert sim.run(10, sample_every=10).cg_iters[-1] == pytest.approx(np.mean(one))
+    # Heun's two solves per step (the corrector's from the history one level ahead,
+    # the predictor's velocities first): warm as well.  Measured 8.2 per step, 2.2 of
+    # them the predictor's (the corrector's state x + dt v is O(dt^2) from the
+    # trajectory, so its start is only that close); above 0.6 x cold with the
+    # corrector's history one level off (checked by breaking it)
+    heun = Simulation(sim.params, seed=3, stability="off", method="heun")
+    heun.set_state(sim.get_state())
+    heun.run(20)
+    warm2 = heun.run(400, sample_every=100).cg_iters[1:].mean()
+    assert warm2 < 0.6 * cold, (warm2, cold)
+
+
+def test_the_start_is_the_polynomial_through_the_history():
+    """extrapolate is the polynomial through the h newest levels (one step apart),
+    evaluated one step ahead: exact for polynomials of degree h - 1 in time, not for
+    degree h (a wrong coefficient or a lost level fails one of the two)."""
+    rng = np.random.default_rng(5)
+    n = 7
+    for h in range(4):
+        for deg, exact in ((h - 1, True), (h, False)):
+            if deg < 0:
+                continue
+            c = rng.normal(size=(deg + 1, n, 2))       # P(t) = sum_k c_k t^k
+            P = lambda t: sum(c[k] * t**k for k in range(deg + 1))
+            hist = np.zeros((n, 2, 3), order="F")
+            for lev in range(h):                       # newest first: t = 0, -1, ...
+                hist[:, :, lev] = P(-lev)
+            sol = friction.extrapolate(hist=hist, h=h)
+            err = np.abs(sol - P(1)).max() / np.abs(P(1)).max()
+            assert (err < 1e-12) == exact, (h, deg, err)
+    assert np.array_equal(friction.extrapolate(hist=np.ones((n, 2, 3), order="F"), h=0),
+                          np.zeros((n, 2)))
 
 
 def test_quick_facts_that_hold_whatever_the_dissipation(b_scan):
@@ -533,3 +565,44 @@ def test_quick_facts_that_hold_whatever_the_dissipation(b_scan):
                 fin = rec.final
                 F, _ = forces_energy(fin.positions, fin.diameters, tuple(fin.box), p)
                 assert np.abs(F).max() < 1e-3 * p.f_ext + 1e-6, (p.b, np.abs(F).max())
+
+
+def test_the_start_study_counts_the_kernels_iterations():
+    """pyflow.studies.friction_starts (docs/benchmarks.md's account of where the
+    iterations go): its numpy solve (the same preconditioned conjugate gradients,
+    written independently, on stability.friction_matrix) started from the kernel's
+    start takes the kernel's iterations step by step (the kernel checks its true
+    residual only when its estimate says so, so it may take one more); a diagonal
+    matrix takes one iteration (symmetric Gauss-Seidel is exact there) and the solution
+    none; the starts are the polynomials through the history where it is smooth, and
+    the limited start keeps the newest level where a disk's history jumps in its
+    newest interval and the linear through the two newest where it jumps before."""
+    import scipy.sparse as sp
+    from pyflow.studies import friction_starts as fs
+    rec = fs.start_study(N=300, steps=40, relax=3000, settle=300, sigma_obs=5.0)
+    k, q = np.array(rec["kernel"]), np.array(rec["numpy"][fs.KERNEL])
+    assert len(k) == len(q) == 40 and np.all(k >= q) and np.mean(k == q) >= 0.8, (k, q)
+    assert np.all(k - q <= 1)
+    n = 20
+    rng = np.random.default_rng(2)
+    A = sp.identity(2 * n, format="csr") * 3.0
+    F = rng.normal(size=(n, 2))
+    assert fs.pcg_iterations(A, F, np.zeros((n, 2)), 1e-12) == 1
+    assert fs.pcg_iterations(A, F, F / 3.0, 1e-12) == 0
+    t = -np.arange(4.0)                                 # newest first
+    c = rng.normal(size=(3, n, 2)) * np.array([1.0, 1.0, 0.05])[:, None, None]
+    hist = [c[0] + c[1] * s + c[2] * s * s for s in t]   # smooth: small curvature
+    want = c[0] + c[1] + c[2]                           # P(1)
+    out = fs.starts(hist)
+    assert set(out) == {fs.KERNEL, fs.LIMITED, *fs.STARTS}
+    for name, start in out.items():
+        assert np.allclose(start, want, rtol=0, atol=1e-12), name
+    jump = [h.copy() for h in hist]
+    jump[0][3] += 10.0                                  # disk 3: in the newest interval
+    jump[0][5] += 10.0                                  # disk 5: in the one before
+    jump[1][5] += 10.0
+    lim = fs.starts(jump)[fs.LIMITED]
+    assert np.array_equal(lim[3], jump[0][3])
+    assert np.array_equal(lim[5], 2 * jump[0][5] - jump[1][5])
+    keep = np.delete(np.arange(n), [3, 5])
+    assert np.allclose(lim[keep], want[keep], rtol=0, atol=1e-12)
