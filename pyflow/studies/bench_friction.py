@@ -21,9 +21,12 @@ import numpy as np
 from ..engine.params import Params
 from ..engine.simulation import Simulation
 
-__all__ = ["friction_costs", "main"]
+__all__ = ["B_OVER_ZETA", "CG_TOLS", "PLAN", "friction_costs", "main"]
 
 B_OVER_ZETA = (0.1, 1.0, 10.0)
+#: N: (timed steps, frictionless relaxation, friction settling): the benchmark's states
+#: (pyflow.studies.friction_starts follows the same trajectories)
+PLAN = {900: (2000, 20000, 2000), 14400: (200, 5000, 1000)}
 CG_TOLS = (1e-6, 1e-8, 1e-10, 1e-12)
 
 
@@ -65,7 +68,7 @@ def friction_costs(N: int, steps: int, relax: int, settle: int, repeats: int = 3
 
 
 def main(quick: bool = False) -> int:
-    plan = [(900, 2000, 20000, 2000)] + ([] if quick else [(14400, 200, 5000, 1000)])
+    plan = [(N, *PLAN[N]) for N in ((900,) if quick else (900, 14400))]
     if quick:
         plan = [(900, 300, 3000, 300)]
     records = []

@@ -1,5 +1,6 @@
 """Where the friction solve's iterations go, and what other starts would give:
-``python -m pyflow.studies.friction_starts [--quick] [--steps K]`` (docs/benchmarks.md).
+``python -m pyflow.studies.friction_starts [--quick] [--N 900|14400] [--steps K]``
+(docs/benchmarks.md).
 
 Along the friction benchmark's trajectory (pyflow.studies.bench_friction's case: phi =
 1.2, delta = 0.15, f_ext = 1e-3, Euler at dt = 0.1, b = zeta, cg_tol = 1e-8; N = 900,
@@ -43,12 +44,13 @@ from ..engine.kernels import friction
 from ..engine.params import Params
 from ..engine.simulation import Simulation
 from ..engine.stability import friction_matrix
+from .bench_friction import PLAN
 
 __all__ = ["KERNEL", "LIMITED", "STARTS", "STRIDE", "sweep_order", "pcg_iterations",
            "starts", "limited_quadratic", "start_study", "report", "main"]
 
-#: N: (frictionless relaxation, friction settling) steps, as pyflow.studies.bench_friction
-BENCH_RELAX = {900: (20000, 2000), 14400: (5000, 1000)}
+#: N: (frictionless relaxation, friction settling) steps: the friction benchmark's
+BENCH_RELAX = {n: plan[1:] for n, plan in PLAN.items()}
 #: the kernel's sweep order (fortran/friction.f90 sgs_stride)
 STRIDE = 16
 #: the kernel's own start (pyflow_friction extrapolate: the quadratic through three levels)
