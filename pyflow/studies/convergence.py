@@ -31,7 +31,7 @@ from ..analysis.convergence import critical_force_of, fc_shift, paired_changes, 
 from ..analysis.flow import fc_text, flow_curve
 from ..ensemble.arrest import ArrestRule
 from ..ensemble.config import parse_config
-from ..ensemble.reading_time import check_reading_time, check_rule, records_at
+from ..ensemble.reading_time import cells_at, check_reading_time, check_rule, records_at
 
 __all__ = ["DEFAULT_RULE", "READ_TIMES", "RULES", "settings", "fc_text", "dt_table",
            "reading_table", "rule_table", "extension_rows", "extension_table",
@@ -196,19 +196,23 @@ def same_runs(long_path, paths, key=("euler", 0.1)) -> tuple[int, int]:
     return found, same
 
 
+def _cells(ens, rule) -> list:
+    """The cells of an open store at its t_max under `rule` (checked against the
+    store's recorded rule)."""
+    return cells_at(ens, None, rule=check_rule(rule, parse_config(ens.config_text)))
+
+
 def line_rows(paths, rule=DEFAULT_RULE) -> list[dict]:
     """Per line of cells (every parameter but f_ext that differs, and the method) of the
     pooled stores, read under `rule`: f_c and the yield drag D_0 of the Herschel-Bulkley
     fit over the cells where every run moves (pyflow.studies.results' line report, the
     numbers of docs/results.md), with the runs per drive and their stored cost."""
     from ..analysis.ensemble import line_label, lines
-    from ..ensemble.reading_time import cells_at
     from .results import line_report
     cells, seconds = [], {}
     for path in paths:
         with store.open(path) as ens:
-            cfg = parse_config(ens.config_text)
-            cells += cells_at(ens, None, rule=check_rule(rule, cfg))
+            cells += _cells(ens, rule)
             for rec in ens:
                 k = (rec.params.N, rec.params.sigma_obs)
                 seconds[k] = seconds.get(k, 0.0) + rec.wall_seconds
@@ -229,11 +233,9 @@ def extended_line_row(size_paths, long_path, rule=DEFAULT_RULE) -> dict:
     store's cells (runs extended past those stores' t_max, read at its own) in place of
     the cells of the same drives: f_c in both readings and the yield drag D_0 of the
     Herschel-Bulkley fit, by line_report as in line_rows."""
-    from ..ensemble.reading_time import cells_at
     from .results import line_report
     with store.open(long_path) as ens:
-        cfg = parse_config(ens.config_text)
-        long = cells_at(ens, None, rule=check_rule(rule, cfg))
+        long = _cells(ens, rule)
     keys = {(c.params.N, c.params.sigma_obs) for c in long}
     if len(keys) != 1:
         raise ValueError(f"{long_path}: expected one (N, sigma_obs) line, found {sorted(keys)}")
@@ -242,8 +244,7 @@ def extended_line_row(size_paths, long_path, rule=DEFAULT_RULE) -> dict:
     cells = list(long)
     for path in size_paths:
         with store.open(path) as ens:
-            cfg = parse_config(ens.config_text)
-            cells += [c for c in cells_at(ens, None, rule=check_rule(rule, cfg))
+            cells += [c for c in _cells(ens, rule)
                       if (c.params.N, c.params.sigma_obs) == key
                       and c.params.f_ext not in drives]
     cells.sort(key=lambda c: c.params.f_ext)

@@ -46,8 +46,8 @@ from ..engine.simulation import Simulation
 from ..engine.stability import friction_matrix
 from .bench_friction import PLAN
 
-__all__ = ["KERNEL", "LIMITED", "STARTS", "STRIDE", "sweep_order", "pcg_iterations",
-           "starts", "limited_quadratic", "start_study", "report", "main"]
+__all__ = ["KERNEL", "LIMITED", "STARTS", "STRIDE", "sweep_order", "sweep_system",
+           "pcg_iterations", "starts", "limited_quadratic", "start_study", "report", "main"]
 
 #: N: (frictionless relaxation, friction settling) steps: the friction benchmark's
 BENCH_RELAX = {n: plan[1:] for n, plan in PLAN.items()}
@@ -66,16 +66,23 @@ def sweep_order(n: int) -> np.ndarray:
     return np.concatenate([np.arange(k, n, STRIDE) for k in range(STRIDE)])
 
 
+def sweep_system(A: sp.csr_matrix) -> tuple:
+    """(order, A in the sweep order, its lower and upper triangles with the diagonal,
+    the diagonal) of A (2N x 2N, components interleaved): what pcg_iterations needs,
+    made once per matrix for all the starts tried on it."""
+    n = A.shape[0] // 2
+    order = np.repeat(2 * sweep_order(n), 2) + np.tile([0, 1], n)
+    Ap = A[order][:, order].tocsr()
+    return order, Ap, sp.tril(Ap, format="csr"), sp.triu(Ap, format="csr"), Ap.diagonal()
+
+
 def pcg_iterations(A: sp.csr_matrix, F: np.ndarray, v0: np.ndarray, tol: float,
-                   maxit: int = 1000) -> int:
+                   maxit: int = 1000, system: tuple | None = None) -> int:
     """Iterations of conjugate gradients on A v = F (A: 2N x 2N, components interleaved)
     preconditioned by symmetric Gauss-Seidel, M = (D + E) D^-1 (D + E^T), in the
     kernel's sweep order, from v0, to ||F - A v|| <= tol ||F|| (the true residual,
-    measured every iteration)."""
-    n = F.shape[0]
-    order = np.repeat(2 * sweep_order(n), 2) + np.tile([0, 1], n)
-    Ap = A[order][:, order].tocsr()
-    lower, upper, diag = sp.tril(Ap, format="csr"), sp.triu(Ap, format="csr"), Ap.diagonal()
+    measured every iteration).  system: sweep_system(A), if already made."""
+    order, Ap, lower, upper, diag = sweep_system(A) if system is None else system
     f = F.reshape(-1)[order]
     x = v0.reshape(-1)[order].copy()
     target = tol * np.linalg.norm(f)
@@ -156,8 +163,10 @@ def start_study(N: int = 900, steps: int = 600, relax: int = 20000, settle: int 
             last_change = step
         prev = cs
         if len(hist) >= 4:
+            system = sweep_system(A)
             for name, g in starts(hist).items():
-                numpy_its.setdefault(name, []).append(pcg_iterations(A, F, g, cg_tol))
+                numpy_its.setdefault(name, []).append(
+                    pcg_iterations(A, F, g, cg_tol, system=system))
             since.append(step - last_change)
         s = fr.run(1, sample_every=1)
         if len(hist) >= 4:
@@ -200,8 +209,8 @@ def main(argv=None) -> int:
                     help="N = 300 (sigma_obs = 5), 100 steps: a check")
     ap.add_argument("--steps", type=int, default=600, help="steps studied (default 600)")
     ap.add_argument("--N", type=int, default=900,
-                    help="900 (relaxed 20,000 + 2,000 steps) or 14400 (5,000 + 1,000), as "
-                         "the friction benchmark")
+                    help="one of the friction benchmark's sizes, relaxed as it does: " +
+                         ", ".join(f"{n} ({r} + {s} steps)" for n, (r, s) in BENCH_RELAX.items()))
     ap.add_argument("--json", action="store_true", help="print the record as JSON too")
     a = ap.parse_args(argv)
     if a.steps < 1:
