@@ -32,7 +32,7 @@ kernel_sources = files('fortran/layout.f90', 'fortran/cells.f90', 'fortran/force
 # Python sees only the entry points pyflow/engine/kernels.py calls; their sizes and
 # scratch arrays are hidden by the !f2py lines beside each declaration
 kernel_entry_points = ['kernel_layout', 'wrap_x', 'build_list', 'sample_state',
-                       'friction_velocities', 'extrapolate', 'run_steps']
+                       'friction_velocities', 'extrapolate', 'sweep_positions', 'run_steps']
 
 kernels_wrapper = custom_target(
   'kernels-f2py',

@@ -13,8 +13,9 @@ module pyflow_friction
   use pyflow_layout, only: st_ok, st_cg
   implicit none
   private
-  public :: contact_graph, contact_flags, contacts_from_forces, rows_setup, solve_rows, solve_velocities, friction_velocities, &
-            extrapolate, wl
+  public :: contact_graph, contact_flags, contacts_from_forces, rows_setup, solve_rows, &
+            solve_velocities, friction_velocities, sweep_order, sweep_positions, &
+            extrapolate, extrapolate_levels, wl
   integer, parameter :: wl = 5          ! contact slots per disk and direction (ELL rows)
   integer, parameter :: sgs_stride = 16 ! the sweeps' order (rows_setup)
 
@@ -376,8 +377,12 @@ contains
   end subroutine update
 
   ! Solve (zeta I + b L) v = f by conjugate gradients preconditioned with symmetric
-  ! Gauss-Seidel, M = (D + E) D^(-1) (D + E^T) (upper_rows), from the given v (the
+  ! Gauss-Seidel, M = (D + E) D^(-1) (D + E^T) (contact_rows), from the given v (the
   ! caller's guess), until ||f - A v|| <= tol ||f|| (2-norm over all 2n components).
+  ! f(n, 2): the forces in the disks' order, replaced by zeta v (the force the
+  ! frictionless update would need for the same move) when the solve succeeds; x:
+  ! the guess and then the solution v, in the sweeps' order (disk perm(i) in column
+  ! i; the caller keeps its history so, and column n + 1 is the padding's zero).
   ! The iteration runs on the correction v - v0 in Eisenstat's form: CG on
   ! C^(-1) A C^(-T), C = (D + E) D^(-1/2), whose product is one backward and one
   ! forward sweep (the backward one gives the direction C^(-T) p in the original
@@ -392,51 +397,51 @@ contains
   ! to 10%.  iters: preconditioned products of the iteration (the checks excluded).
   ! res: the relative residual ||f - A v|| / ||f|| of the returned v, as the stop
   ! measured it (to the recurrence's drift).  status st_cg: not converged within
-  ! maxit iterations (v is the last iterate; the caller does not take the step).  A non-finite f is passed through (v = f / diag)
-  ! for the caller's non-finite check to name the particle.
+  ! maxit iterations (x is the last iterate, f is left as it was; the caller does not
+  ! take the step).  A non-finite f is passed through (v = f / diag) for the caller's
+  ! non-finite check to name the particle.
   subroutine solve_rows(n, nc, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, dgmax, &
-                        perm, f, v, tol, maxit, iters, res, status)
+                        perm, f, x, tol, maxit, iters, res, status)
     integer, intent(in) :: n, nc, maxit
     integer, intent(in) :: up(wl, n), dn(wl, n), ous(n + 1), ou(max(1, nc)), &
                            ods(n + 1), od(max(1, nc)), perm(n)
-    real(8), intent(in) :: zeta, b, dg(n), di(n), sd(n), dgmax, f(n, 2), tol
-    real(8), intent(inout) :: v(n, 2)
+    real(8), intent(in) :: zeta, b, dg(n), di(n), sd(n), dgmax, tol
+    real(8), intent(inout) :: f(n, 2), x(2, n + 1)
     integer, intent(out) :: iters, status
     real(8), intent(out) :: res
-    integer :: i, m
+    integer :: i, j, m, off(sgs_stride)
     real(8) :: fn2, target2, rr, rrh, rrn, pq, al, beta, kappa, ratio, sv(2)
     logical :: verified
-    ! (2, n): rhs, solution, transformed residual, direction, product, the
-    ! direction in the original variables (sweep_back's t = C^(-T) p), sweeps' work
-    ! (the solve's own: a work space kept by the caller across solves made a step 3%
-    ! slower in paired timings, this round and the one before, docs/benchmarks.md)
-    real(8), allocatable :: fb(:, :), x(:, :), rh(:, :), p(:, :), q(:, :), t(:, :), &
-                            yw(:, :)
+    ! (2, n): rhs, transformed residual, direction, product, the direction in the
+    ! original variables (sweep_back's t = C^(-T) p), sweeps' work (the solve's own: a
+    ! work space kept by the caller across solves made a step 3% slower in paired
+    ! timings, two rounds running, docs/benchmarks.md)
+    real(8), allocatable :: fb(:, :), rh(:, :), p(:, :), q(:, :), t(:, :), yw(:, :)
     status = st_ok
     iters = 0
     res = 0d0
     m = 2 * n
-    allocate (fb(2, n), x(2, n + 1), rh(2, n), p(2, n), q(2, n), t(2, n + 1), &
-              yw(2, n + 1))
+    allocate (fb(2, n), rh(2, n), p(2, n), q(2, n), t(2, n + 1), yw(2, n + 1))
     kappa = 1d0 + 2d0 * (dgmax - zeta) / zeta
     do i = 1, n                                 ! into the sweeps' order
       fb(1, i) = f(perm(i), 1)
       fb(2, i) = f(perm(i), 2)
-      x(1, i) = v(perm(i), 1)
-      x(2, i) = v(perm(i), 2)
     end do
     x(:, n + 1) = 0d0
     fn2 = dot(m, fb, fb)
     if (.not. (fn2 <= huge(1d0))) then
       do i = 1, n
-        v(perm(i), :) = f(perm(i), :) * di(i)
+        x(1, i) = fb(1, i) * di(i)
+        x(2, i) = fb(2, i) * di(i)
+        f(perm(i), 1) = zeta * x(1, i)
+        f(perm(i), 2) = zeta * x(2, i)
       end do
       res = fn2                                 ! (non-finite as f)
       return
     end if
     if (fn2 == 0d0) then
-      v = 0d0
-      return
+      x = 0d0
+      return                                    ! (f is zero: zeta v)
     end if
     target2 = tol * tol * fn2
     verified = .false.
@@ -479,8 +484,18 @@ contains
     ! n |zeta sv|^2 from it (r - mean r is orthogonal to the mean)
     res = sqrt(max(0d0, rr - n * zeta**2 * (sv(1)**2 + sv(2)**2)) / fn2)
     do i = 1, n
-      v(perm(i), 1) = x(1, i) + sv(1)
-      v(perm(i), 2) = x(2, i) + sv(2)
+      x(1, i) = x(1, i) + sv(1)
+      x(2, i) = x(2, i) + sv(2)
+    end do
+    if (status /= st_ok) return
+    ! back into the disks' order, disk by disk: a gather from x (a scatter into f, two
+    ! stores per disk to distant lines, was 4% of a step at N = 14,400;
+    ! docs/benchmarks.md)
+    call sweep_rank_offsets(n, off)
+    do j = 1, n
+      i = sweep_position(j, off)
+      f(j, 1) = zeta * x(1, i)
+      f(j, 2) = zeta * x(2, i)
     end do
   end subroutine solve_rows
 
@@ -524,14 +539,11 @@ contains
     integer, intent(out) :: up(wl, n), dn(wl, n), ous(n + 1), ou(max(1, nc)), &
                             ods(n + 1), od(max(1, nc)), perm(n)
     real(8), intent(out) :: dg(n), di(n), sd(n), dgmax
-    integer :: i, k, r, rank(n), ri(nc), rj(nc)
-    r = 0
-    do k = 1, sgs_stride
-      do i = k, n, sgs_stride
-        r = r + 1
-        perm(r) = i
-        rank(i) = r
-      end do
+    integer :: i, k, rank(n), ri(nc), rj(nc), off(sgs_stride)
+    call sweep_order(n, perm)
+    call sweep_rank_offsets(n, off)
+    do i = 1, n
+      rank(i) = sweep_position(i, off)
     end do
     do k = 1, nc
       ri(k) = rank(ci(k))
@@ -546,23 +558,33 @@ contains
     end do
   end subroutine rows_setup
 
-  ! solve_rows with its rows set up here (one solve).
+  ! solve_rows with its rows set up here (one solve), v in the disks' order.
   subroutine solve_velocities(n, nc, ci, cj, zeta, b, f, v, tol, maxit, iters, res, status)
     integer, intent(in) :: n, nc, ci(nc), cj(nc), maxit
     real(8), intent(in) :: zeta, b, f(n, 2), tol
     real(8), intent(inout) :: v(n, 2)
     integer, intent(out) :: iters, status
     real(8), intent(out) :: res
-    real(8), allocatable :: dg(:), di(:), sd(:)
+    real(8), allocatable :: dg(:), di(:), sd(:), fw(:, :), x(:, :)
     integer, allocatable :: up(:, :), dn(:, :), ous(:), ou(:), ods(:), od(:)
     integer, allocatable :: perm(:)
     real(8) :: dgmax
+    integer :: i
     allocate (dg(n), di(n), sd(n), up(wl, n), dn(wl, n), ous(n + 1), ods(n + 1), &
-              ou(max(1, nc)), od(max(1, nc)), perm(n))
+              ou(max(1, nc)), od(max(1, nc)), perm(n), fw(n, 2), x(2, n + 1))
     call rows_setup(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, dgmax, &
                     perm)
-    call solve_rows(n, nc, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, dgmax, perm, f, &
-                    v, tol, maxit, iters, res, status)
+    fw = f
+    do i = 1, n
+      x(1, i) = v(perm(i), 1)
+      x(2, i) = v(perm(i), 2)
+    end do
+    call solve_rows(n, nc, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, dgmax, perm, fw, &
+                    x, tol, maxit, iters, res, status)
+    do i = 1, n
+      v(perm(i), 1) = x(1, i)
+      v(perm(i), 2) = x(2, i)
+    end do
   end subroutine solve_velocities
 
   ! The solve's start: the extrapolation to the next step start of the h (0 to 3)
@@ -574,24 +596,80 @@ contains
   ! iterations (its weights amplify the levels' own errors, each a solution to cg_tol);
   ! the quadratic limited per disk where the history jumps takes 12% fewer at
   ! N = 14,400, but its loop of selects, which gfortran does not vectorize, costs more
-  ! than that saves at N = 900.  The one definition: run_steps and
-  ! Simulation.velocities call it.
+  ! than that saves at N = 900.  The weights are extrapolate_levels' (the one
+  ! definition): run_steps calls it on its history in the sweeps' order,
+  ! Simulation.velocities calls extrapolate.
   subroutine extrapolate(n, hist, h, sol)
     integer, intent(in) :: n, h
     real(8), intent(in) :: hist(n, 2, 3)
     real(8), intent(out) :: sol(n, 2)
 !f2py integer intent(hide), depend(hist) :: n = shape(hist, 0)
+    call extrapolate_levels(2 * n, hist(:, :, 1), hist(:, :, 2), hist(:, :, 3), h, sol)
+  end subroutine extrapolate
+
+  ! extrapolate's weights on levels h1, h2, h3 (newest first) of m values each, in any
+  ! layout (run_steps keeps its history in the sweeps' order).
+  pure subroutine extrapolate_levels(m, h1, h2, h3, h, sol)
+    integer, intent(in) :: m, h
+    real(8), intent(in) :: h1(m), h2(m), h3(m)
+    real(8), intent(out) :: sol(m)
     select case (h)
     case (3:)
-      sol = 3d0 * (hist(:, :, 1) - hist(:, :, 2)) + hist(:, :, 3)
+      sol = 3d0 * (h1 - h2) + h3
     case (2)
-      sol = 2d0 * hist(:, :, 1) - hist(:, :, 2)
+      sol = 2d0 * h1 - h2
     case (1)
-      sol = hist(:, :, 1)
+      sol = h1
     case default
       sol = 0d0
     end select
-  end subroutine extrapolate
+  end subroutine extrapolate_levels
+
+  ! off(k): the positions before the k-th class of the sweeps' order (disks k,
+  ! k + sgs_stride, ...), for sweep_position: sweep_order's inverse without an array.
+  pure subroutine sweep_rank_offsets(n, off)
+    integer, intent(in) :: n
+    integer, intent(out) :: off(sgs_stride)
+    integer :: k
+    off(1) = 0
+    do k = 2, sgs_stride
+      off(k) = off(k - 1) + max(0, (n - (k - 1) + sgs_stride) / sgs_stride)
+    end do
+  end subroutine sweep_rank_offsets
+
+  ! The position of disk j in the sweeps' order (perm(sweep_position(j)) = j).
+  pure integer function sweep_position(j, off)
+    integer, intent(in) :: j, off(sgs_stride)
+    sweep_position = off(mod(j - 1, sgs_stride) + 1) + (j - 1) / sgs_stride + 1
+  end function sweep_position
+
+  ! The sweeps' order and each disk's position in it, as the solve computes them (for
+  ! the tests: perm(rank(j)) = j).
+  subroutine sweep_positions(n, perm, rank)
+    integer, intent(in) :: n
+    integer, intent(out) :: perm(n), rank(n)
+    integer :: j, off(sgs_stride)
+    call sweep_order(n, perm)
+    call sweep_rank_offsets(n, off)
+    do j = 1, n
+      rank(j) = sweep_position(j, off)
+    end do
+  end subroutine sweep_positions
+
+  ! The sweeps' order: perm(r) the disk at position r, disks taken with a stride of
+  ! sgs_stride in index order (rows_setup says why); a function of n alone.
+  pure subroutine sweep_order(n, perm)
+    integer, intent(in) :: n
+    integer, intent(out) :: perm(n)
+    integer :: i, k, r
+    r = 0
+    do k = 1, sgs_stride
+      do i = k, n, sgs_stride
+        r = r + 1
+        perm(r) = i
+      end do
+    end do
+  end subroutine sweep_order
 
   ! The velocities of the friction model at the state x for the forces f (Python's
   ! Simulation.velocities and the tests): contacts from the list, then the solve from

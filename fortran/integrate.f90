@@ -15,7 +15,8 @@
 !   ctr, est   the packed counters and estimates (slots c_* and e_* of pyflow_layout)
 !   v(n,2,3)   the friction model's velocities at the last three step starts (b > 0
 !              only; ctr(c_vhist) of them valid): the next solve starts from their
-!              extrapolation (pyflow_friction extrapolate)
+!              extrapolation (pyflow_friction extrapolate); held during a call in the
+!              solve's own order (run_steps' hs) and written back at its end
 ! The trajectory does not depend on how the steps are split into calls nor on the
 ! sampling: measurements use their own force evaluation and never feed the update.
 !
@@ -27,7 +28,8 @@ module pyflow_integrate
   use pyflow_layout
   use pyflow_cells, only: wrap_x, build_list
   use pyflow_forces, only: compute_forces, sample_state, boundary_substep
-  use pyflow_friction, only: contact_flags, contacts_from_forces, rows_setup, solve_rows, extrapolate, wl
+  use pyflow_friction, only: contact_flags, contacts_from_forces, rows_setup, solve_rows, &
+                             sweep_order, extrapolate_levels, wl
   implicit none
   private
   public :: run_steps
@@ -91,7 +93,7 @@ contains
     real(8) :: cf(3)
     integer :: i, c, np, perl, wstep, ostep, nsmp
     logical :: fresh, enlarge, redo, fric
-    real(8), allocatable :: work(:, :), xp(:, :), fp(:, :), vp(:, :), vc(:, :)
+    real(8), allocatable :: work(:, :), xp(:, :), fp(:, :)
     integer, allocatable :: ci(:), cj(:)
     ! the friction solve's contact rows and diagonal (pyflow_friction rows_setup), kept
     ! while the contacts stay: the list's contact flags (cflag) unchanged since the
@@ -102,6 +104,13 @@ contains
     logical(1), allocatable :: cflag(:)
     integer(8) :: rows_build
     integer :: nc
+    ! the history v in the sweeps' order (pyflow_friction sweep_order), as the solve
+    ! works in it: hs(:, :, lvl(k)) the k-th newest level ((2, n + 1): the padding's
+    ! zero last), and two free slots for a step's solves (spare(1) the one kept as the
+    ! new level, spare(2) Heun's corrector's).  Taking a step rotates the slots (no
+    ! copy); v is read at the start of the call and written back at its end.
+    real(8), allocatable :: hs(:, :, :)
+    integer :: lvl(3), spare(2), k
 
     status = st_ok
     bad = 0
@@ -127,11 +136,21 @@ contains
     end if
     allocate (work(maxpairs, 2))
     if (fric) then
-      allocate (ci(maxpairs), cj(maxpairs), vp(n, 2), vc(n, 2), cflag(maxpairs), &
+      allocate (ci(maxpairs), cj(maxpairs), cflag(maxpairs), &
                 up(wl, n), dn(wl, n), ous(n + 1), ods(n + 1), &
-                ou(maxpairs), od(maxpairs), dg(n), di(n), sd(n), perm(n))
+                ou(maxpairs), od(maxpairs), dg(n), di(n), sd(n), perm(n), hs(2, n + 1, 5))
       rows_build = -1
       cflag = .false.
+      call sweep_order(n, perm)
+      do k = 1, 3
+        do i = 1, n
+          hs(1, i, k) = v(perm(i), 1, k)
+          hs(2, i, k) = v(perm(i), 2, k)
+        end do
+      end do
+      hs(:, n + 1, :) = 0d0
+      lvl = [1, 2, 3]
+      spare = [4, 5]
     end if
     if (method == 2) allocate (xp(n, 2), fp(n, 2))
     dtz = dt / zeta
@@ -151,12 +170,12 @@ contains
     do
       if (ctr(c_rebuild) /= 0) then
         call rebuild()
-        if (status /= st_ok) return        ! (est(e_pending) keeps the skin to retry with)
+        if (status /= st_ok) exit        ! (est(e_pending) keeps the skin to retry with)
       end if
       if (sample_every > 0) then
         if (mod(ctr(c_step), sample_every) == 0 .and. ctr(c_step) /= ctr(c_sampled)) then
           call take_sample()
-          if (status /= st_ok) return
+          if (status /= st_ok) exit
         end if
       end if
 
@@ -165,14 +184,14 @@ contains
       call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, sigma_obs, &
                           kw, alpha, eps, f_ext, mode, wstep, ostep, pery, 0, work, f, &
                           meas, status, bad)
-      if (status /= st_ok) return
+      if (status /= st_ok) exit
       if (fric) then
-        call friction_solve(x, f, vp, .false.)
-        if (status /= st_ok) return
+        call friction_solve(x, f, spare(1), .false.)
+        if (status /= st_ok) exit
       end if
       if (method == 2) then
         call heun_average(redo)
-        if (status /= st_ok) return
+        if (status /= st_ok) exit
         if (redo) cycle                    ! the predictor left the skin: rebuild first
       end if
       dmax2 = 0d0
@@ -187,20 +206,18 @@ contains
         if (d2 > dmax2) dmax2 = d2
         if (.not. (d2 <= huge(1d0))) bad = i   ! NaN or Inf: caught, never carried on
       end do
-      if (fric) then                       ! the step is taken: shift the history
-        do c = 1, 2                        ! (one pass, not three copies)
-          do i = 1, n
-            v(i, c, 3) = v(i, c, 2)
-            v(i, c, 2) = v(i, c, 1)
-            v(i, c, 1) = vp(i, c)
-          end do
-        end do
+      if (fric) then                       ! the step is taken: its solve is the
+        k = lvl(3)                         ! newest level, the oldest slot is free
+        lvl(3) = lvl(2)
+        lvl(2) = lvl(1)
+        lvl(1) = spare(1)
+        spare(1) = k
         ctr(c_vhist) = min(3_8, ctr(c_vhist) + 1)
       end if
       if (split /= 0 .and. bad == 0) then
         call boundary_substep(n, x, lx, ly, w, sigma_obs, kw, dtz, walls, obstacle, cf, &
                               status, bad)
-        if (status /= st_ok) return
+        if (status /= st_ok) exit
         dmax2 = 0d0
         do i = 1, n
           d2 = (x(i, 1) - xref(i, 1))**2 + (x(i, 2) - xref(i, 2))**2
@@ -212,10 +229,18 @@ contains
       fresh = .false.
       if (bad /= 0) then
         status = st_nonfinite
-        return
+        exit
       end if
       if (dmax2 > half2) ctr(c_rebuild) = 1
     end do
+    if (fric) then                         ! the history back, in the disks' order
+      do k = 1, 3
+        do i = 1, n
+          v(perm(i), 1, k) = hs(1, i, lvl(k))
+          v(perm(i), 2, k) = hs(2, i, lvl(k))
+        end do
+      end do
+    end if
 
   contains
 
@@ -315,7 +340,7 @@ contains
                           0, work, fp, meas, status, bad)
       if (status /= st_ok) return
       if (fric) then
-        call friction_solve(xp, fp, vc, .true.)
+        call friction_solve(xp, fp, spare(2), .true.)
         if (status /= st_ok) return
       end if
       do j = 1, n
@@ -324,27 +349,27 @@ contains
       end do
     end subroutine heun_average
 
-    ! Friction: the velocities sol of (zeta I + b L(xa)) sol = fa, started from the
-    ! history's extrapolation to the next step start (for Heun's predictor state
-    ! x(t + dt) as well: the corrector's xa is the predictor's x* = x(t + dt) + O(dt^2)),
-    ! and fa replaced by zeta sol, the force the frictionless update would need for the
-    ! same move (the update x + dtz fa is then x + dt sol).
-    ! ahead: the corrector's solve, whose history is one level ahead (vp, at x(t)).
-    subroutine friction_solve(xa, fa, sol, ahead)
+    ! Friction: the velocities of (zeta I + b L(xa)) v = fa into hs(:, :, slot) (the
+    ! sweeps' order), started from the history's extrapolation to the next step start
+    ! (for Heun's predictor state x(t + dt) as well: the corrector's xa is the
+    ! predictor's x* = x(t + dt) + O(dt^2)), and fa replaced by zeta v, the force the
+    ! frictionless update would need for the same move (the update x + dtz fa is then
+    ! x + dt v).  ahead: the corrector's solve, whose history is one level ahead (the
+    ! predictor's solution, at x(t)).
+    subroutine friction_solve(xa, fa, slot, ahead)
       real(8), intent(in) :: xa(n, 2)
       real(8), intent(inout) :: fa(n, 2)
-      real(8), intent(out) :: sol(n, 2)
+      integer, intent(in) :: slot
       logical, intent(in) :: ahead
       integer :: it, nchg
       real(8) :: res
-      real(8), allocatable :: lev(:, :, :)
-      if (ahead) then                  ! the levels vp, v(1), v(2)
-        allocate (lev(n, 2, 3))
-        lev(:, :, 1) = vp
-        lev(:, :, 2:3) = v(:, :, 1:2)
-        call extrapolate(n, lev, int(min(3_8, ctr(c_vhist) + 1)), sol)
+      if (ahead) then                  ! the levels: spare(1), lvl(1), lvl(2)
+        call extrapolate_levels(2 * (n + 1), hs(:, :, spare(1)), hs(:, :, lvl(1)), &
+                                hs(:, :, lvl(2)), int(min(3_8, ctr(c_vhist) + 1)), &
+                                hs(:, :, slot))
       else
-        call extrapolate(n, v, int(ctr(c_vhist)), sol)
+        call extrapolate_levels(2 * (n + 1), hs(:, :, lvl(1)), hs(:, :, lvl(2)), &
+                                hs(:, :, lvl(3)), int(ctr(c_vhist)), hs(:, :, slot))
       end if
       call contact_flags(maxpairs, np, work, cflag, nchg)        ! (xa's pair forces)
       if (nchg /= 0 .or. ctr(c_builds) /= rows_build) then
@@ -354,10 +379,8 @@ contains
         rows_build = ctr(c_builds)
       end if
       call solve_rows(n, nc, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, dgmax, perm, &
-                      fa, sol, cg_tol, cg_maxit, it, res, status)
+                      fa, hs(:, :, slot), cg_tol, cg_maxit, it, res, status)
       ctr(c_cg) = ctr(c_cg) + it
-      if (status /= st_ok) return
-      fa = zeta * sol
     end subroutine friction_solve
 
   end subroutine run_steps

@@ -238,10 +238,36 @@ def test_friction_forces_cancel_pairwise(cg_tol):
 def test_an_unconverged_solve_stops_the_run_with_a_named_error():
     sim = compressed(b=10.0, steps=50)
     slow = Simulation(sim.params, seed=3, cg_maxiter=2, stability="off")
-    slow.set_state(sim.get_state())
+    before = sim.get_state()
+    slow.set_state(before)
     with pytest.raises(SimulationError, match="cg_tol within cg_maxiter") as err:
         slow.run(10)
     assert err.value.cause == "cg" and slow.step == 50
+    # the failed step left the state as it was: positions and the solve's history
+    # (which the kernel holds in its own order during a call and writes back)
+    after = slow.get_state()
+    for key in ("x", "v"):
+        assert np.array_equal(after[key], before[key]), key
+    # and when steps were taken in the failing call before it failed, the state is
+    # that of those steps, bit for bit (the bound chosen so that one step fails later)
+    sim = compressed(b=1.0, steps=400)
+    start = sim.get_state()
+    for maxiter in range(2, 60):
+        slow = Simulation(sim.params, seed=3, cg_maxiter=maxiter, stability="off")
+        slow.set_state(start)
+        try:
+            slow.run(100)
+        except SimulationError as e:
+            assert e.cause == "cg", e
+            if slow.step > 401:
+                break
+    assert 401 < slow.step < 500, slow.step
+    ref = Simulation(sim.params, seed=3, stability="off")
+    ref.set_state(start)
+    ref.run(slow.step - 400)
+    failed, want = slow.get_state(), ref.get_state()
+    for key in ("x", "v", "img", "xref"):
+        assert np.array_equal(failed[key], want[key]), key
     with pytest.raises(ValueError, match="cg_maxiter = 0 is invalid: allowed range"):
         Simulation(sim.params, cg_maxiter=0)
 
@@ -293,6 +319,26 @@ def test_euler_and_heun_converge_with_friction(b):
         ratio[method] = e[0] / e[1]
     assert 1.6 < ratio["euler"] < 2.5, ratio
     assert (3.0 if b == 0 else 2.5) < ratio["heun"] < 4.8, ratio
+
+
+@pytest.mark.parametrize("method", ["euler", "heun"])
+def test_a_friction_run_split_into_calls_is_one_run_bit_for_bit(method):
+    """The solve's history is part of the state: a run in one call, the same steps in
+    calls of 70, 1 and 129 steps, and sampled differently, give the same bits (the
+    kernel keeps the history in its sweeps' order during a call and rotates it, so a
+    level written back out of place or in the wrong order would show here)."""
+    a = compressed(b=1.0, steps=100)
+    state = a.get_state()
+    runs = []
+    for calls, every in (((200,), 0), ((70, 1, 129), 0), ((200,), 9)):
+        c = Simulation(a.params, seed=3, stability="off", method=method)
+        c.set_state(state)
+        for k in calls:
+            c.run(k, sample_every=every)
+        runs.append((c.unwrapped_positions, c.get_state()["v"]))
+    for pos, v in runs[1:]:
+        assert np.array_equal(pos, runs[0][0]) and np.array_equal(v, runs[0][1])
+    assert not np.array_equal(runs[0][1][:, :, 0], runs[0][1][:, :, 1])
 
 
 def test_a_friction_run_resumes_bit_for_bit():
@@ -522,6 +568,17 @@ def test_the_solve_starts_from_the_extrapolated_history():
     heun.run(20)
     warm2 = heun.run(400, sample_every=100).cg_iters[1:].mean()
     assert warm2 < 0.6 * cold, (warm2, cold)
+
+
+def test_the_sweep_order_and_its_inverse():
+    """The solve works in the strided order of pyflow_friction sweep_order and writes
+    its velocities back through sweep_position's arithmetic inverse: both checked
+    against numpy's order (the start study's) for sizes around and below the stride."""
+    from pyflow.studies.friction_starts import sweep_order
+    for n in (1, 5, 15, 16, 17, 31, 300, 901, 14400):
+        perm, rank = friction.sweep_positions(n)
+        assert np.array_equal(perm - 1, sweep_order(n)), n
+        assert np.array_equal(perm[rank - 1], np.arange(1, n + 1)), n
 
 
 def test_the_start_is_the_polynomial_through_the_history():
