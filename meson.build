@@ -29,10 +29,11 @@ inc_np = include_directories(incdir_numpy, incdir_f2py)
 kernel_sources = files('fortran/layout.f90', 'fortran/cells.f90', 'fortran/forces.f90',
                        'fortran/friction.f90', 'fortran/integrate.f90')
 
-# Python sees only the entry points pyflow/engine/kernels.py calls; their sizes and
+# Python sees only the entry points pyflow/engine/kernels.py calls (and
+# sweep_order_ranks, for the tests); their sizes and
 # scratch arrays are hidden by the !f2py lines beside each declaration
 kernel_entry_points = ['kernel_layout', 'wrap_x', 'build_list', 'sample_state',
-                       'friction_velocities', 'extrapolate', 'sweep_positions', 'run_steps']
+                       'friction_velocities', 'extrapolate', 'sweep_order_ranks', 'run_steps']
 
 kernels_wrapper = custom_target(
   'kernels-f2py',

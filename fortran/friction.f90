@@ -14,7 +14,7 @@ module pyflow_friction
   implicit none
   private
   public :: contact_graph, contact_flags, contacts_from_forces, rows_setup, solve_rows, &
-            solve_velocities, friction_velocities, sweep_order, sweep_positions, &
+            solve_velocities, friction_velocities, sweep_order, sweep_order_ranks, &
             extrapolate, extrapolate_levels, wl
   integer, parameter :: wl = 5          ! contact slots per disk and direction (ELL rows)
   integer, parameter :: sgs_stride = 16 ! the sweeps' order (rows_setup)
@@ -377,8 +377,8 @@ contains
   end subroutine update
 
   ! Solve (zeta I + b L) v = f by conjugate gradients preconditioned with symmetric
-  ! Gauss-Seidel, M = (D + E) D^(-1) (D + E^T) (contact_rows), from the given v (the
-  ! caller's guess), until ||f - A v|| <= tol ||f|| (2-norm over all 2n components).
+  ! Gauss-Seidel, M = (D + E) D^(-1) (D + E^T) (contact_rows), from the guess in x,
+  ! until ||f - A v|| <= tol ||f|| (2-norm over all 2n components).
   ! f(n, 2): the forces in the disks' order, replaced by zeta v (the force the
   ! frictionless update would need for the same move) when the solve succeeds; x:
   ! the guess and then the solution v, in the sweeps' order (disk perm(i) in column
@@ -397,8 +397,8 @@ contains
   ! to 10%.  iters: preconditioned products of the iteration (the checks excluded).
   ! res: the relative residual ||f - A v|| / ||f|| of the returned v, as the stop
   ! measured it (to the recurrence's drift).  status st_cg: not converged within
-  ! maxit iterations (x is the last iterate, f is left as it was; the caller does not
-  ! take the step).  A non-finite f is passed through (v = f / diag) for the caller's
+  ! maxit iterations (x is the last iterate, its residual's sum removed as below; f is
+  ! left as it was; the caller does not take the step).  A non-finite f is passed through (v = f / diag) for the caller's
   ! non-finite check to name the particle.
   subroutine solve_rows(n, nc, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, dgmax, &
                         perm, f, x, tol, maxit, iters, res, status)
@@ -427,7 +427,7 @@ contains
       fb(1, i) = f(perm(i), 1)
       fb(2, i) = f(perm(i), 2)
     end do
-    x(:, n + 1) = 0d0
+    x(:, n + 1) = 0d0                           ! (the padding's zero, whatever the caller's)
     fn2 = dot(m, fb, fb)
     if (.not. (fn2 <= huge(1d0))) then
       do i = 1, n
@@ -439,9 +439,10 @@ contains
       res = fn2                                 ! (non-finite as f)
       return
     end if
-    if (fn2 == 0d0) then
-      x = 0d0
-      return                                    ! (f is zero: zeta v)
+    if (fn2 == 0d0) then                        ! (f zero, or so small that its
+      x = 0d0                                   ! squares underflow: v = 0, and
+      f = 0d0                                   ! zeta v = 0 as before)
+      return
     end if
     target2 = tol * tol * fn2
     verified = .false.
@@ -526,28 +527,25 @@ contains
 
   ! The contact rows and the diagonal, its inverse and square root, for solve_rows:
   ! a function of the contact graph alone (b and zeta constant), so a caller may keep
-  ! them while the contacts do not change.  The rows are in the sweeps' order, perm(r)
-  ! the disk at position r: disks taken with a stride of sgs_stride in index order.
+  ! them while the contacts do not change.  The rows are in the sweeps' order
+  ! (sweep_order: disks taken with a stride of sgs_stride in index order, a function of
+  ! n alone, which the caller's perm and history follow).
   ! Contacts join disks of nearby index (the list is built cell by cell; median index
   ! gap 4 at N = 900), and a sweep in index order waits at every disk for the one just
   ! computed; strided, a disk's contacts were computed long before (the order leaves
   ! the iterations as they were: 2.71 against 2.74 per step, measured in numpy).
   pure subroutine rows_setup(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, &
-                             dgmax, perm)
+                             dgmax)
     integer, intent(in) :: n, nc, ci(nc), cj(nc)
     real(8), intent(in) :: zeta, b
     integer, intent(out) :: up(wl, n), dn(wl, n), ous(n + 1), ou(max(1, nc)), &
-                            ods(n + 1), od(max(1, nc)), perm(n)
+                            ods(n + 1), od(max(1, nc))
     real(8), intent(out) :: dg(n), di(n), sd(n), dgmax
-    integer :: i, k, rank(n), ri(nc), rj(nc), off(sgs_stride)
-    call sweep_order(n, perm)
+    integer :: i, k, ri(nc), rj(nc), off(sgs_stride)
     call sweep_rank_offsets(n, off)
-    do i = 1, n
-      rank(i) = sweep_position(i, off)
-    end do
     do k = 1, nc
-      ri(k) = rank(ci(k))
-      rj(k) = rank(cj(k))
+      ri(k) = sweep_position(ci(k), off)
+      rj(k) = sweep_position(cj(k), off)
     end do
     call contact_rows(n, nc, ri, rj, zeta, b, up, dn, ous, ou, ods, od, dg)
     dgmax = zeta
@@ -572,8 +570,8 @@ contains
     integer :: i
     allocate (dg(n), di(n), sd(n), up(wl, n), dn(wl, n), ous(n + 1), ods(n + 1), &
               ou(max(1, nc)), od(max(1, nc)), perm(n), fw(n, 2), x(2, n + 1))
-    call rows_setup(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, dgmax, &
-                    perm)
+    call rows_setup(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, dgmax)
+    call sweep_order(n, perm)
     fw = f
     do i = 1, n
       x(1, i) = v(perm(i), 1)
@@ -645,7 +643,7 @@ contains
 
   ! The sweeps' order and each disk's position in it, as the solve computes them (for
   ! the tests: perm(rank(j)) = j).
-  subroutine sweep_positions(n, perm, rank)
+  subroutine sweep_order_ranks(n, perm, rank)
     integer, intent(in) :: n
     integer, intent(out) :: perm(n), rank(n)
     integer :: j, off(sgs_stride)
@@ -654,7 +652,7 @@ contains
     do j = 1, n
       rank(j) = sweep_position(j, off)
     end do
-  end subroutine sweep_positions
+  end subroutine sweep_order_ranks
 
   ! The sweeps' order: perm(r) the disk at position r, disks taken with a stride of
   ! sgs_stride in index order (rows_setup says why); a function of n alone.

@@ -91,7 +91,7 @@ contains
 !f2py integer intent(hide), depend(pi) :: maxpairs = len(pi)
     real(8) :: meas(nmeas), dtz, half2, dmax2, d2, ddx, ddy, x1, x2, sk
     real(8) :: cf(3)
-    integer :: i, c, np, perl, wstep, ostep, nsmp
+    integer :: i, np, perl, wstep, ostep, nsmp
     logical :: fresh, enlarge, redo, fric
     real(8), allocatable :: work(:, :), xp(:, :), fp(:, :)
     integer, allocatable :: ci(:), cj(:)
@@ -375,7 +375,7 @@ contains
       if (nchg /= 0 .or. ctr(c_builds) /= rows_build) then
         call contacts_from_forces(maxpairs, np, pi, pj, work, ci, cj, nc)
         call rows_setup(n, nc, ci(1:nc), cj(1:nc), zeta, b, up, dn, ous, ou, ods, od, &
-                        dg, di, sd, dgmax, perm)
+                        dg, di, sd, dgmax)
         rows_build = ctr(c_builds)
       end if
       call solve_rows(n, nc, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, dgmax, perm, &

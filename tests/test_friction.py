@@ -235,6 +235,19 @@ def test_friction_forces_cancel_pairwise(cg_tol):
                        atol=1e-8 * np.abs(moved).max())
 
 
+def test_zero_forces_give_zero_velocities_from_any_guess():
+    """||F|| = 0 (or below the square's underflow) is solved without iterating: v = 0,
+    whatever the guess held."""
+    sim = compressed(b=1.0, steps=50)
+    for scale in (0.0, 1e-170):
+        v = np.asfortranarray(np.ones((sim.N, 2)))
+        f = np.asfortranarray(np.full((sim.N, 2), scale))
+        iters, res, status = friction.friction_velocities(
+            x=sim._x, npairs=sim.n_pairs, zeta=1.0, b=1.0, f=f, v=v, tol=1e-8, maxit=100,
+            **sim._list.arrays)
+        assert status == 0 and iters == 0 and res == 0.0 and not v.any(), scale
+
+
 def test_an_unconverged_solve_stops_the_run_with_a_named_error():
     sim = compressed(b=10.0, steps=50)
     slow = Simulation(sim.params, seed=3, cg_maxiter=2, stability="off")
@@ -259,9 +272,12 @@ def test_an_unconverged_solve_stops_the_run_with_a_named_error():
             slow.run(100)
         except SimulationError as e:
             assert e.cause == "cg", e
-            if slow.step > 401:
+            # steps taken, and not a whole turn of run_steps' four history slots
+            # (three levels and the step's solution), so that a level written back out of
+            # place shows
+            if slow.step > 401 and (slow.step - 400) % 4:
                 break
-    assert 401 < slow.step < 500, slow.step
+    assert 401 < slow.step < 500 and (slow.step - 400) % 4, slow.step
     ref = Simulation(sim.params, seed=3, stability="off")
     ref.set_state(start)
     ref.run(slow.step - 400)
@@ -339,6 +355,35 @@ def test_a_friction_run_split_into_calls_is_one_run_bit_for_bit(method):
     for pos, v in runs[1:]:
         assert np.array_equal(pos, runs[0][0]) and np.array_equal(v, runs[0][1])
     assert not np.array_equal(runs[0][1][:, :, 0], runs[0][1][:, :, 1])
+
+
+def test_a_friction_run_survives_a_list_growth_mid_call():
+    """The list outgrows its capacity at a rebuild after steps were taken in the call:
+    the kernel returns, writing the history back, and Python grows the list and calls
+    again. The run is the run with room to spare, bit for bit."""
+    p = Params(N=300, phi=1.2, f_ext=3e-3, sigma_obs=5.0)
+    relax = Simulation(p, seed=5)
+    relax.run(6000)
+    state = relax.get_state()
+    roomy = Simulation(p.replace(b=1.0), seed=5, stability="off")
+    roomy.set_state(state)
+    counts = []                          # the list's size step by step (one-step calls)
+    for _ in range(2000):
+        roomy.run(1)
+        counts.append(roomy.n_pairs)
+    up = next(t for t in range(2, len(counts)) if counts[t] > counts[t - 1])
+    tight = Simulation(p.replace(b=1.0), seed=5, stability="off")
+    tight.set_state(state)
+    tight.run(up - 1)                    # the list as it is just before it grows
+    m = tight.n_pairs
+    for k in ("pi", "pj", "shx", "shy", "ivs"):
+        setattr(tight._list, k, getattr(tight._list, k)[:m].copy())
+    grown, grow = [], tight._list.grow
+    tight._list.grow = lambda needed: (grown.append(tight.step), grow(needed))
+    tight.run(2000 - (up - 1))
+    assert grown and grown[0] > up - 1, (grown, up)     # in the call, after steps
+    assert np.array_equal(tight.unwrapped_positions, roomy.unwrapped_positions)
+    assert np.array_equal(tight.get_state()["v"], roomy.get_state()["v"])
 
 
 def test_a_friction_run_resumes_bit_for_bit():
@@ -576,7 +621,7 @@ def test_the_sweep_order_and_its_inverse():
     against numpy's order (the start study's) for sizes around and below the stride."""
     from pyflow.studies.friction_starts import sweep_order
     for n in (1, 5, 15, 16, 17, 31, 300, 901, 14400):
-        perm, rank = friction.sweep_positions(n)
+        perm, rank = friction.sweep_order_ranks(n)
         assert np.array_equal(perm - 1, sweep_order(n)), n
         assert np.array_equal(perm[rank - 1], np.arange(1, n + 1)), n
 

@@ -188,7 +188,8 @@ def report(rec: dict) -> str:
     cls = [(name, (since >= lo) & (since <= hi)) for name, lo, hi in WINDOWS]
     lines = [f"N = {rec['N']}, b / zeta = {rec['b_over_zeta']:g}, cg_tol = "
              f"{rec['cg_tol']:g}, {rec['steps']} steps, by the steps since the contact graph "
-             "last changed: " + ", ".join(f"{name}: {m.mean():.0%}" for name, m in cls),
+             "last changed: " + ", ".join(f"{name}: {m.mean():.0%}" for name, m in cls)
+             + f" (a change in {np.sum(since == 0)} of the {since.size} steps)",
              f"kernel: {k.mean():.2f} iterations per step; the numpy solve from the same "
              f"start: {q.mean():.2f} (the same count in {np.mean(k == q):.0%} of the steps)",
              "| start | iterations per step | " + " | ".join(
