@@ -10,12 +10,14 @@
 ! module (run_steps keeps today's update).
 ! No state is kept between calls.
 module pyflow_friction
-  use pyflow_layout, only: st_ok, st_cg
+  use pyflow_layout, only: st_ok, st_cg, hash_mod
   implicit none
   private
   public :: contact_graph, contact_flags, contacts_from_forces, rows_setup, solve_rows, &
             solve_velocities, friction_velocities, sweep_order, sweep_order_ranks, &
-            extrapolate, extrapolate_levels, wl
+            extrapolate, extrapolate_levels, level_shift, contact_set_hash, &
+            contact_hash_update, &
+            wl
   integer, parameter :: wl = 5          ! contact slots per disk and direction (ELL rows)
   integer, parameter :: sgs_stride = 16 ! the sweeps' order (rows_setup)
 
@@ -46,22 +48,66 @@ contains
   end subroutine contact_graph
 
   ! flag(k): pair k of the list in contact (its force in work nonzero, as in
-  ! contacts_from_forces), and nchg the number of flags this changed: 0 when the
-  ! contacts are those of the flags' last call on the same list.
-  pure subroutine contact_flags(npmax, npairs, work, flag, nchg)
+  ! contacts_from_forces), and nchg the number of pairs where it differs from was(k),
+  ! the flags of the last call on the same list: 0 when the contacts are the same.
+  ! (Two arrays, not one updated in place, so that a caller can find the changed pairs
+  ! when there are some, without a store per pair when there are none.)
+  pure subroutine contact_flags(npmax, npairs, work, was, flag, nchg)
     integer, intent(in) :: npmax, npairs
     real(8), intent(in) :: work(npmax, 2)
-    logical(1), intent(inout) :: flag(npmax)
+    logical(1), intent(in) :: was(npmax)
+    logical(1), intent(out) :: flag(npmax)
     integer, intent(out) :: nchg
     integer :: k
     logical(1) :: c
     nchg = 0
     do k = 1, npairs
       c = abs(work(k, 1)) + abs(work(k, 2)) > 0d0    ! (one compare: no branch)
-      nchg = nchg + merge(1, 0, c .neqv. flag(k))
+      nchg = nchg + merge(1, 0, c .neqv. was(k))
       flag(k) = c
     end do
   end subroutine contact_flags
+
+  ! The fingerprint h (contact_set_hash) of the contacts flag, from h of the contacts
+  ! was of the same list: the changed pairs' hashes added or taken away.
+  pure subroutine contact_hash_update(npmax, npairs, pi, pj, was, flag, h)
+    integer, intent(in) :: npmax, npairs, pi(npmax), pj(npmax)
+    logical(1), intent(in) :: was(npmax), flag(npmax)
+    integer(8), intent(inout) :: h
+    integer :: k
+    do k = 1, npairs
+      if (flag(k) .eqv. was(k)) cycle
+      if (flag(k)) then
+        h = mod(h + pair_hash(pi(k), pj(k)), hash_mod)
+      else
+        h = mod(h + (hash_mod - pair_hash(pi(k), pj(k))), hash_mod)
+      end if
+    end do
+  end subroutine contact_hash_update
+
+  ! A fingerprint of a set of contacts: the sum of pair_hash over its pairs modulo
+  ! hash_mod, whatever their order in the list.  run_steps keeps it in the state to
+  ! tell whether the contacts of a step are those of the step before, across calls.
+  pure integer(8) function contact_set_hash(npmax, npairs, pi, pj, flag) result(h)
+    integer, intent(in) :: npmax, npairs, pi(npmax), pj(npmax)
+    logical(1), intent(in) :: flag(npmax)
+    integer :: k
+    h = 0
+    do k = 1, npairs
+      if (flag(k)) h = mod(h + pair_hash(pi(k), pj(k)), hash_mod)
+    end do
+  end function contact_set_hash
+
+  ! The hash of the pair of disks i, j (either order), in [0, hash_mod): a product of
+  ! two affine maps of the indices, no product above 2^62.
+  pure integer(8) function pair_hash(i, j)
+    integer, intent(in) :: i, j
+    integer(8) :: lo, hi
+    lo = min(i, j)
+    hi = max(i, j)
+    pair_hash = mod(mod(lo * 48271_8 + 11_8, hash_mod) * &
+                    mod(hi * 69621_8 + 7_8, hash_mod), hash_mod)
+  end function pair_hash
 
   ! The same edges from the pair forces of the same positions (pyflow_forces
   ! compute_forces' work): a pair is in contact exactly when its force is nonzero
@@ -606,7 +652,8 @@ contains
   end subroutine extrapolate
 
   ! extrapolate's weights on levels h1, h2, h3 (newest first) of m values each, in any
-  ! layout (run_steps keeps its history in the sweeps' order).
+  ! layout (run_steps keeps its history in the sweeps' order): the one definition of
+  ! the start (extrapolate, run_steps, level_shift).
   pure subroutine extrapolate_levels(m, h1, h2, h3, h, sol)
     integer, intent(in) :: m, h
     real(8), intent(in) :: h1(m), h2(m), h3(m)
@@ -622,6 +669,34 @@ contains
       sol = 0d0
     end select
   end subroutine extrapolate_levels
+
+  ! The history made consistent with a change of the contacts (run_steps, when a step
+  ! is taken; h1, h2, h3 the levels before it, h of them valid, sol the step's
+  ! solution, whose start was extrapolate_levels' of the levels; w: work, m values).
+  ! A contact that forms or breaks switches b on or off at once: the velocities jump
+  ! by err = sol - start near it, and the quadratic through levels on both sides of
+  ! the jump would carry it into the next two starts with weights 2 and -1.
+  !   kind 1 (the contacts changed at this step): the older levels h1, h2 move by err,
+  !     so that the history is the old curve moved onto the new solution;
+  !   kind 2 (they changed at the step before): the oldest level that stays, h2, moves
+  !     by -err, the slope the moved old curve lacked (err is, to first order, the
+  !     change of slope at the jump).
+  ! The next starts then miss only what the history cannot know (measured: docs/
+  ! benchmarks.md).
+  pure subroutine level_shift(m, kind, h, h1, h2, h3, sol, w)
+    integer, intent(in) :: m, kind, h
+    real(8), intent(inout) :: h1(m), h2(m)
+    real(8), intent(in) :: h3(m), sol(m)
+    real(8), intent(out) :: w(m)
+    call extrapolate_levels(m, h1, h2, h3, h, w)
+    w = sol - w
+    if (kind == 1) then
+      h1 = h1 + w
+      if (h >= 2) h2 = h2 + w
+    else
+      h2 = h2 - w
+    end if
+  end subroutine level_shift
 
   ! off(k): the positions before the k-th class of the sweeps' order (disks k,
   ! k + sgs_stride, ...), for sweep_position: sweep_order's inverse without an array.

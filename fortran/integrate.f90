@@ -29,7 +29,8 @@ module pyflow_integrate
   use pyflow_cells, only: wrap_x, build_list
   use pyflow_forces, only: compute_forces, sample_state, boundary_substep
   use pyflow_friction, only: contact_flags, contacts_from_forces, rows_setup, solve_rows, &
-                             sweep_order, extrapolate_levels, wl
+                             sweep_order, extrapolate_levels, level_shift, &
+                             contact_set_hash, contact_hash_update, wl
   implicit none
   private
   public :: run_steps
@@ -89,7 +90,7 @@ contains
     integer(8), intent(out) :: steps_done
 !f2py integer intent(hide), depend(x) :: n = shape(x, 0)
 !f2py integer intent(hide), depend(pi) :: maxpairs = len(pi)
-    real(8) :: meas(nmeas), dtz, half2, dmax2, d2, ddx, ddy, x1, x2, sk
+    real(8) :: meas(nmeas), dtz, half2, dmax2, d2, sk
     real(8) :: cf(3)
     integer :: i, np, perl, wstep, ostep, nsmp
     logical :: fresh, enlarge, redo, fric
@@ -101,9 +102,17 @@ contains
     integer, allocatable :: up(:, :), dn(:, :), ous(:), ou(:), ods(:), od(:), perm(:)
     real(8), allocatable :: dg(:), di(:), sd(:)
     real(8) :: dgmax
-    logical(1), allocatable :: cflag(:)
+    logical(1), allocatable :: cflag(:, :)
     integer(8) :: rows_build
     integer :: nc
+    ! the contacts' fingerprint (pyflow_friction contact_set_hash): cfp that of the
+    ! flags cflag(:, cur), kept up to date from the pairs changed since the flags before
+    ! (cflag(:, 3 - cur)) while the list stays (flags_build), and fp_step that of the
+    ! step's own solve, stored in ctr(c_contact_hash) when the step is taken; the
+    ! history is shifted at a change (pyflow_friction level_shift)
+    integer(8) :: flags_build, cfp, fp_step
+    integer :: cur
+    logical :: jump
     ! the history v in the sweeps' order (pyflow_friction sweep_order), as the solve
     ! works in it: hs(:, :, lvl(k)) the k-th newest level ((2, n + 1): the padding's
     ! zero last), and two free slots for a step's solves (spare(1) the one kept as the
@@ -136,10 +145,14 @@ contains
     end if
     allocate (work(maxpairs, 2))
     if (fric) then
-      allocate (ci(maxpairs), cj(maxpairs), cflag(maxpairs), &
+      allocate (ci(maxpairs), cj(maxpairs), cflag(maxpairs, 2), &
                 up(wl, n), dn(wl, n), ous(n + 1), ods(n + 1), &
                 ou(maxpairs), od(maxpairs), dg(n), di(n), sd(n), perm(n), hs(2, n + 1, 5))
       rows_build = -1
+      flags_build = -1
+      cfp = 0
+      fp_step = -1
+      cur = 1
       cflag = .false.
       call sweep_order(n, perm)
       do k = 1, 3
@@ -194,19 +207,23 @@ contains
         if (status /= st_ok) exit
         if (redo) cycle                    ! the predictor left the skin: rebuild first
       end if
-      dmax2 = 0d0
-      do i = 1, n
-        x1 = x(i, 1) + dtz * f(i, 1)
-        x2 = x(i, 2) + dtz * f(i, 2)
-        x(i, 1) = x1
-        x(i, 2) = x2
-        ddx = x1 - xref(i, 1)
-        ddy = x2 - xref(i, 2)
-        d2 = ddx * ddx + ddy * ddy
-        if (d2 > dmax2) dmax2 = d2
-        if (.not. (d2 <= huge(1d0))) bad = i   ! NaN or Inf: caught, never carried on
-      end do
+      call euler_move(n, dtz, f, xref, x, dmax2, bad)
       if (fric) then                       ! the step is taken: its solve is the
+        ! (the history first made consistent with a change of the contacts: at this
+        ! step, or at the step before)
+        jump = ctr(c_vhist) >= 1 .and. ctr(c_contact_hash) >= 0 .and. &
+               fp_step /= ctr(c_contact_hash)
+        if (jump) then
+          call level_shift(2 * (n + 1), 1, int(ctr(c_vhist)), hs(:, :, lvl(1)), &
+                           hs(:, :, lvl(2)), hs(:, :, lvl(3)), hs(:, :, spare(1)), &
+                           hs(:, :, spare(2)))
+        else if (ctr(c_contact_jump) == 1 .and. ctr(c_vhist) >= 2) then
+          call level_shift(2 * (n + 1), 2, int(ctr(c_vhist)), hs(:, :, lvl(1)), &
+                           hs(:, :, lvl(2)), hs(:, :, lvl(3)), hs(:, :, spare(1)), &
+                           hs(:, :, spare(2)))
+        end if
+        ctr(c_contact_hash) = fp_step
+        ctr(c_contact_jump) = merge(1, 0, jump)
         k = lvl(3)                         ! newest level, the oldest slot is free
         lvl(3) = lvl(2)
         lvl(2) = lvl(1)
@@ -371,7 +388,16 @@ contains
         call extrapolate_levels(2 * (n + 1), hs(:, :, lvl(1)), hs(:, :, lvl(2)), &
                                 hs(:, :, lvl(3)), int(ctr(c_vhist)), hs(:, :, slot))
       end if
-      call contact_flags(maxpairs, np, work, cflag, nchg)        ! (xa's pair forces)
+      cur = 3 - cur
+      call contact_flags(maxpairs, np, work, cflag(:, 3 - cur), cflag(:, cur), nchg)
+      if (flags_build /= ctr(c_builds)) then      ! (xa's pair forces, above)
+        cfp = contact_set_hash(maxpairs, np, pi, pj, cflag(:, cur))
+        flags_build = ctr(c_builds)
+      else if (nchg /= 0) then                    ! the same list: the changed pairs
+        call contact_hash_update(maxpairs, np, pi, pj, cflag(:, 3 - cur), cflag(:, cur), &
+                                 cfp)
+      end if
+      if (.not. ahead) fp_step = cfp
       if (nchg /= 0 .or. ctr(c_builds) /= rows_build) then
         call contacts_from_forces(maxpairs, np, pi, pj, work, ci, cj, nc)
         call rows_setup(n, nc, ci(1:nc), cj(1:nc), zeta, b, up, dn, ous, ou, ods, od, &
@@ -384,6 +410,33 @@ contains
     end subroutine friction_solve
 
   end subroutine run_steps
+
+  ! The step x += dtz f (Eq. overdamped_dynamics, explicit Euler), with the largest
+  ! squared displacement from xref in dmax2 and bad = a particle whose displacement is
+  ! not finite (NaN or Inf: caught, never carried on; bad unchanged otherwise).  Its
+  ! own routine: inside run_steps' loop, with the friction's state beside it, gfortran
+  ! kept the loop's operands on the stack (measured: 30 us per step at N = 14,400).
+  pure subroutine euler_move(n, dtz, f, xref, x, dmax2, bad)
+    integer, intent(in) :: n
+    real(8), intent(in) :: dtz, f(n, 2), xref(n, 2)
+    real(8), intent(inout) :: x(n, 2)
+    real(8), intent(out) :: dmax2
+    integer, intent(inout) :: bad
+    real(8) :: x1, x2, ddx, ddy, d2
+    integer :: i
+    dmax2 = 0d0
+    do i = 1, n
+      x1 = x(i, 1) + dtz * f(i, 1)
+      x2 = x(i, 2) + dtz * f(i, 2)
+      x(i, 1) = x1
+      x(i, 2) = x2
+      ddx = x1 - xref(i, 1)
+      ddy = x2 - xref(i, 2)
+      d2 = ddx * ddx + ddy * ddy
+      if (d2 > dmax2) dmax2 = d2
+      if (.not. (d2 <= huge(1d0))) bad = i
+    end do
+  end subroutine euler_move
 
   ! The run-time monitors, at sampled states (status 8, 9, 10 of run_steps).
   subroutine monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &

@@ -26,9 +26,12 @@ module pyflow_layout
 
   ! ctr(:) (integer(8)): step count; step of the last sample (-1: none); build needed
   ! (0/1); builds so far; pairs in the current list; friction-solve iterations so far;
-  ! that count at the last sample; friction velocity levels held in v (0 to 3)
+  ! that count at the last sample; friction velocity levels held in v (0 to 3); the
+  ! fingerprint of the contacts of the last friction step (pyflow_friction
+  ! contact_set_hash; -1: none); 1 if they differed from the step before's
   integer, parameter, public :: c_step = 1, c_sampled = 2, c_rebuild = 3, c_builds = 4, &
-    c_pairs = 5, c_cg = 6, c_cg_mark = 7, c_vhist = 8, nctr = 8
+    c_pairs = 5, c_cg = 6, c_cg_mark = 7, c_vhist = 8, c_contact_hash = 9, &
+    c_contact_jump = 10, nctr = 10
 
   ! est(:): energy of the previous sample (NaN: none); the skin in force when a Heun
   ! predictor outran a fresh list (0: the nominal skin); 1 while a build with that
@@ -38,6 +41,10 @@ module pyflow_layout
   ! wrap_x and build_list refuse a coordinate 2^wrap_log2 periods or more from the box
   ! (status st_range): its period count would overflow a default integer
   integer, parameter, public :: wrap_log2 = 30
+
+  ! the modulus of the contacts' fingerprint in ctr(c_contact_hash) (pyflow_friction
+  ! contact_set_hash): 2^31 - 1, a prime
+  integer(8), parameter, public :: hash_mod = 2147483647_8
 
   ! mon(:): the run-time monitor tolerances (<= 0 switches one off)
   integer, parameter, public :: o_wall_tol = 1, o_obstacle_tol = 2, o_energy_jump = 3, &
@@ -92,6 +99,9 @@ contains
     call put(text, pos, 'ctr.cg', c_cg)
     call put(text, pos, 'ctr.cg_mark', c_cg_mark)
     call put(text, pos, 'ctr.vhist', c_vhist)
+    call put(text, pos, 'ctr.contact_hash', c_contact_hash)
+    call put(text, pos, 'ctr.contact_jump', c_contact_jump)
+    call put(text, pos, 'hash.mod', int(hash_mod))
     call put(text, pos, 'ctr.size', nctr)
     call put(text, pos, 'est.energy', e_energy)
     call put(text, pos, 'est.skin', e_skin)

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from pyflow import Params, Simulation
-from pyflow.engine.kernels import SimulationError, friction
+from pyflow.engine.kernels import CONTACT_HASH_MOD, CTR, SimulationError, friction
 from pyflow.engine.stability import (LAM_EFF, friction_matrix, hessian, rate_max,
                                      stability_bound)
 from reference import forces_energy, pair_separations
@@ -357,6 +357,80 @@ def test_a_friction_run_split_into_calls_is_one_run_bit_for_bit(method):
     assert not np.array_equal(runs[0][1][:, :, 0], runs[0][1][:, :, 1])
 
 
+def test_a_friction_run_in_one_step_calls_is_one_run_bit_for_bit():
+    """Every step its own call: the kernel learns whether a step's contacts changed
+    from the state's fingerprint of the step before's (ctr contact_hash), not from
+    flags of its own, so a change at the first step of a call shifts the history as
+    it does mid-call (level_shift), and the run is the one-call run bit for bit."""
+    a = compressed(b=1.0, steps=100)
+    state = a.get_state()
+    one = Simulation(a.params, seed=3, stability="off")
+    one.set_state(state)
+    one.run(150)
+    each = Simulation(a.params, seed=3, stability="off")
+    each.set_state(state)
+    jumps = 0
+    for _ in range(150):
+        each.run(1)
+        jumps += int(each.get_state()["ctr"][CTR.index["contact_jump"]])
+    assert jumps >= 2, jumps                  # the window holds contact changes
+    assert np.array_equal(one.unwrapped_positions, each.unwrapped_positions)
+    for key in ("v", "ctr"):
+        assert np.array_equal(one.get_state()[key], each.get_state()[key]), key
+
+
+def contact_hash(i, j):
+    """fortran/friction.f90 contact_set_hash of the contacts (i, j) (0-based), here."""
+    lo, hi = np.minimum(i, j) + 1, np.maximum(i, j) + 1
+    m = CONTACT_HASH_MOD
+    h = ((lo * 48271 + 11) % m) * ((hi * 69621 + 7) % m) % m
+    return int(np.sum(h.astype(object)) % m)
+
+
+def test_the_history_is_shifted_where_the_contacts_change():
+    """A contact that forms or breaks switches b on or off at once, and the velocities
+    jump near it. Step by step, from contacts found by brute force: the state's
+    fingerprint is that of the step's contacts, contact_jump says whether they
+    differ from the step before's; at a change the two older levels move by the
+    step's error err = v - start (start: the extrapolation of the levels before the
+    step), the step after a change the oldest level that stays moves by -err, and
+    otherwise the levels only age."""
+    a = compressed(b=1.0, steps=100, cg_tol=1e-10)
+    prev, seen = None, {"shift": 0, "slope": 0, "plain": 0}
+    for _ in range(120):
+        st = a.get_state()
+        ctr = dict(zip(CTR.names, st["ctr"].tolist()))
+        h, H = ctr["vhist"], st["v"]
+        i, j, _ = brute_contacts(a)
+        cs = set(zip(i.tolist(), j.tolist()))
+        a.run(1)
+        new = a.get_state()
+        nctr = dict(zip(CTR.names, new["ctr"].tolist()))
+        assert nctr["contact_hash"] == contact_hash(i, j)
+        changed = prev is not None and cs != prev and h >= 1
+        assert nctr["contact_jump"] == int(changed)
+        v = new["v"][:, :, 0]
+        start = friction.extrapolate(hist=np.asfortranarray(H), h=h)
+        err = v - start
+        if h < 3:
+            prev = cs
+            continue
+        tol = 1e-12 * np.abs(H).max()
+        if changed:
+            want1, want2, kind = H[:, :, 0] + err, H[:, :, 1] + err, "shift"
+        elif ctr["contact_jump"] == 1:
+            want1, want2, kind = H[:, :, 0], H[:, :, 1] - err, "slope"
+        else:
+            want1, want2, kind = H[:, :, 0], H[:, :, 1], "plain"
+        assert np.allclose(new["v"][:, :, 1], want1, rtol=0, atol=tol), kind
+        assert np.allclose(new["v"][:, :, 2], want2, rtol=0, atol=tol), kind
+        if kind != "plain":
+            assert np.abs(err).max() > 1e3 * tol      # a shift that shows
+        seen[kind] += 1
+        prev = cs
+    assert min(seen.values()) >= 2, seen
+
+
 def test_a_friction_run_survives_a_list_growth_mid_call():
     """The list outgrows its capacity at a rebuild after steps were taken in the call:
     the kernel returns, writing the history back, and Python grows the list and calls
@@ -397,6 +471,20 @@ def test_a_friction_run_resumes_bit_for_bit():
     old = {k: v for k, v in state.items() if k != "v"}              # before friction
     old["ctr"] = old["ctr"][:5]
     Simulation(Params(N=300, phi=1.3, sigma_obs=5.0), seed=3).set_state(old)
+    # before the contacts' fingerprint (8 slots): unknown (-1), so the first step
+    # cannot see a change, and the run goes on from the history as it was
+    eight = {**state, "ctr": state["ctr"][:8]}
+    d = Simulation(a.params, seed=3, stability="off")
+    d.set_state(eight)
+    assert d.get_state()["ctr"][CTR.index["contact_hash"]] == -1
+    assert d.get_state()["ctr"][CTR.index["contact_jump"]] == 0
+    d.run(300)
+    assert np.all(np.isfinite(d.unwrapped_positions))
+    for bad in (-2, CONTACT_HASH_MOD):
+        wrong = {**state, "ctr": state["ctr"].copy()}
+        wrong["ctr"][CTR.index["contact_hash"]] = bad
+        with pytest.raises(ValueError, match="contact_hash"):
+            d.set_state(wrong)
 
 
 # ---- the stability bound with friction ------------------------------------------------
@@ -695,8 +783,8 @@ def test_the_start_study_counts_the_kernels_iterations():
     c = rng.normal(size=(3, n, 2)) * np.array([1.0, 1.0, 0.05])[:, None, None]
     hist = [c[0] + c[1] * s + c[2] * s * s for s in t]   # smooth: small curvature
     want = c[0] + c[1] + c[2]                           # P(1)
-    out = fs.starts(hist)
-    assert set(out) == {fs.KERNEL, fs.LIMITED, *fs.STARTS}
+    out = fs.starts(hist, kernel=want)
+    assert set(out) == {fs.KERNEL, fs.QUADRATIC, fs.LIMITED, *fs.STARTS}
     for name, start in out.items():
         assert np.allclose(start, want, rtol=0, atol=1e-12), name
     jump = [h.copy() for h in hist]

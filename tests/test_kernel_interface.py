@@ -49,6 +49,8 @@ def test_kernel_listing_names_the_compiled_parameters():
         table, name = key.split(".")
         if key == "wrap.log2_periods":
             fname = "wrap_log2"
+        elif key == "hash.mod":
+            fname = "hash_mod"
         elif name == "size":
             fname = size[table]
         else:
@@ -122,7 +124,8 @@ def test_status_codes_have_messages_and_become_causes():
 
 def test_packed_arrays_by_name():
     ctr = CTR.new(step=7, sampled=-1)
-    assert ctr.array.dtype == np.int64 and ctr.array.tolist() == [7, -1, 0, 0, 0, 0, 0, 0]
+    assert ctr.array.dtype == np.int64
+    assert ctr.array.tolist() == [7, -1, 0, 0, 0, 0, 0, 0, 0, 0]
     ctr.builds += 2
     assert ctr.builds == 2 and isinstance(ctr.step, int)
     with pytest.raises(AttributeError, match=r"ctr has no slot 'stepp'.*'step', 'sampled'"):

@@ -26,7 +26,8 @@ import numpy as np
 from .. import _kernels
 
 __all__ = ["Status", "SimulationError", "status_error", "Layout", "Packed", "PairList",
-           "MEAS", "SAMPLE", "SAMPLE_COLUMNS", "CTR", "EST", "MON", "STATE", "Samples",
+           "MEAS", "SAMPLE", "SAMPLE_COLUMNS", "CTR", "CONTACT_HASH_MOD", "EST", "MON",
+           "STATE", "Samples",
            "check_layout", "check_state", "check_positions", "cells", "forces", "friction",
            "integrate"]
 
@@ -189,9 +190,14 @@ SAMPLE = Layout("sample", ("step", "max_disp") + MEAS.names + ("cg_iters",))
 SAMPLE_COLUMNS = SAMPLE.names
 #: counters: step, step of the last sample (-1: none), list build needed (0/1),
 #: builds so far, pairs in the current list, friction-solve iterations so far and that
-#: count at the last sample, friction velocity levels held in the state's v (0 to 3)
+#: count at the last sample, friction velocity levels held in the state's v (0 to 3),
+#: the fingerprint of the last friction step's contacts (pyflow_friction
+#: contact_set_hash, 0 <= h < CONTACT_HASH_MOD; -1: none) and whether they differed
+#: from the step before's (0/1): the kernel shifts its history at such a change
 CTR = Layout("ctr", ("step", "sampled", "rebuild", "builds", "pairs", "cg", "cg_mark",
-                    "vhist"), np.int64)
+                    "vhist", "contact_hash", "contact_jump"), np.int64)
+#: the fingerprint's modulus (fortran/layout.f90 hash_mod: 2^31 - 1)
+CONTACT_HASH_MOD = 2**31 - 1
 #: estimates: energy of the previous sample (NaN: none), the skin in force after a Heun
 #: predictor outran a fresh list (0: the nominal skin), an enlarged build pending (0/1)
 EST = Layout("est", ("energy", "skin", "pending"))
@@ -209,7 +215,8 @@ def _python_listing() -> dict[str, int]:
                 "sample.max_disp": SAMPLE.index["max_disp"] + 1,
                 "sample.meas": SAMPLE.index[MEAS.names[0]] + 1, "sample.size": SAMPLE.size,
                 "sample.cg_iters": SAMPLE.index["cg_iters"] + 1,
-                "wrap.log2_periods": _WRAP_LOG2})
+                "wrap.log2_periods": _WRAP_LOG2,
+                "hash.mod": CONTACT_HASH_MOD})
     return out
 
 
@@ -240,14 +247,16 @@ check_layout()
 
 #: the arrays of a checkpoint (Simulation.get_state): key -> (shape, dtype); "N" is the
 #: particle count.  Older checkpoints may hold img as (N,) (x periods only), ctr and
-#: est with fewer slots (the missing ones 0) and no v (zeros: made before friction
-#: existed, so b = 0 and v unused); check_state accepts those.
+#: est with fewer slots (the missing ones 0, but contact_hash -1: unknown) and no v
+#: (zeros: made before friction existed, so b = 0 and v unused); check_state accepts
+#: those.
 STATE = {"x": (("N", 2), np.float64), "img": (("N", 2), np.int32),
          "xref": (("N", 2), np.float64), "xs": (("N", 2), np.float64),
          "ctr": ((CTR.size,), CTR.dtype), "est": ((EST.size,), EST.dtype),
          "diameters": (("N",), np.float64), "v": (("N", 2, 3), np.float64)}
-#: the slots checkpoints made before friction had in ctr
-_CTR_LEGACY = 5
+#: the slots ctr had in older checkpoints: before friction, before the contacts'
+#: fingerprint
+_CTR_LEGACY = (5, 8)
 
 
 def _array(state: dict, key: str, n: int) -> np.ndarray:
@@ -263,7 +272,7 @@ def _array(state: dict, key: str, n: int) -> np.ndarray:
     ok_kind = a.dtype.kind in ("iu" if target.kind == "i" else "fiu")
     legacy = (key == "img" and a.shape == (n,)) or \
         (key == "est" and a.ndim == 1 and 1 <= a.shape[0] <= EST.size) or \
-        (key == "ctr" and a.shape == (_CTR_LEGACY,))
+        (key == "ctr" and a.ndim == 1 and a.shape[0] in _CTR_LEGACY)
     if (a.shape != want and not legacy) or not ok_kind:
         raise ValueError(f"state[{key!r}] is a {a.dtype.name} array of shape {a.shape}: "
                          f"expected shape {want} ({target.name})")
@@ -292,15 +301,19 @@ def check_state(state: dict, n: int) -> dict[str, np.ndarray]:
     est[:len(out["est"])] = out["est"]
     out["est"] = est
     ctr = np.zeros(CTR.size, CTR.dtype)
+    ctr[CTR.index["contact_hash"]] = -1
     ctr[:len(out["ctr"])] = out["ctr"]
     out["ctr"] = ctr
     ctr = dict(zip(CTR.names, out["ctr"].tolist()))
     if ctr["step"] < 0 or ctr["sampled"] < -1 or ctr["rebuild"] not in (0, 1) \
             or ctr["builds"] < 0 or ctr["pairs"] < 0 or ctr["cg"] < 0 \
-            or not 0 <= ctr["cg_mark"] <= ctr["cg"] or ctr["vhist"] not in (0, 1, 2, 3):
+            or not 0 <= ctr["cg_mark"] <= ctr["cg"] or ctr["vhist"] not in (0, 1, 2, 3) \
+            or not -1 <= ctr["contact_hash"] < CONTACT_HASH_MOD \
+            or ctr["contact_jump"] not in (0, 1):
         raise ValueError(f"state['ctr'] = {ctr} is invalid: allowed step >= 0, sampled "
                          ">= -1, rebuild 0 or 1, builds >= 0, pairs >= 0, "
-                         "0 <= cg_mark <= cg, vhist 0 to 3")
+                         "0 <= cg_mark <= cg, vhist 0 to 3, "
+                         f"-1 <= contact_hash < {CONTACT_HASH_MOD}, contact_jump 0 or 1")
     if not np.all(np.isfinite(out["v"])):
         i = int(np.argwhere(~np.isfinite(out["v"]))[0, 0])
         raise ValueError(f"state['v'] must be finite: particle {i} is {out['v'][i]}")

@@ -85,7 +85,7 @@ class Simulation:
         self._f = np.zeros((n, 2), order="F")
         # friction: the velocities at the last three step starts (the solve's start)
         self._v = np.zeros((n, 2, 3), order="F")
-        self._ctr = CTR.new(sampled=-1, rebuild=1)
+        self._ctr = CTR.new(sampled=-1, rebuild=1, contact_hash=-1)
         self._list = PairList(4 * n)
         self._ensure_list()
 

@@ -3,11 +3,13 @@
 For N = 900 and 14,400 (the paper's phi = 1.2, delta = 0.15, f_ext = 1e-3): the state
 is relaxed without friction, then for every b / zeta in (0.1, 1, 10) and cg_tol in
 (1e-6, 1e-8, 1e-10, 1e-12) relaxed further with that friction (so that the solve's
-history and the contact network are those of the friction model), and timed; each
-friction timing is paired with a frictionless timing of the same state taken just
-before it, so that the ratio is not shifted by drifts of a shared machine.  Prints one
-line per setting and a JSON record: microseconds per step (best of the repeats), the
-ratio to the frictionless step, the mean conjugate-gradient iterations per step.
+history and the contact network are those of the friction model), and timed against
+the frictionless step of the same state: the repeats alternate a frictionless block
+and a friction block of the same steps, and each time is the best of its blocks, so
+that both are measured in the same quiet moments of a shared machine (whose speed
+wanders in bursts of seconds) and the ratio is not shifted by them.  Prints one line
+per setting and a JSON record: microseconds per step (best of the repeats), the ratio
+to the frictionless step, the mean conjugate-gradient iterations per step.
 """
 from __future__ import annotations
 
@@ -30,18 +32,14 @@ PLAN = {900: (2000, 20000, 2000), 14400: (200, 5000, 1000)}
 CG_TOLS = (1e-6, 1e-8, 1e-10, 1e-12)
 
 
-def _best(sim: Simulation, steps: int, repeats: int) -> tuple[float, float]:
-    """(best seconds per step, mean CG iterations per step) of `repeats` runs."""
-    best, iters = np.inf, []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        s = sim.run(steps, sample_every=steps)
-        best = min(best, (time.perf_counter() - t0) / steps)
-        iters.append(s.cg_iters[-1])
-    return best, float(np.mean(iters))
+def _block(sim: Simulation, steps: int) -> tuple[float, float]:
+    """(seconds per step, mean CG iterations per step) of one block of `steps` steps."""
+    t0 = time.perf_counter()
+    s = sim.run(steps, sample_every=steps)
+    return (time.perf_counter() - t0) / steps, float(s.cg_iters[-1])
 
 
-def friction_costs(N: int, steps: int, relax: int, settle: int, repeats: int = 3,
+def friction_costs(N: int, steps: int, relax: int, settle: int, repeats: int = 5,
                    seed: int = 1) -> list[dict]:
     """One record per (b / zeta, cg_tol) at this N, see the module docstring."""
     base = Params(N=N)
@@ -51,13 +49,18 @@ def friction_costs(N: int, steps: int, relax: int, settle: int, repeats: int = 3
     out = []
     for b in B_OVER_ZETA:
         for tol in CG_TOLS:
-            ref = Simulation(base, seed=seed)
-            ref.set_state(start)
-            t_ref, _ = _best(ref, steps, repeats)
             fr = Simulation(base.replace(b=b * base.zeta, cg_tol=tol), seed=seed)
             fr.set_state(start)
             fr.run(settle)
-            t, it = _best(fr, steps, repeats)
+            ref = Simulation(base, seed=seed)
+            ref.set_state(start)
+            t_ref, t, its = np.inf, np.inf, []
+            for _ in range(repeats):             # interleaved: the same moments
+                t_ref = min(t_ref, _block(ref, steps)[0])
+                dt_block, it_block = _block(fr, steps)
+                t = min(t, dt_block)
+                its.append(it_block)
+            it = float(np.mean(its))
             out.append({"N": N, "b_over_zeta": b, "cg_tol": tol, "us_per_step": 1e6 * t,
                         "frictionless_us_per_step": 1e6 * t_ref, "ratio": t / t_ref,
                         "cg_iters_per_step": it, "steps": steps, "repeats": repeats})

@@ -10,20 +10,22 @@ relaxed 20,000 steps without friction and 2,000 with), step by step:
 - the same preconditioned conjugate gradients written here in numpy: symmetric
   Gauss-Seidel in the kernel's strided sweep order (stride 16), on the matrix of
   pyflow.engine.stability.friction_matrix, stopped on the true residual
-  ||F - A v|| <= cg_tol ||F||, from the kernel's start (pyflow_friction extrapolate:
-  the quadratic through the last three solutions; its count must be the kernel's) and
-  from alternatives built on the same levels of history: the cubic through four
-  levels, the least-squares quadratic through four, and the quadratic limited per disk
+  ||F - A v|| <= cg_tol ||F||, from the kernel's start (pyflow_friction extrapolate of
+  the state's history, the quadratic through its three levels, which the kernel
+  shifts where the contacts change: pyflow_friction level_shift; its count must be
+  the kernel's) and from alternatives built on the last solutions themselves: the
+  quadratic through three (the kernel's start before the shift), the cubic through
+  four, the least-squares quadratic through four, and the quadratic limited per disk
   where the history jumps (the newest level, or the linear through the two newest).
 
-The alternatives are read on the kernel's history, whose errors (each level a
-solution to cg_tol) depend on the start that made it: a kernel using an alternative
-would not take the count it shows here.  Measured: on the quadratic's history the
-cubic shows 9% fewer iterations at N = 900, but a kernel started from a (limited)
-cubic took 11% more; so a start is judged by a kernel's own count on the same
-trajectory (docs/benchmarks.md), and this study shows where the iterations go.
+The alternatives are read on the kernel's trajectory, its last solutions, whose errors
+(each level a solution to cg_tol) depend on the start that made it: a kernel using an
+alternative would not take the count it shows here. Measured: on the quadratic's history
+the cubic shows 9% fewer iterations at N = 900, but a kernel started from a (limited)
+cubic took 11% more; so a start is judged by a kernel's own count on the same trajectory
+(docs/benchmarks.md), and this study shows where the iterations go.
 
-The history is the kernel's: the velocities of each step (Simulation.velocities at
+The solutions are the kernel's: the velocities of each step (Simulation.velocities at
 the step's state, the solve the step itself makes).  Steps are classed by the steps
 since the contact graph last changed: 0 to 3 (a formed contact switches b on at once,
 so the velocities jump, and the jump enters the next starts), 4 to 20 (the relaxation
@@ -40,21 +42,25 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve_triangular
 
-from ..engine.kernels import friction
+from ..engine.kernels import CTR, friction
 from ..engine.params import Params
 from ..engine.simulation import Simulation
 from ..engine.stability import friction_matrix
 from .bench_friction import PLAN
 
-__all__ = ["KERNEL", "LIMITED", "STARTS", "STRIDE", "sweep_order", "sweep_system",
-           "pcg_iterations", "starts", "limited_quadratic", "start_study", "report", "main"]
+__all__ = ["KERNEL", "QUADRATIC", "LIMITED", "STARTS", "STRIDE", "sweep_order",
+           "sweep_system", "pcg_iterations", "starts", "kernel_start", "limited_quadratic",
+           "start_study", "report", "main"]
 
 #: N: (frictionless relaxation, friction settling) steps: the friction benchmark's
 BENCH_RELAX = {n: plan[1:] for n, plan in PLAN.items()}
 #: the kernel's sweep order (fortran/friction.f90 sgs_stride)
 STRIDE = 16
-#: the kernel's own start (pyflow_friction extrapolate: the quadratic through three levels)
-KERNEL = "the kernel's (quadratic)"
+#: the kernel's own start (pyflow_friction extrapolate of the state's history: the
+#: quadratic through its three levels, shifted at contact changes)
+KERNEL = "the kernel's (quadratic, history shifted at contact changes)"
+#: the quadratic through the last three solutions as they are (the start before the shift)
+QUADRATIC = "quadratic through the last three solutions"
 LIMITED = "quadratic, limited per disk"
 #: weights of the history levels (newest first) of the other fixed-weight starts
 STARTS = {"cubic": (4.0, -6.0, 4.0, -1.0),
@@ -109,10 +115,12 @@ def pcg_iterations(A: sp.csr_matrix, F: np.ndarray, v0: np.ndarray, tol: float,
     raise RuntimeError(f"pcg_iterations: not converged in maxit = {maxit} iterations")
 
 
-def starts(hist: list) -> dict:
-    """{name: (N, 2) start} from the history levels (newest first, at least 4)."""
+def starts(hist: list, kernel: np.ndarray | None = None) -> dict:
+    """{name: (N, 2) start} from the last solutions (newest first, at least 4), and
+    the kernel's own start (kernel_start) under KERNEL when given."""
     levels = np.asfortranarray(np.stack(hist[:3], axis=2))
-    out = {KERNEL: friction.extrapolate(hist=levels, h=3)}
+    out = {} if kernel is None else {KERNEL: kernel}
+    out[QUADRATIC] = friction.extrapolate(hist=levels, h=3)
     out.update({k: sum(w * h for w, h in zip(ws, hist)) for k, ws in STARTS.items()})
     out[LIMITED] = limited_quadratic(hist)
     return out
@@ -133,6 +141,14 @@ def limited_quadratic(hist: list) -> np.ndarray:
     older = rough & (d1 < d2)
     out[older] = (2.0 * h1 - h2)[older]
     return out
+
+
+def kernel_start(sim: Simulation) -> np.ndarray:
+    """(N, 2) the start of the next step's solve: the extrapolation of the state's
+    history (Simulation.get_state's v and ctr vhist), as the kernel makes it."""
+    st = sim.get_state()
+    vhist = int(st["ctr"][CTR.index["vhist"]])
+    return friction.extrapolate(hist=np.asfortranarray(st["v"]), h=vhist)
 
 
 def _contact_set(A: sp.csr_matrix) -> set:
@@ -164,7 +180,7 @@ def start_study(N: int = 900, steps: int = 600, relax: int = 20000, settle: int 
         prev = cs
         if len(hist) >= 4:
             system = sweep_system(A)
-            for name, g in starts(hist).items():
+            for name, g in starts(hist, kernel_start(fr)).items():
                 numpy_its.setdefault(name, []).append(
                     pcg_iterations(A, F, g, cg_tol, system=system))
             since.append(step - last_change)
