@@ -51,7 +51,8 @@ contains
   ! contacts_from_forces), and nchg the number of pairs where it differs from was(k),
   ! the flags of the last call on the same list: 0 when the contacts are the same.
   ! (Two arrays, not one updated in place, so that a caller can find the changed pairs
-  ! when there are some, without a store per pair when there are none.)
+  ! by comparing them, without a list of them written in this loop or a copy of the
+  ! old flags.)
   pure subroutine contact_flags(npmax, npairs, work, was, flag, nchg)
     integer, intent(in) :: npmax, npairs
     real(8), intent(in) :: work(npmax, 2)

@@ -13,10 +13,12 @@
 !   xref(n,2)  positions at the last build (the list is a function of xref alone)
 !   xs(n,2)    unwrapped positions at the last sample
 !   ctr, est   the packed counters and estimates (slots c_* and e_* of pyflow_layout)
-!   v(n,2,3)   the friction model's velocities at the last three step starts (b > 0
-!              only; ctr(c_vhist) of them valid): the next solve starts from their
-!              extrapolation (pyflow_friction extrapolate); held during a call in the
-!              solve's own order (run_steps' hs) and written back at its end
+!   v(n,2,3)   the friction solve's history levels (b > 0 only; ctr(c_vhist) of them
+!              valid): the velocities of the last three steps, the older ones moved
+!              where the contacts changed (pyflow_friction level_shift); the next
+!              solve starts from their extrapolation (pyflow_friction extrapolate);
+!              held during a call in the solve's own order (run_steps' hs) and
+!              written back at its end
 ! The trajectory does not depend on how the steps are split into calls nor on the
 ! sampling: measurements use their own force evaluation and never feed the update.
 !
@@ -116,8 +118,9 @@ contains
     ! the history v in the sweeps' order (pyflow_friction sweep_order), as the solve
     ! works in it: hs(:, :, lvl(k)) the k-th newest level ((2, n + 1): the padding's
     ! zero last), and two free slots for a step's solves (spare(1) the one kept as the
-    ! new level, spare(2) Heun's corrector's).  Taking a step rotates the slots (no
-    ! copy); v is read at the start of the call and written back at its end.
+    ! new level, spare(2) Heun's corrector's, and level_shift's work once the step is
+    ! taken).  Taking a step rotates the slots (no copy); v is read at the start of the
+    ! call and written back at its end.
     real(8), allocatable :: hs(:, :, :)
     integer :: lvl(3), spare(2), k
 
@@ -208,9 +211,10 @@ contains
         if (redo) cycle                    ! the predictor left the skin: rebuild first
       end if
       call euler_move(n, dtz, f, xref, x, dmax2, bad)
-      if (fric) then                       ! the step is taken: its solve is the
-        ! (the history first made consistent with a change of the contacts: at this
-        ! step, or at the step before)
+      if (fric) then                       ! the step is taken
+        ! the history first made consistent with a change of the contacts, at this
+        ! step or at the step before (only now: a Heun step redone for its list keeps
+        ! the history as it was, so its corrector starts from the unshifted one)
         jump = ctr(c_vhist) >= 1 .and. ctr(c_contact_hash) >= 0 .and. &
                fp_step /= ctr(c_contact_hash)
         if (jump) then
@@ -224,8 +228,8 @@ contains
         end if
         ctr(c_contact_hash) = fp_step
         ctr(c_contact_jump) = merge(1, 0, jump)
-        k = lvl(3)                         ! newest level, the oldest slot is free
-        lvl(3) = lvl(2)
+        k = lvl(3)                         ! its solve is the newest level, the
+        lvl(3) = lvl(2)                    ! oldest slot is free
         lvl(2) = lvl(1)
         lvl(1) = spare(1)
         spare(1) = k

@@ -387,16 +387,28 @@ def contact_hash(i, j):
     return int(np.sum(h.astype(object)) % m)
 
 
-def test_the_history_is_shifted_where_the_contacts_change():
+def numpy_start(H, h):
+    """The extrapolation of h history levels (newest first), numpy's weights."""
+    if h >= 3:
+        return 3.0 * (H[:, :, 0] - H[:, :, 1]) + H[:, :, 2]
+    return {2: 2.0 * H[:, :, 0] - H[:, :, 1], 1: H[:, :, 0]}.get(h, 0.0 * H[:, :, 0])
+
+
+@pytest.mark.parametrize("method", ["euler", "heun"])
+def test_the_history_is_shifted_where_the_contacts_change(method):
     """A contact that forms or breaks switches b on or off at once, and the velocities
-    jump near it. Step by step, from contacts found by brute force: the state's
-    fingerprint is that of the step's contacts, contact_jump says whether they
-    differ from the step before's; at a change the two older levels move by the
-    step's error err = v - start (start: the extrapolation of the levels before the
-    step), the step after a change the oldest level that stays moves by -err, and
-    otherwise the levels only age."""
-    a = compressed(b=1.0, steps=100, cg_tol=1e-10)
-    prev, seen = None, {"shift": 0, "slope": 0, "plain": 0}
+    jump near it. Step by step from a history emptied by setting the positions, with
+    contacts found by brute force at each step's positions (Heun: the main solve's,
+    not the predictor's): the state's fingerprint is that of the step's contacts,
+    contact_jump says whether they differ from the step before's; at a change the
+    older levels move by the step's error err = v - start (start: numpy's
+    extrapolation of the levels before the step), the step after a change the oldest
+    level that stays moves by -err, and otherwise the levels only age."""
+    c = compressed(b=1.0, steps=100, cg_tol=1e-10)
+    a = Simulation(c.params, seed=3, stability="off", method=method)
+    a.set_state(c.get_state())
+    a.positions = a.positions                 # the history and its fingerprint emptied
+    prev, seen, depths = None, {"shift": 0, "slope": 0, "plain": 0}, set()
     for _ in range(120):
         st = a.get_state()
         ctr = dict(zip(CTR.names, st["ctr"].tolist()))
@@ -407,28 +419,31 @@ def test_the_history_is_shifted_where_the_contacts_change():
         new = a.get_state()
         nctr = dict(zip(CTR.names, new["ctr"].tolist()))
         assert nctr["contact_hash"] == contact_hash(i, j)
-        changed = prev is not None and cs != prev and h >= 1
+        if prev is None:                      # the step before: its fingerprint
+            changed = h >= 1 and ctr["contact_hash"] >= 0 and \
+                ctr["contact_hash"] != nctr["contact_hash"]
+        else:
+            changed = h >= 1 and cs != prev
         assert nctr["contact_jump"] == int(changed)
         v = new["v"][:, :, 0]
-        start = friction.extrapolate(hist=np.asfortranarray(H), h=h)
-        err = v - start
-        if h < 3:
-            prev = cs
-            continue
-        tol = 1e-12 * np.abs(H).max()
+        err = v - numpy_start(H, h)
+        tol = 1e-12 * max(np.abs(H).max(), np.abs(v).max())
         if changed:
             want1, want2, kind = H[:, :, 0] + err, H[:, :, 1] + err, "shift"
-        elif ctr["contact_jump"] == 1:
+        elif ctr["contact_jump"] == 1 and h >= 2:
             want1, want2, kind = H[:, :, 0], H[:, :, 1] - err, "slope"
         else:
             want1, want2, kind = H[:, :, 0], H[:, :, 1], "plain"
-        assert np.allclose(new["v"][:, :, 1], want1, rtol=0, atol=tol), kind
-        assert np.allclose(new["v"][:, :, 2], want2, rtol=0, atol=tol), kind
-        if kind != "plain":
-            assert np.abs(err).max() > 1e3 * tol      # a shift that shows
-        seen[kind] += 1
+        depths.add(min(h, 3))
+        if h >= 1:
+            assert np.allclose(new["v"][:, :, 1], want1, rtol=0, atol=tol), (kind, h)
+        if h >= 2:
+            assert np.allclose(new["v"][:, :, 2], want2, rtol=0, atol=tol), (kind, h)
+            if kind != "plain":
+                assert np.abs(err).max() > 1e3 * tol      # a shift that shows
+            seen[kind] += 1
         prev = cs
-    assert min(seen.values()) >= 2, seen
+    assert min(seen.values()) >= 2 and depths == {0, 1, 2, 3}, (seen, depths)
 
 
 def test_a_friction_run_survives_a_list_growth_mid_call():
@@ -478,6 +493,8 @@ def test_a_friction_run_resumes_bit_for_bit():
     d.set_state(eight)
     assert d.get_state()["ctr"][CTR.index["contact_hash"]] == -1
     assert d.get_state()["ctr"][CTR.index["contact_jump"]] == 0
+    d.run(1)                                # no shift: the levels only age
+    assert np.array_equal(d.get_state()["v"][:, :, 1:], state["v"][:, :, :2])
     d.run(300)
     assert np.all(np.isfinite(d.unwrapped_positions))
     for bad in (-2, CONTACT_HASH_MOD):

@@ -83,7 +83,8 @@ class Simulation:
         self._xref = np.zeros((n, 2), order="F")
         self._xs = self._x.copy(order="F")
         self._f = np.zeros((n, 2), order="F")
-        # friction: the velocities at the last three step starts (the solve's start)
+        # friction: the solve's history, the velocities of the last three steps (the
+        # older moved where the contacts changed: the kernel's level_shift)
         self._v = np.zeros((n, 2, 3), order="F")
         self._ctr = CTR.new(sampled=-1, rebuild=1, contact_hash=-1)
         self._list = PairList(4 * n)
@@ -197,8 +198,10 @@ class Simulation:
         self._xs[:] = self.unwrapped_positions
         self._ctr.rebuild = 1                 # positions changed: rebuild the list
         self._ctr.sampled = -1
-        self._v[:] = 0.0                      # the friction solve's history too
-        self._ctr.vhist = 0
+        self._v[:] = 0.0                      # the friction solve's history too,
+        self._ctr.vhist = 0                   # and the fingerprint of its contacts
+        self._ctr.contact_hash = -1
+        self._ctr.contact_jump = 0
         self._est.energy = np.nan             # no energy reference for the jump monitor
         self._ensure_list()
 
