@@ -16,8 +16,7 @@ module pyflow_friction
   public :: contact_graph, contact_flags, contacts_from_forces, rows_setup, solve_rows, &
             solve_velocities, friction_velocities, sweep_order, sweep_order_ranks, &
             extrapolate, extrapolate_levels, level_shift, contact_set_hash, &
-            contact_hash_update, &
-            wl
+            contact_hash_update, wl
   integer, parameter :: wl = 5          ! contact slots per disk and direction (ELL rows)
   integer, parameter :: sgs_stride = 16 ! the sweeps' order (rows_setup)
 

@@ -113,7 +113,7 @@ contains
     ! step's own solve, stored in ctr(c_contact_hash) when the step is taken; the
     ! history is shifted at a change (pyflow_friction level_shift)
     integer(8) :: flags_build, cfp, fp_step
-    integer :: cur
+    integer :: cur, shift
     logical :: jump
     ! the history v in the sweeps' order (pyflow_friction sweep_order), as the solve
     ! works in it: hs(:, :, lvl(k)) the k-th newest level ((2, n + 1): the padding's
@@ -217,15 +217,16 @@ contains
         ! the history as it was, so its corrector starts from the unshifted one)
         jump = ctr(c_vhist) >= 1 .and. ctr(c_contact_hash) >= 0 .and. &
                fp_step /= ctr(c_contact_hash)
+        shift = 0                          ! level_shift's kind
         if (jump) then
-          call level_shift(2 * (n + 1), 1, int(ctr(c_vhist)), hs(:, :, lvl(1)), &
-                           hs(:, :, lvl(2)), hs(:, :, lvl(3)), hs(:, :, spare(1)), &
-                           hs(:, :, spare(2)))
+          shift = 1
         else if (ctr(c_contact_jump) == 1 .and. ctr(c_vhist) >= 2) then
-          call level_shift(2 * (n + 1), 2, int(ctr(c_vhist)), hs(:, :, lvl(1)), &
-                           hs(:, :, lvl(2)), hs(:, :, lvl(3)), hs(:, :, spare(1)), &
-                           hs(:, :, spare(2)))
+          shift = 2
         end if
+        if (shift /= 0) call level_shift(2 * (n + 1), shift, int(ctr(c_vhist)), &
+                                         hs(:, :, lvl(1)), hs(:, :, lvl(2)), &
+                                         hs(:, :, lvl(3)), hs(:, :, spare(1)), &
+                                         hs(:, :, spare(2)))
         ctr(c_contact_hash) = fp_step
         ctr(c_contact_jump) = merge(1, 0, jump)
         k = lvl(3)                         ! its solve is the newest level, the

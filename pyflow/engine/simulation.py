@@ -358,7 +358,7 @@ class Simulation:
         p = self.params
         if p.b == 0.0:
             return np.array(f, order="C") / p.zeta
-        v = np.asfortranarray(self._guess())
+        v = np.asfortranarray(self.friction_start())
         iters, _, status = friction.friction_velocities(
             x=self._x, npairs=self.n_pairs, zeta=p.zeta, b=p.b, f=f, v=v, tol=p.cg_tol,
             maxit=self.cg_maxiter, **self._list.arrays)
@@ -366,9 +366,10 @@ class Simulation:
             self._raise(int(status), 0)
         return np.array(v, order="C")
 
-    def _guess(self) -> np.ndarray:
-        """The friction solve's start at this state: the kernels' extrapolation of
-        the history."""
+    def friction_start(self) -> np.ndarray:
+        """(N, 2) the start of the next step's friction solve at this state: the
+        kernels' extrapolation of the solve's history (its levels as the kernel left
+        them, moved where the contacts changed)."""
         return friction.extrapolate(hist=self._v, h=self._ctr.vhist)
 
     def energy(self) -> float:

@@ -42,14 +42,14 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve_triangular
 
-from ..engine.kernels import CTR, friction
+from ..engine.kernels import friction
 from ..engine.params import Params
 from ..engine.simulation import Simulation
 from ..engine.stability import friction_matrix
 from .bench_friction import PLAN
 
 __all__ = ["KERNEL", "QUADRATIC", "LIMITED", "STARTS", "STRIDE", "sweep_order",
-           "sweep_system", "pcg_iterations", "starts", "kernel_start", "limited_quadratic",
+           "sweep_system", "pcg_iterations", "starts", "limited_quadratic",
            "start_study", "report", "main"]
 
 #: N: (frictionless relaxation, friction settling) steps: the friction benchmark's
@@ -117,7 +117,7 @@ def pcg_iterations(A: sp.csr_matrix, F: np.ndarray, v0: np.ndarray, tol: float,
 
 def starts(hist: list, kernel: np.ndarray | None = None) -> dict:
     """{name: (N, 2) start} from the last solutions (newest first, at least 4), and
-    the kernel's own start (kernel_start) under KERNEL when given."""
+    the kernel's own start (Simulation.friction_start) under KERNEL when given."""
     levels = np.asfortranarray(np.stack(hist[:3], axis=2))
     out = {} if kernel is None else {KERNEL: kernel}
     out[QUADRATIC] = friction.extrapolate(hist=levels, h=3)
@@ -141,14 +141,6 @@ def limited_quadratic(hist: list) -> np.ndarray:
     older = rough & (d1 < d2)
     out[older] = (2.0 * h1 - h2)[older]
     return out
-
-
-def kernel_start(sim: Simulation) -> np.ndarray:
-    """(N, 2) the start of the next step's solve: the extrapolation of the state's
-    history (Simulation.get_state's v and ctr vhist), as the kernel makes it."""
-    st = sim.get_state()
-    vhist = int(st["ctr"][CTR.index["vhist"]])
-    return friction.extrapolate(hist=np.asfortranarray(st["v"]), h=vhist)
 
 
 def _contact_set(A: sp.csr_matrix) -> set:
@@ -180,7 +172,7 @@ def start_study(N: int = 900, steps: int = 600, relax: int = 20000, settle: int 
         prev = cs
         if len(hist) >= 4:
             system = sweep_system(A)
-            for name, g in starts(hist, kernel_start(fr)).items():
+            for name, g in starts(hist, fr.friction_start()).items():
                 numpy_its.setdefault(name, []).append(
                     pcg_iterations(A, F, g, cg_tol, system=system))
             since.append(step - last_change)
