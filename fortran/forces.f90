@@ -26,20 +26,31 @@ contains
   ! walls, obstacle: 0 leaves that term out (a scene without it); pery /= 0: periodic
   ! in y as well (the bulk box; shy holds the pairs' y offsets).
   ! work(npmax, 2): scratch for the pair forces.
+  ! flags /= 0 (the friction solve's contacts, pyflow_integrate): flag(k) whether pair
+  ! k of the list is in contact (its force nonzero: the one definition of a contact
+  ! in a step, which the friction's rows are built from), nchg the number of pairs
+  ! where it differs from was(k) (the flags of the call before on the same list) and
+  ! kc(1:nchg) those pairs in the list's order; with flags = 0, was, flag and kc are
+  ! not touched (size 1 will do) and nchg = 0.
   ! status (pyflow_layout): 0 ok; 4 two particles at the same point (measure only; bad
   ! = the first); 5 a particle exactly at the obstacle centre (bad = particle).
   ! (Over 60 lines on purpose: one branch-free pair loop per force law, the choice of
   ! law outside the loops, so that each loop vectorises.)
   subroutine compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                             sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                            measure, work, f, meas, status, bad)
-    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, measure
+                            measure, work, f, meas, status, bad, flags, was, flag, kc, nchg)
+    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, measure, flags
     real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
     real(8), intent(inout) :: work(npmax, 2)
     real(8), intent(out) :: f(n, 2), meas(nmeas)
     integer, intent(out) :: status, bad
+    logical(1), intent(in) :: was(*)
+    logical(1), intent(inout) :: flag(*)
+    integer, intent(inout) :: kc(*)
+    integer, intent(out) :: nchg
+    logical(1) :: c
     integer :: i, j, k
     real(8) :: dx, dy, u, fr, fx, fy, is2, rho, am1, fm2
     real(8) :: e_wall, e_obs, dragx, dragy, ytop, rad, gap, yi
@@ -137,14 +148,33 @@ contains
     end select
     ! scatter, four read-modify-writes per pair (summing the i part in registers
     ! measured 7% faster at N = 900 but 25% slower at N = 57600: docs/benchmarks.md)
-    do k = 1, npairs
-      i = pi(k)
-      j = pj(k)
-      f(i, 1) = f(i, 1) + work(k, 1)
-      f(i, 2) = f(i, 2) + work(k, 2)
-      f(j, 1) = f(j, 1) - work(k, 1)
-      f(j, 2) = f(j, 2) - work(k, 2)
-    end do
+    nchg = 0
+    if (flags == 0) then
+      do k = 1, npairs
+        i = pi(k)
+        j = pj(k)
+        f(i, 1) = f(i, 1) + work(k, 1)
+        f(i, 2) = f(i, 2) + work(k, 2)
+        f(j, 1) = f(j, 1) - work(k, 1)
+        f(j, 2) = f(j, 2) - work(k, 2)
+      end do
+    else
+      ! the contact flags in the same pass (a pass of their own over work was 3.5% of
+      ! a friction step at N = 14,400); each pair is written at kc(nchg + 1) and kept
+      ! by advancing nchg (branch-free: no contact change to mispredict)
+      do k = 1, npairs
+        i = pi(k)
+        j = pj(k)
+        f(i, 1) = f(i, 1) + work(k, 1)
+        f(i, 2) = f(i, 2) + work(k, 2)
+        f(j, 1) = f(j, 1) - work(k, 1)
+        f(j, 2) = f(j, 2) - work(k, 2)
+        c = abs(work(k, 1)) + abs(work(k, 2)) > 0d0    ! (one compare: no branch)
+        kc(nchg + 1) = k
+        nchg = nchg + merge(1, 0, c .neqv. was(k))
+        flag(k) = c
+      end do
+    end if
 
     if (measure /= 0) then
       call pair_measure(n, x, npmax, npairs, pi, pj, shx, shy, ivs, alpha, eps, mode, &
@@ -233,7 +263,8 @@ contains
 !f2py intent(hide) :: work
     real(8), allocatable :: xt(:, :)
     real(8) :: scratch(nmeas), cf(3), fm2
-    integer :: i
+    integer :: i, nok(1), nchg
+    logical(1) :: nofl(1)                ! (no contact flags here)
     if (size(meas) /= nmeas) then
       status = st_layout
       bad = 0
@@ -241,11 +272,11 @@ contains
     end if
     call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 1, &
-                        work, f, meas, status, bad)
+                        work, f, meas, status, bad, 0, nofl, nofl, nok, nchg)
     if (split == 0 .or. status /= 0) return
     call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, 0, 0, pery, 0, &
-                        work, f, scratch, status, bad)
+                        work, f, scratch, status, bad, 0, nofl, nofl, nok, nchg)
     if (status /= 0) return
     allocate (xt(n, 2))
     xt = x + dtz * f

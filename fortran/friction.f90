@@ -13,7 +13,7 @@ module pyflow_friction
   use pyflow_layout, only: st_ok, st_cg, hash_mod
   implicit none
   private
-  public :: contact_graph, contact_flags, contacts_from_forces, rows_setup, solve_rows, &
+  public :: contact_graph, contacts_from_flags, rows_setup, rows_update, solve_rows, &
             solve_velocities, friction_velocities, sweep_order, sweep_order_ranks, &
             extrapolate, extrapolate_levels, level_shift, contact_set_hash, &
             contact_hash_update, wl
@@ -46,37 +46,16 @@ contains
     end do
   end subroutine contact_graph
 
-  ! flag(k): pair k of the list in contact (its force in work nonzero, as in
-  ! contacts_from_forces), and nchg the number of pairs where it differs from was(k),
-  ! the flags of the last call on the same list: 0 when the contacts are the same.
-  ! (Two arrays, not one updated in place, so that a caller can find the changed pairs
-  ! by comparing them, without a list of them written in this loop or a copy of the
-  ! old flags.)
-  pure subroutine contact_flags(npmax, npairs, work, was, flag, nchg)
-    integer, intent(in) :: npmax, npairs
-    real(8), intent(in) :: work(npmax, 2)
-    logical(1), intent(in) :: was(npmax)
-    logical(1), intent(out) :: flag(npmax)
-    integer, intent(out) :: nchg
-    integer :: k
-    logical(1) :: c
-    nchg = 0
-    do k = 1, npairs
-      c = abs(work(k, 1)) + abs(work(k, 2)) > 0d0    ! (one compare: no branch)
-      nchg = nchg + merge(1, 0, c .neqv. was(k))
-      flag(k) = c
-    end do
-  end subroutine contact_flags
-
   ! The fingerprint h (contact_set_hash) of the contacts flag, from h of the contacts
-  ! was of the same list: the changed pairs' hashes added or taken away.
-  pure subroutine contact_hash_update(npmax, npairs, pi, pj, was, flag, h)
-    integer, intent(in) :: npmax, npairs, pi(npmax), pj(npmax)
-    logical(1), intent(in) :: was(npmax), flag(npmax)
+  ! of the same list before the pairs kc(1:nchg) changed (pyflow_forces
+  ! compute_forces' flags): their hashes added or taken away.
+  pure subroutine contact_hash_update(npmax, pi, pj, flag, nchg, kc, h)
+    integer, intent(in) :: npmax, pi(npmax), pj(npmax), nchg, kc(nchg)
+    logical(1), intent(in) :: flag(npmax)
     integer(8), intent(inout) :: h
-    integer :: k
-    do k = 1, npairs
-      if (flag(k) .eqv. was(k)) cycle
+    integer :: c, k
+    do c = 1, nchg
+      k = kc(c)
       if (flag(k)) then
         h = mod(h + pair_hash(pi(k), pj(k)), hash_mod)
       else
@@ -109,22 +88,21 @@ contains
                     mod(hi * 69621_8 + 7_8, hash_mod), hash_mod)
   end function pair_hash
 
-  ! The same edges from the pair forces of the same positions (pyflow_forces
-  ! compute_forces' work): a pair is in contact exactly when its force is nonzero
-  ! (u = 1 - rho > 0 makes it so), which needs no distances.  Used by run_steps, right
-  ! after the forces.
-  subroutine contacts_from_forces(npmax, npairs, pi, pj, work, ci, cj, nc)
+  ! The same edges from the contact flags of the list (pyflow_forces compute_forces'
+  ! flags: a pair is in contact exactly when its force is nonzero, u = 1 - rho > 0),
+  ! which needs no distances.  Used by run_steps, right after the forces.
+  pure subroutine contacts_from_flags(npmax, npairs, pi, pj, flag, ci, cj, nc)
     integer, intent(in) :: npmax, npairs, pi(npmax), pj(npmax)
-    real(8), intent(in) :: work(npmax, 2)
+    logical(1), intent(in) :: flag(npmax)
     integer, intent(out) :: ci(npmax), cj(npmax), nc
     integer :: k
     nc = 0
     do k = 1, npairs
       ci(nc + 1) = pi(k)
       cj(nc + 1) = pj(k)
-      nc = nc + merge(1, 0, abs(work(k, 1)) + abs(work(k, 2)) > 0d0)
+      nc = nc + merge(1, 0, flag(k))
     end do
-  end subroutine contacts_from_forces
+  end subroutine contacts_from_flags
 
   ! The start of an iteration in one pass: r = f - (zeta I + b L) x and rr = r . r,
   ! the product gathered over the contact rows (contact_rows; x(:, n + 1) and
@@ -196,19 +174,27 @@ contains
   ! has 0 to 6 contacts above it, 1% more than 5, and a loop over its own count made
   ! an iteration twice as slow), those beyond wl in the overflow rows
   ! ou(ous(i):ous(i+1)-1), od(ods(i):...).  i, k: positions in the sweep order
-  ! (rows_setup).  dg the diagonal zeta + b deg_i.  In this order this splits
-  ! A = zeta I + b L into D + E + E^T, E strictly lower (E_ik = -b for k in dn(:, i)),
-  ! the splitting the symmetric Gauss-Seidel preconditioner is built on.
-  pure subroutine contact_rows(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, dg)
+  ! (rows_setup).  dg the diagonal zeta + b deg_i, deg_i the number of contacts of i.
+  ! In this order this splits A = zeta I + b L into D + E + E^T, E strictly lower
+  ! (E_ik = -b for k in dn(:, i)), the splitting the symmetric Gauss-Seidel
+  ! preconditioner is built on.
+  ! Each row is in ascending order (its wl first in the slots, the rest in its
+  ! overflow): the layout is a function of the contact set alone, whatever the order
+  ! of the pairs, so that rows_update can keep it when a few contacts change, and the
+  ! solve's sums are then those of a fresh build bit for bit (the trajectory does not
+  ! depend on how the steps are split into calls).  Three passes: the rows below in
+  ! the contacts' order; from them, in ascending order of their disks, the rows above
+  ! (each ascending, since its entries arrive in that order); from those, likewise,
+  ! the rows below again.
+  pure subroutine contact_rows(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, deg, dg)
     integer, intent(in) :: n, nc, ci(nc), cj(nc)
     real(8), intent(in) :: zeta, b
     integer, intent(out) :: up(wl, n), dn(wl, n), ous(n + 1), ou(max(1, nc)), &
-                            ods(n + 1), od(max(1, nc))
+                            ods(n + 1), od(max(1, nc)), deg(n)
     real(8), intent(out) :: dg(n)
-    integer :: i, k, lo, hi, cu(n), cd(n)
+    integer :: i, k, q, lo, hi, cu(n), cd(n)
     cu = 0
     cd = 0
-    dg = zeta
     do k = 1, nc
       lo = min(ci(k), cj(k))
       hi = max(ci(k), cj(k))
@@ -218,31 +204,174 @@ contains
     ous(1) = 1
     ods(1) = 1
     do i = 1, n
-      dg(i) = zeta + b * (cu(i) + cd(i))
+      deg(i) = cu(i) + cd(i)
+      dg(i) = zeta + b * deg(i)
       ous(i + 1) = ous(i) + max(0, cu(i) - wl)
       ods(i + 1) = ods(i) + max(0, cd(i) - wl)
     end do
     up = n + 1
     dn = n + 1
-    cu = 0
     cd = 0
     do k = 1, nc
       lo = min(ci(k), cj(k))
       hi = max(ci(k), cj(k))
-      cu(lo) = cu(lo) + 1
       cd(hi) = cd(hi) + 1
-      if (cu(lo) <= wl) then
-        up(cu(lo), lo) = hi
-      else
-        ou(ous(lo) + cu(lo) - wl - 1) = hi
-      end if
-      if (cd(hi) <= wl) then
-        dn(cd(hi), hi) = lo
-      else
-        od(ods(hi) + cd(hi) - wl - 1) = lo
-      end if
+      call row_put(n, dn, ods, od, hi, cd(hi), lo)
+    end do
+    cu = 0
+    do hi = 1, n
+      do q = 1, cd(hi)
+        lo = row_entry(n, dn, ods, od, hi, q)
+        cu(lo) = cu(lo) + 1
+        call row_put(n, up, ous, ou, lo, cu(lo), hi)
+      end do
+    end do
+    cd = 0
+    do lo = 1, n
+      do q = 1, cu(lo)
+        hi = row_entry(n, up, ous, ou, lo, q)
+        cd(hi) = cd(hi) + 1
+        call row_put(n, dn, ods, od, hi, cd(hi), lo)
+      end do
     end do
   end subroutine contact_rows
+
+  ! Entry q of row i (its slots, then its overflow o(os(i):)) set to e.
+  pure subroutine row_put(n, ell, os, o, i, q, e)
+    integer, intent(in) :: n, os(n + 1), i, q, e
+    integer, intent(inout) :: ell(wl, n), o(*)
+    if (q <= wl) then
+      ell(q, i) = e
+    else
+      o(os(i) + q - wl - 1) = e
+    end if
+  end subroutine row_put
+
+  ! Entry q of row i.
+  pure integer function row_entry(n, ell, os, o, i, q)
+    integer, intent(in) :: n, ell(wl, n), os(n + 1), o(*), i, q
+    if (q <= wl) then
+      row_entry = ell(q, i)
+    else
+      row_entry = o(os(i) + q - wl - 1)
+    end if
+  end function row_entry
+
+  ! The rows, diagonal and degrees of contact_rows and rows_setup made those of the
+  ! contacts flag, from those of the contacts of the same list before the pairs
+  ! kc(1:nchg) changed (pyflow_forces compute_forces' flags), nc their number: each
+  ! changed pair inserted into or removed from its two rows (row_edit), in place, in
+  ! the rows' ascending order, so that the result is a fresh build's bit for bit.
+  ! A rebuild of the rows was 340 us at N = 14,400, at 11% of the steps (about 4% of
+  ! a step; docs/benchmarks.md); this is a few operations per changed pair.  ok =
+  ! .false.: a row longer than row_edit takes, or a pair not where its flag says (not
+  ! expected; the caller then builds the rows afresh, whatever was left here).
+  pure subroutine rows_update(n, npmax, pi, pj, flag, nchg, kc, zeta, b, up, dn, ous, ou, &
+                              ods, od, nc, deg, dg, di, sd, dgmax, ok)
+    integer, intent(in) :: n, npmax, pi(npmax), pj(npmax), nchg, kc(nchg)
+    logical(1), intent(in) :: flag(npmax)
+    real(8), intent(in) :: zeta, b
+    integer, intent(inout) :: up(wl, n), dn(wl, n), ous(n + 1), ou(:), ods(n + 1), &
+                              od(:), nc, deg(n)
+    real(8), intent(inout) :: dg(n), di(n), sd(n), dgmax
+    logical, intent(out) :: ok
+    integer :: c, k, i, ri, rj, lo, hi, dd, off(sgs_stride)
+    call sweep_rank_offsets(n, off)
+    ok = .true.
+    do c = 1, nchg
+      k = kc(c)
+      ri = sweep_position(pi(k), off)
+      rj = sweep_position(pj(k), off)
+      lo = min(ri, rj)
+      hi = max(ri, rj)
+      call row_edit(n, lo, hi, flag(k), up, ous, ou, ok)
+      if (.not. ok) return
+      call row_edit(n, hi, lo, flag(k), dn, ods, od, ok)
+      if (.not. ok) return
+      dd = merge(1, -1, flag(k))
+      nc = nc + dd
+      do i = lo, hi, hi - lo                ! (both disks; the expressions of
+        deg(i) = deg(i) + dd                ! contact_rows and rows_setup)
+        dg(i) = zeta + b * deg(i)
+        sd(i) = sqrt(dg(i))
+        di(i) = 1d0 / dg(i)
+      end do
+    end do
+    dgmax = zeta + b * max(0, maxval(deg))   ! (as rows_setup: the same expression)
+  end subroutine rows_update
+
+  ! Disk e inserted into (add) or removed from row i of an ELL layout with overflow
+  ! (ell, os, o as contact_rows' up, ous, ou or dn, ods, od), the row kept ascending,
+  ! its first wl in the slots; the overflow of the disks after i moves by one where
+  ! the row's own overflow grows or shrinks (rare: 1% of the disks have one).
+  ! ok = .false. (nothing is changed): e already there (add) or not there (remove),
+  ! a row of more than wl + row_max - 1 entries, or no room left in o.
+  pure subroutine row_edit(n, i, e, add, ell, os, o, ok)
+    integer, intent(in) :: n, i, e
+    logical(1), intent(in) :: add
+    integer, intent(inout) :: ell(wl, n), os(n + 1), o(:)
+    logical, intent(out) :: ok
+    integer, parameter :: row_max = 64
+    integer :: t(wl + row_max), c, p, q, nov, d, used
+    ok = .false.
+    nov = os(i + 1) - os(i)
+    if (nov >= row_max) return
+    c = 0
+    do q = 1, wl                          ! (the slots are filled from the first)
+      if (ell(q, i) > n) exit
+      c = c + 1
+      t(c) = ell(q, i)
+    end do
+    do q = os(i), os(i + 1) - 1
+      c = c + 1
+      t(c) = o(q)
+    end do
+    p = c + 1                             ! the first entry not below e
+    do q = 1, c
+      if (t(q) >= e) then
+        p = q
+        exit
+      end if
+    end do
+    if (add) then
+      if (p <= c) then
+        if (t(p) == e) return
+      end if
+      do q = c, p, -1
+        t(q + 1) = t(q)
+      end do
+      t(p) = e
+      c = c + 1
+    else
+      if (p > c) return
+      if (t(p) /= e) return
+      do q = p, c - 1
+        t(q) = t(q + 1)
+      end do
+      c = c - 1
+    end if
+    d = max(0, c - wl) - nov
+    used = os(n + 1) - 1
+    if (d > 0) then
+      if (used + d > size(o)) return
+      do q = used, os(i + 1), -1
+        o(q + d) = o(q)
+      end do
+    else if (d < 0) then
+      do q = os(i + 1), used
+        o(q + d) = o(q)
+      end do
+    end if
+    if (d /= 0) os(i + 1:n + 1) = os(i + 1:n + 1) + d
+    ell(:, i) = n + 1
+    do q = 1, min(c, wl)
+      ell(q, i) = t(q)
+    end do
+    do q = wl + 1, c
+      o(os(i) + q - wl - 1) = t(q)
+    end do
+    ok = .true.
+  end subroutine row_edit
 
   ! t = (D + E^T)^(-1) (sd u): the backward sweep, disks n down to 1, each gathering
   ! its contacts k > i, final when it is reached.  t(:, n + 1) is the padding's zero.
@@ -360,28 +489,6 @@ contains
     s = a1 + a2
   end subroutine true_res2
 
-  ! a . c over m components, in four interleaved partial sums: a single running sum
-  ! is one long chain of dependent additions (the compiler may not reorder them
-  ! without fast-math).  The order is fixed, so the result is reproducible bit for bit.
-  pure function dot(m, a, c) result(s)
-    integer, intent(in) :: m
-    real(8), intent(in) :: a(m), c(m)
-    real(8) :: s, s1, s2, s3, s4
-    integer :: i, m4
-    s1 = 0d0; s2 = 0d0; s3 = 0d0; s4 = 0d0
-    m4 = m - mod(m, 4)
-    do i = 1, m4, 4
-      s1 = s1 + a(i) * c(i)
-      s2 = s2 + a(i + 1) * c(i + 1)
-      s3 = s3 + a(i + 2) * c(i + 2)
-      s4 = s4 + a(i + 3) * c(i + 3)
-    end do
-    do i = m4 + 1, m
-      s1 = s1 + a(i) * c(i)
-    end do
-    s = (s1 + s2) + (s3 + s4)
-  end function dot
-
   ! One conjugate-gradient update, x += al p, r -= al q, returning r . r from the same
   ! pass, in four interleaved partial sums (a single running sum is one long chain of
   ! dependent additions; the order is fixed, so the result is reproducible bit for bit;
@@ -455,8 +562,9 @@ contains
     real(8), intent(inout) :: f(n, 2), x(2, n + 1)
     integer, intent(out) :: iters, status
     real(8), intent(out) :: res
-    integer :: i, j, m, off(sgs_stride)
+    integer :: i, j, off(sgs_stride)
     real(8) :: fn2, target2, rr, rrh, rrn, pq, al, beta, kappa, ratio, sv(2)
+    real(8) :: a1, a2, a3, a4, g1, g2, g3, g4
     logical :: verified
     ! (2, n): rhs, transformed residual, direction, product, the direction in the
     ! original variables (sweep_back's t = C^(-T) p), sweeps' work (the solve's own: a
@@ -466,15 +574,35 @@ contains
     status = st_ok
     iters = 0
     res = 0d0
-    m = 2 * n
     allocate (fb(2, n), rh(2, n), p(2, n), q(2, n), t(2, n + 1), yw(2, n + 1))
     kappa = 1d0 + 2d0 * (dgmax - zeta) / zeta
-    do i = 1, n                                 ! into the sweeps' order
-      fb(1, i) = f(perm(i), 1)
-      fb(2, i) = f(perm(i), 2)
+    ! into the sweeps' order, with ||f||^2 from the same pass (in four partial sums: a
+    ! single running sum is one long chain of dependent additions; the order is fixed)
+    a1 = 0d0; a2 = 0d0; a3 = 0d0; a4 = 0d0
+    do i = 1, n - 1, 2
+      g1 = f(perm(i), 1)
+      g2 = f(perm(i), 2)
+      g3 = f(perm(i + 1), 1)
+      g4 = f(perm(i + 1), 2)
+      fb(1, i) = g1
+      fb(2, i) = g2
+      fb(1, i + 1) = g3
+      fb(2, i + 1) = g4
+      a1 = a1 + g1 * g1
+      a2 = a2 + g2 * g2
+      a3 = a3 + g3 * g3
+      a4 = a4 + g4 * g4
     end do
+    if (mod(n, 2) == 1) then
+      g1 = f(perm(n), 1)
+      g2 = f(perm(n), 2)
+      fb(1, n) = g1
+      fb(2, n) = g2
+      a1 = a1 + g1 * g1
+      a2 = a2 + g2 * g2
+    end if
+    fn2 = (a1 + a2) + (a3 + a4)
     x(:, n + 1) = 0d0                           ! (the padding's zero, whatever the caller's)
-    fn2 = dot(m, fb, fb)
     if (.not. (fn2 <= huge(1d0))) then
       do i = 1, n
         x(1, i) = fb(1, i) * di(i)
@@ -530,19 +658,25 @@ contains
     ! rr: ||r||^2 the stop was decided on (to the drift); the sum's removal takes
     ! n |zeta sv|^2 from it (r - mean r is orthogonal to the mean)
     res = sqrt(max(0d0, rr - n * zeta**2 * (sv(1)**2 + sv(2)**2)) / fn2)
-    do i = 1, n
-      x(1, i) = x(1, i) + sv(1)
-      x(2, i) = x(2, i) + sv(2)
-    end do
-    if (status /= st_ok) return
-    ! back into the disks' order, disk by disk: a gather from x (a scatter into f, two
-    ! stores per disk to distant lines, was 4% of a step at N = 14,400;
-    ! docs/benchmarks.md)
+    if (status /= st_ok) then
+      do i = 1, n
+        x(1, i) = x(1, i) + sv(1)
+        x(2, i) = x(2, i) + sv(2)
+      end do
+      return
+    end if
+    ! back into the disks' order, disk by disk, the sum removed in the same pass: a
+    ! gather from x (a scatter into f, two stores per disk to distant lines, was 4% of
+    ! a step at N = 14,400; docs/benchmarks.md)
     call sweep_rank_offsets(n, off)
     do j = 1, n
       i = sweep_position(j, off)
-      f(j, 1) = zeta * x(1, i)
-      f(j, 2) = zeta * x(2, i)
+      g1 = x(1, i) + sv(1)
+      g2 = x(2, i) + sv(2)
+      x(1, i) = g1
+      x(2, i) = g2
+      f(j, 1) = zeta * g1
+      f(j, 2) = zeta * g2
     end do
   end subroutine solve_rows
 
@@ -580,12 +714,13 @@ contains
   ! gap 4 at N = 900), and a sweep in index order waits at every disk for the one just
   ! computed; strided, a disk's contacts were computed long before (the order leaves
   ! the iterations as they were: 2.71 against 2.74 per step, measured in numpy).
-  pure subroutine rows_setup(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, &
-                             dgmax)
+  ! deg: each disk's number of contacts (for rows_update).
+  pure subroutine rows_setup(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, deg, dg, di, &
+                             sd, dgmax)
     integer, intent(in) :: n, nc, ci(nc), cj(nc)
     real(8), intent(in) :: zeta, b
     integer, intent(out) :: up(wl, n), dn(wl, n), ous(n + 1), ou(max(1, nc)), &
-                            ods(n + 1), od(max(1, nc))
+                            ods(n + 1), od(max(1, nc)), deg(n)
     real(8), intent(out) :: dg(n), di(n), sd(n), dgmax
     integer :: i, k, ri(nc), rj(nc), off(sgs_stride)
     call sweep_rank_offsets(n, off)
@@ -593,13 +728,12 @@ contains
       ri(k) = sweep_position(ci(k), off)
       rj(k) = sweep_position(cj(k), off)
     end do
-    call contact_rows(n, nc, ri, rj, zeta, b, up, dn, ous, ou, ods, od, dg)
-    dgmax = zeta
+    call contact_rows(n, nc, ri, rj, zeta, b, up, dn, ous, ou, ods, od, deg, dg)
     do i = 1, n
       sd(i) = sqrt(dg(i))
       di(i) = 1d0 / dg(i)
-      dgmax = max(dgmax, dg(i))
     end do
+    dgmax = zeta + b * max(0, maxval(deg))   ! (the largest dg: it grows with deg)
   end subroutine rows_setup
 
   ! solve_rows with its rows set up here (one solve), v in the disks' order.
@@ -610,13 +744,14 @@ contains
     integer, intent(out) :: iters, status
     real(8), intent(out) :: res
     real(8), allocatable :: dg(:), di(:), sd(:), fw(:, :), x(:, :)
-    integer, allocatable :: up(:, :), dn(:, :), ous(:), ou(:), ods(:), od(:)
+    integer, allocatable :: up(:, :), dn(:, :), ous(:), ou(:), ods(:), od(:), deg(:)
     integer, allocatable :: perm(:)
     real(8) :: dgmax
     integer :: i
     allocate (dg(n), di(n), sd(n), up(wl, n), dn(wl, n), ous(n + 1), ods(n + 1), &
-              ou(max(1, nc)), od(max(1, nc)), perm(n), fw(n, 2), x(2, n + 1))
-    call rows_setup(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, dgmax)
+              ou(max(1, nc)), od(max(1, nc)), deg(n), perm(n), fw(n, 2), x(2, n + 1))
+    call rows_setup(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, deg, dg, di, sd, &
+                    dgmax)
     call sweep_order(n, perm)
     fw = f
     do i = 1, n

@@ -30,7 +30,7 @@ module pyflow_integrate
   use pyflow_layout
   use pyflow_cells, only: wrap_x, build_list
   use pyflow_forces, only: compute_forces, sample_state, boundary_substep
-  use pyflow_friction, only: contact_flags, contacts_from_forces, rows_setup, solve_rows, &
+  use pyflow_friction, only: contacts_from_flags, rows_setup, rows_update, solve_rows, &
                              sweep_order, extrapolate_levels, level_shift, &
                              contact_set_hash, contact_hash_update, wl
   implicit none
@@ -94,22 +94,26 @@ contains
 !f2py integer intent(hide), depend(pi) :: maxpairs = len(pi)
     real(8) :: meas(nmeas), dtz, half2, dmax2, d2, sk
     real(8) :: cf(3)
-    integer :: i, np, perl, wstep, ostep, nsmp
+    integer :: i, np, perl, wstep, ostep, nsmp, nchg
     logical :: fresh, enlarge, redo, fric
     real(8), allocatable :: work(:, :), xp(:, :), fp(:, :)
     integer, allocatable :: ci(:), cj(:)
-    ! the friction solve's contact rows and diagonal (pyflow_friction rows_setup), kept
-    ! while the contacts stay: the list's contact flags (cflag) unchanged since the
-    ! rows were made from list build rows_build, nc of them
-    integer, allocatable :: up(:, :), dn(:, :), ous(:), ou(:), ods(:), od(:), perm(:)
+    ! the friction solve's contact rows, degrees and diagonal (pyflow_friction
+    ! rows_setup), those of the list's contact flags cflag(:, cur): built afresh on
+    ! the first solve on a list (list build rows_build), then kept up to date from the
+    ! pairs kc(1:nchg) whose flags changed (rows_update), nc contacts
+    integer, allocatable :: up(:, :), dn(:, :), ous(:), ou(:), ods(:), od(:), perm(:), &
+                            deg(:), kc(:)
     real(8), allocatable :: dg(:), di(:), sd(:)
     real(8) :: dgmax
     logical(1), allocatable :: cflag(:, :)
     integer(8) :: rows_build
     integer :: nc
+    logical :: rows_ok
     ! the contacts' fingerprint (pyflow_friction contact_set_hash): cfp that of the
     ! flags cflag(:, cur), kept up to date from the pairs changed since the flags before
-    ! (cflag(:, 3 - cur)) while the list stays (flags_build), and fp_step that of the
+    ! (cflag(:, 3 - cur); the forces write both, pyflow_forces compute_forces) while
+    ! the list stays (flags_build), and fp_step that of the
     ! step's own solve, stored in ctr(c_contact_hash) when the step is taken; the
     ! history is shifted at a change (pyflow_friction level_shift)
     integer(8) :: flags_build, cfp, fp_step
@@ -148,9 +152,9 @@ contains
     end if
     allocate (work(maxpairs, 2))
     if (fric) then
-      allocate (ci(maxpairs), cj(maxpairs), cflag(maxpairs, 2), &
-                up(wl, n), dn(wl, n), ous(n + 1), ods(n + 1), &
-                ou(maxpairs), od(maxpairs), dg(n), di(n), sd(n), perm(n), hs(2, n + 1, 5))
+      allocate (ci(maxpairs), cj(maxpairs), cflag(maxpairs, 2), kc(maxpairs), &
+                up(wl, n), dn(wl, n), ous(n + 1), ods(n + 1), ou(maxpairs), &
+                od(maxpairs), deg(n), dg(n), di(n), sd(n), perm(n), hs(2, n + 1, 5))
       rows_build = -1
       flags_build = -1
       cfp = 0
@@ -168,6 +172,7 @@ contains
       lvl = [1, 2, 3]
       spare = [4, 5]
     end if
+    if (.not. fric) allocate (cflag(1, 2), kc(1))     ! (the forces leave them alone)
     if (method == 2) allocate (xp(n, 2), fp(n, 2))
     dtz = dt / zeta
     perl = max(pery, pairy)            ! the list sees the y images
@@ -197,9 +202,11 @@ contains
 
       if (steps_done >= nsteps) exit
 
+      if (fric) cur = 3 - cur
       call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, sigma_obs, &
                           kw, alpha, eps, f_ext, mode, wstep, ostep, pery, 0, work, f, &
-                          meas, status, bad)
+                          meas, status, bad, merge(1, 0, fric), cflag(:, 3 - cur), &
+                          cflag(:, cur), kc, nchg)
       if (status /= st_ok) exit
       if (fric) then
         call friction_solve(x, f, spare(1), .false.)
@@ -357,9 +364,11 @@ contains
         redo = .true.
         return
       end if
+      if (fric) cur = 3 - cur
       call compute_forces(n, xp, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
                           sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                          0, work, fp, meas, status, bad)
+                          0, work, fp, meas, status, bad, merge(1, 0, fric), &
+                          cflag(:, 3 - cur), cflag(:, cur), kc, nchg)
       if (status /= st_ok) return
       if (fric) then
         call friction_solve(xp, fp, spare(2), .true.)
@@ -383,7 +392,7 @@ contains
       real(8), intent(inout) :: fa(n, 2)
       integer, intent(in) :: slot
       logical, intent(in) :: ahead
-      integer :: it, nchg
+      integer :: it
       real(8) :: res
       if (ahead) then                  ! the levels: spare(1), lvl(1), lvl(2)
         call extrapolate_levels(2 * (n + 1), hs(:, :, spare(1)), hs(:, :, lvl(1)), &
@@ -393,20 +402,22 @@ contains
         call extrapolate_levels(2 * (n + 1), hs(:, :, lvl(1)), hs(:, :, lvl(2)), &
                                 hs(:, :, lvl(3)), int(ctr(c_vhist)), hs(:, :, slot))
       end if
-      cur = 3 - cur
-      call contact_flags(maxpairs, np, work, cflag(:, 3 - cur), cflag(:, cur), nchg)
-      if (flags_build /= ctr(c_builds)) then      ! (xa's pair forces, above)
+      ! (the flags cflag(:, cur) and changes kc(1:nchg) are those of xa's forces, above)
+      if (flags_build /= ctr(c_builds)) then
         cfp = contact_set_hash(maxpairs, np, pi, pj, cflag(:, cur))
         flags_build = ctr(c_builds)
       else if (nchg /= 0) then                    ! the same list: the changed pairs
-        call contact_hash_update(maxpairs, np, pi, pj, cflag(:, 3 - cur), cflag(:, cur), &
-                                 cfp)
+        call contact_hash_update(maxpairs, pi, pj, cflag(:, cur), nchg, kc(1:nchg), cfp)
       end if
       if (.not. ahead) fp_step = cfp
-      if (nchg /= 0 .or. ctr(c_builds) /= rows_build) then
-        call contacts_from_forces(maxpairs, np, pi, pj, work, ci, cj, nc)
+      rows_ok = ctr(c_builds) == rows_build
+      if (rows_ok .and. nchg /= 0) &
+        call rows_update(n, maxpairs, pi, pj, cflag(:, cur), nchg, kc(1:nchg), zeta, b, &
+                         up, dn, ous, ou, ods, od, nc, deg, dg, di, sd, dgmax, rows_ok)
+      if (.not. rows_ok) then
+        call contacts_from_flags(maxpairs, np, pi, pj, cflag(:, cur), ci, cj, nc)
         call rows_setup(n, nc, ci(1:nc), cj(1:nc), zeta, b, up, dn, ous, ou, ods, od, &
-                        dg, di, sd, dgmax)
+                        deg, dg, di, sd, dgmax)
         rows_build = ctr(c_builds)
       end if
       call solve_rows(n, nc, zeta, b, up, dn, ous, ou, ods, od, dg, di, sd, dgmax, perm, &
