@@ -30,10 +30,11 @@ kernel_sources = files('fortran/layout.f90', 'fortran/cells.f90', 'fortran/force
                        'fortran/friction.f90', 'fortran/integrate.f90')
 
 # Python sees only the entry points pyflow/engine/kernels.py calls (and
-# sweep_order_ranks, for the tests); their sizes and
+# sweep_order_ranks and rows_of_contacts, for the tests); their sizes and
 # scratch arrays are hidden by the !f2py lines beside each declaration
 kernel_entry_points = ['kernel_layout', 'wrap_x', 'build_list', 'sample_state',
-                       'friction_velocities', 'extrapolate', 'sweep_order_ranks', 'run_steps']
+                       'friction_velocities', 'extrapolate', 'sweep_order_ranks',
+                       'rows_of_contacts', 'run_steps']
 
 kernels_wrapper = custom_target(
   'kernels-f2py',

@@ -16,7 +16,7 @@ module pyflow_friction
   public :: contact_graph, contacts_from_flags, rows_setup, rows_update, solve_rows, &
             solve_velocities, friction_velocities, sweep_order, sweep_order_ranks, &
             extrapolate, extrapolate_levels, level_shift, contact_set_hash, &
-            contact_hash_update, wl
+            contact_hash_update, rows_of_contacts, wl
   integer, parameter :: wl = 5          ! contact slots per disk and direction (ELL rows)
   integer, parameter :: sgs_stride = 16 ! the sweeps' order (rows_setup)
 
@@ -878,6 +878,47 @@ contains
       end do
     end do
   end subroutine sweep_order
+
+  ! The rows run_steps would hold at a step whose contacts changed from was to flag
+  ! (pairs pi, pj of a list, disks 1 to n; for the tests): rows_setup's of was, then
+  ! rows_update to flag.  ok = .false.: rows_update refused and the result is
+  ! rows_setup's of flag, as run_steps then does.  ou, od hold ous(n + 1) - 1 and
+  ! ods(n + 1) - 1 entries.  slots: the caller's idea of wl (f2py cannot size an array
+  ! by a module parameter); another value returns nc = -1 and nothing else.
+  subroutine rows_of_contacts(n, npmax, pi, pj, was, flag, zeta, b, slots, up, dn, ous, &
+                              ou, ods, od, deg, dg, di, sd, dgmax, nc, ok)
+    integer, intent(in) :: n, npmax, pi(npmax), pj(npmax), slots
+    logical(1), intent(in) :: was(npmax), flag(npmax)
+    real(8), intent(in) :: zeta, b
+    integer, intent(out) :: up(slots, n), dn(slots, n), ous(n + 1), ou(npmax), &
+                            ods(n + 1), od(npmax), deg(n), nc
+    real(8), intent(out) :: dg(n), di(n), sd(n), dgmax
+    logical, intent(out) :: ok
+!f2py integer intent(hide), depend(pi) :: npmax = len(pi)
+    integer :: ci(npmax), cj(npmax), kc(npmax), nchg, k
+    nc = -1
+    ok = .false.
+    if (slots /= wl) return
+    ou = 0
+    od = 0
+    call contacts_from_flags(npmax, npmax, pi, pj, was, ci, cj, nc)
+    call rows_setup(n, nc, ci(1:nc), cj(1:nc), zeta, b, up, dn, ous, ou, ods, od, deg, &
+                    dg, di, sd, dgmax)
+    nchg = 0
+    do k = 1, npmax
+      if (flag(k) .neqv. was(k)) then
+        nchg = nchg + 1
+        kc(nchg) = k
+      end if
+    end do
+    call rows_update(n, npmax, pi, pj, flag, nchg, kc(1:nchg), zeta, b, up, dn, ous, ou, &
+                     ods, od, nc, deg, dg, di, sd, dgmax, ok)
+    if (.not. ok) then
+      call contacts_from_flags(npmax, npmax, pi, pj, flag, ci, cj, nc)
+      call rows_setup(n, nc, ci(1:nc), cj(1:nc), zeta, b, up, dn, ous, ou, ods, od, deg, &
+                      dg, di, sd, dgmax)
+    end if
+  end subroutine rows_of_contacts
 
   ! The velocities of the friction model at the state x for the forces f (Python's
   ! Simulation.velocities and the tests): contacts from the list, then the solve from

@@ -731,6 +731,103 @@ def test_the_sweep_order_and_its_inverse():
         assert np.array_equal(perm[rank - 1], np.arange(1, n + 1)), n
 
 
+def numpy_rows(n, pi, pj, flag, zeta, b, slots):
+    """The friction solve's rows of the contacts flag (pairs pi, pj, 1-based), built
+    here as fortran/friction.f90 contact_rows documents them: in the sweeps' order,
+    each disk's contacts above it (up) and below it (dn) ascending, the first `slots`
+    padded with n + 1, the rest in overflow arrays with 1-based offsets."""
+    _, rank = friction.sweep_order_ranks(n)
+    up, dn = [[] for _ in range(n)], [[] for _ in range(n)]
+    for k in np.flatnonzero(flag):
+        lo, hi = sorted((rank[pi[k] - 1], rank[pj[k] - 1]))
+        up[lo - 1].append(hi)
+        dn[hi - 1].append(lo)
+
+    def ell(rows):
+        slot = np.full((slots, n), n + 1)
+        over, offs = [], [1]
+        for i, row in enumerate(rows):
+            row = sorted(row)
+            slot[:min(len(row), slots), i] = row[:slots]
+            over += row[slots:]
+            offs.append(offs[-1] + len(row[slots:]))
+        return slot, np.array(offs), np.array(over, dtype=int)
+
+    deg = np.array([len(u) + len(d) for u, d in zip(up, dn)])
+    dg = zeta + b * deg
+    return {"up": ell(up), "dn": ell(dn), "deg": deg, "dg": dg, "di": 1.0 / dg,
+            "sd": np.sqrt(dg), "dgmax": dg.max(), "nc": int(np.sum(flag))}
+
+
+@pytest.mark.parametrize("n, npairs, nflip", [
+    (40, 90, 6),         # sparse: every row within its slots, a few changes
+    (40, 400, 60),       # dense: rows with overflow, grown and shrunk by the changes
+    (30, 435, 200),      # every pair a candidate, most flags changed
+])
+def test_rows_kept_up_to_date_are_the_rows_built_afresh(n, npairs, nflip):
+    """run_steps builds the solve's rows once per list and then inserts and removes
+    the pairs whose contact flag changed (rows_update), which must leave them exactly
+    as a fresh build (the solve's sums in the same order: a run split into calls is
+    the one-call run bit for bit).  Both against the layout built in numpy, for random
+    contact sets and changes, including rows with overflow, pairs in either order,
+    and a disk whose row is longer than rows_update takes (the fresh build then)."""
+    rng = np.random.default_rng(npairs)
+    zeta, b, slots = 0.7, 1.3, 5
+    cand = np.array([(i, j) for i in range(1, n + 1) for j in range(i + 1, n + 1)])
+    grown = shrunk = 0
+    for trial in range(4):
+        pairs = cand[rng.choice(len(cand), size=npairs, replace=False)]
+        swap = rng.random(npairs) < 0.5
+        pi = np.where(swap, pairs[:, 1], pairs[:, 0]).astype(np.int32)
+        pj = np.where(swap, pairs[:, 0], pairs[:, 1]).astype(np.int32)
+        was = rng.random(npairs) < 0.5
+        flag = was.copy()
+        flip = rng.choice(npairs, size=nflip, replace=False)
+        flag[flip] = ~flag[flip]
+        out = friction.rows_of_contacts(n=n, pi=pi, pj=pj, was=was.astype(np.int8),
+                                        flag=flag.astype(np.int8), zeta=zeta, b=b,
+                                        slots=slots)
+        up, dn, ous, ou, ods, od, deg, dg, di, sd, dgmax, nc, ok = out
+        assert ok and nc >= 0, (trial, ok, nc)
+        ref = numpy_rows(n, pi, pj, flag, zeta, b, slots)
+        for got, (slot, offs, over) in (((up, ous, ou), ref["up"]),
+                                        ((dn, ods, od), ref["dn"])):
+            assert np.array_equal(got[0], slot)
+            assert np.array_equal(got[1], offs)
+            assert np.array_equal(got[2][:offs[-1] - 1], over)
+        assert nc == ref["nc"] and np.array_equal(deg, ref["deg"])
+        for key, val in (("dg", dg), ("di", di), ("sd", sd)):
+            assert np.array_equal(val, ref[key]), key
+        assert dgmax == ref["dgmax"]
+        before = numpy_rows(n, pi, pj, was, zeta, b, slots)
+        for key in ("up", "dn"):
+            d = np.diff(ref[key][1]) - np.diff(before[key][1])
+            grown, shrunk = grown + int(np.any(d > 0)), shrunk + int(np.any(d < 0))
+    if npairs >= 400:                 # the overflow moved both ways, in both directions
+        assert grown >= 4 and shrunk >= 4, (grown, shrunk)
+    # a hub: disk 1 in contact with all 79 others, one more pair forming at it (a row
+    # longer than rows_update takes: refused, and the fresh build's rows returned)
+    n = 80
+    pi = np.ones(n - 1, dtype=np.int32)
+    pj = np.arange(2, n + 1, dtype=np.int32)
+    was = np.ones(n - 1, dtype=bool)
+    was[-1] = False
+    flag = np.ones(n - 1, dtype=bool)
+    out = friction.rows_of_contacts(n=n, pi=pi, pj=pj, was=was.astype(np.int8),
+                                    flag=flag.astype(np.int8), zeta=zeta, b=b, slots=slots)
+    ref = numpy_rows(n, pi, pj, flag, zeta, b, slots)
+    assert not out[-1] and out[-2] == n - 1
+    assert np.array_equal(out[6], ref["deg"]) and out[10] == ref["dgmax"]
+    rows = [(out[0], out[2], out[3]), (out[1], out[4], out[5])]
+    for (slot, offs, over), (rs, ro, rv) in zip(rows, (ref["up"], ref["dn"])):
+        assert np.array_equal(slot, rs) and np.array_equal(offs, ro)
+        assert np.array_equal(over[:ro[-1] - 1], rv)
+    # a width other than the kernel's is refused, not read past
+    assert friction.rows_of_contacts(n=n, pi=pi, pj=pj, was=was.astype(np.int8),
+                                     flag=flag.astype(np.int8), zeta=zeta, b=b,
+                                     slots=4)[-2] == -1
+
+
 def test_the_start_is_the_polynomial_through_the_history():
     """extrapolate is the polynomial through the h newest levels (one step apart),
     evaluated one step ahead: exact for polynomials of degree h - 1 in time, not for

@@ -34,7 +34,8 @@ __all__ = ["Status", "SimulationError", "status_error", "Layout", "Packed", "Pai
 cells = _kernels.pyflow_cells            # wrap_x, build_list
 forces = _kernels.pyflow_forces          # sample_state
 integrate = _kernels.pyflow_integrate    # run_steps
-friction = _kernels.pyflow_friction      # friction_velocities, extrapolate, sweep_order_ranks (tests)
+friction = _kernels.pyflow_friction      # friction_velocities, extrapolate; sweep_order_ranks,
+#                                          rows_of_contacts (tests)
 
 #: coordinates 2^_WRAP_LOG2 box lengths or more from the box are refused (Status.RANGE):
 #: their period count would overflow the kernels' default integers
