@@ -172,7 +172,10 @@ contains
       lvl = [1, 2, 3]
       spare = [4, 5]
     end if
-    if (.not. fric) allocate (cflag(1, 2), kc(1))     ! (the forces leave them alone)
+    if (.not. fric) then               ! (the forces leave them alone)
+      allocate (cflag(1, 2), kc(1))
+      cur = 1
+    end if
     if (method == 2) allocate (xp(n, 2), fp(n, 2))
     dtz = dt / zeta
     perl = max(pery, pairy)            ! the list sees the y images
