@@ -160,7 +160,8 @@ contains
       end do
     else
       ! the contact flags in the same pass (a pass of their own over work was 3.5% of
-      ! a friction step at N = 14,400); each pair is written at kc(nchg + 1) and kept
+      ! a friction step at N = 14,400; a loop of its own, so that the frictionless
+      ! scatter above stays as it was); each pair is written at kc(nchg + 1) and kept
       ! by advancing nchg (branch-free: no contact change to mispredict)
       do k = 1, npairs
         i = pi(k)

@@ -192,7 +192,7 @@ contains
     integer, intent(out) :: up(wl, n), dn(wl, n), ous(n + 1), ou(max(1, nc)), &
                             ods(n + 1), od(max(1, nc)), deg(n)
     real(8), intent(out) :: dg(n)
-    integer :: i, k, q, lo, hi, cu(n), cd(n)
+    integer :: i, k, lo, hi, cu(n), cd(n)
     cu = 0
     cd = 0
     do k = 1, nc
@@ -218,23 +218,28 @@ contains
       cd(hi) = cd(hi) + 1
       call row_put(n, dn, ods, od, hi, cd(hi), lo)
     end do
-    cu = 0
-    do hi = 1, n
-      do q = 1, cd(hi)
-        lo = row_entry(n, dn, ods, od, hi, q)
-        cu(lo) = cu(lo) + 1
-        call row_put(n, up, ous, ou, lo, cu(lo), hi)
-      end do
-    end do
-    cd = 0
-    do lo = 1, n
-      do q = 1, cu(lo)
-        hi = row_entry(n, up, ous, ou, lo, q)
-        cd(hi) = cd(hi) + 1
-        call row_put(n, dn, ods, od, hi, cd(hi), lo)
-      end do
-    end do
+    call rows_transpose(n, dn, ods, od, cd, up, ous, ou, cu)
+    call rows_transpose(n, up, ous, ou, cu, dn, ods, od, cd)
   end subroutine contact_rows
+
+  ! The rows t (tell, tos, to: the entries of each disk k in its own row) of the
+  ! relation whose rows s hold, scnt(i) entries in row i: disk i appended to the row
+  ! of each of its entries, disks i in ascending order, so that every row of t is
+  ! ascending; tcnt(k) the entries of t's row k.
+  pure subroutine rows_transpose(n, sell, sos, so, scnt, tell, tos, to, tcnt)
+    integer, intent(in) :: n, sell(wl, n), sos(n + 1), so(*), scnt(n), tos(n + 1)
+    integer, intent(inout) :: tell(wl, n), to(*)
+    integer, intent(out) :: tcnt(n)
+    integer :: i, q, k
+    tcnt = 0
+    do i = 1, n
+      do q = 1, scnt(i)
+        k = row_entry(n, sell, sos, so, i, q)
+        tcnt(k) = tcnt(k) + 1
+        call row_put(n, tell, tos, to, k, tcnt(k), i)
+      end do
+    end do
+  end subroutine rows_transpose
 
   ! Entry q of row i (its slots, then its overflow o(os(i):)) set to e.
   pure subroutine row_put(n, ell, os, o, i, q, e)
