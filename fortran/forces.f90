@@ -265,7 +265,7 @@ contains
     real(8), allocatable :: xt(:, :)
     real(8) :: scratch(nmeas), cf(3), fm2
     integer :: i, nok(1), nchg
-    logical(1) :: nofl(1)                ! (no contact flags here)
+    logical(1) :: nowas(1), nofl(1)      ! (no contact flags here)
     if (size(meas) /= nmeas) then
       status = st_layout
       bad = 0
@@ -273,11 +273,11 @@ contains
     end if
     call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 1, &
-                        work, f, meas, status, bad, 0, nofl, nofl, nok, nchg)
+                        work, f, meas, status, bad, 0, nowas, nofl, nok, nchg)
     if (split == 0 .or. status /= 0) return
     call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, 0, 0, pery, 0, &
-                        work, f, scratch, status, bad, 0, nofl, nofl, nok, nchg)
+                        work, f, scratch, status, bad, 0, nowas, nofl, nok, nchg)
     if (status /= 0) return
     allocate (xt(n, 2))
     xt = x + dtz * f

@@ -90,7 +90,8 @@ contains
 
   ! The same edges from the contact flags of the list (pyflow_forces compute_forces'
   ! flags: a pair is in contact exactly when its force is nonzero, u = 1 - rho > 0),
-  ! which needs no distances.  Used by run_steps, right after the forces.
+  ! which needs no distances.  Used by run_steps for a fresh build of the rows (the
+  ! first solve on a list, or when rows_update refuses) and by rows_of_contacts.
   pure subroutine contacts_from_flags(npmax, npairs, pi, pj, flag, ci, cj, nc)
     integer, intent(in) :: npmax, npairs, pi(npmax), pj(npmax)
     logical(1), intent(in) :: flag(npmax)
@@ -280,7 +281,7 @@ contains
                               od(:), nc, deg(n)
     real(8), intent(inout) :: dg(n), di(n), sd(n), dgmax
     logical, intent(out) :: ok
-    integer :: c, k, i, ri, rj, lo, hi, dd, off(sgs_stride)
+    integer :: c, c2, k, i, ri, rj, lo, hi, dd, off(sgs_stride)
     call sweep_rank_offsets(n, off)
     ok = .true.
     do c = 1, nchg
@@ -295,8 +296,10 @@ contains
       if (.not. ok) return
       dd = merge(1, -1, flag(k))
       nc = nc + dd
-      do i = lo, hi, hi - lo                ! (both disks; the expressions of
-        deg(i) = deg(i) + dd                ! contact_rows and rows_setup)
+      deg(lo) = deg(lo) + dd
+      deg(hi) = deg(hi) + dd
+      do c2 = 1, 2                          ! (both disks; the expressions of
+        i = merge(lo, hi, c2 == 1)          ! contact_rows and rows_setup)
         dg(i) = zeta + b * deg(i)
         sd(i) = sqrt(dg(i))
         di(i) = 1d0 / dg(i)
@@ -719,7 +722,8 @@ contains
   ! gap 4 at N = 900), and a sweep in index order waits at every disk for the one just
   ! computed; strided, a disk's contacts were computed long before (the order leaves
   ! the iterations as they were: 2.71 against 2.74 per step, measured in numpy).
-  ! deg: each disk's number of contacts (for rows_update).
+  ! deg: each disk's number of contacts, by its position in the sweeps' order, as dg
+  ! (for rows_update).
   pure subroutine rows_setup(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, deg, dg, di, &
                              sd, dgmax)
     integer, intent(in) :: n, nc, ci(nc), cj(nc)
@@ -884,45 +888,52 @@ contains
     end do
   end subroutine sweep_order
 
-  ! The rows run_steps would hold at a step whose contacts changed from was to flag
-  ! (pairs pi, pj of a list, disks 1 to n; for the tests): rows_setup's of was, then
-  ! rows_update to flag.  ok = .false.: rows_update refused and the result is
-  ! rows_setup's of flag, as run_steps then does.  ou, od hold ous(n + 1) - 1 and
-  ! ods(n + 1) - 1 entries.  slots: the caller's idea of wl (f2py cannot size an array
-  ! by a module parameter); another value returns nc = -1 and nothing else.
-  subroutine rows_of_contacts(n, npmax, pi, pj, was, flag, zeta, b, slots, up, dn, ous, &
+  ! The rows run_steps would hold after the contacts of a list (pairs pi, pj, disks 1
+  ! to n) went through the sets flags(:, 1), ..., flags(:, m), one step each (for the
+  ! tests): rows_setup's of the first, then rows_update to each next.  ok = .false.:
+  ! rows_update refused at least once (the rows of that set were then built afresh,
+  ! as run_steps does).  ou, od hold ous(n + 1) - 1 and ods(n + 1) - 1 entries.
+  ! slots: the caller's idea of wl (f2py cannot size an array by a module parameter);
+  ! another value returns nc = -1 and nothing else.
+  subroutine rows_of_contacts(n, npmax, m, pi, pj, flags, zeta, b, slots, up, dn, ous, &
                               ou, ods, od, deg, dg, di, sd, dgmax, nc, ok)
-    integer, intent(in) :: n, npmax, pi(npmax), pj(npmax), slots
-    logical(1), intent(in) :: was(npmax), flag(npmax)
+    integer, intent(in) :: n, npmax, m, pi(npmax), pj(npmax), slots
+    logical(1), intent(in) :: flags(npmax, m)
     real(8), intent(in) :: zeta, b
     integer, intent(out) :: up(slots, n), dn(slots, n), ous(n + 1), ou(npmax), &
                             ods(n + 1), od(npmax), deg(n), nc
     real(8), intent(out) :: dg(n), di(n), sd(n), dgmax
     logical, intent(out) :: ok
 !f2py integer intent(hide), depend(pi) :: npmax = len(pi)
-    integer :: ci(npmax), cj(npmax), kc(npmax), nchg, k
+!f2py integer intent(hide), depend(flags) :: m = shape(flags, 1)
+    integer :: ci(npmax), cj(npmax), kc(npmax), nchg, k, s
+    logical :: done
     nc = -1
     ok = .false.
-    if (slots /= wl) return
+    if (slots /= wl .or. m < 1) return
+    ok = .true.
     ou = 0
     od = 0
-    call contacts_from_flags(npmax, npmax, pi, pj, was, ci, cj, nc)
+    call contacts_from_flags(npmax, npmax, pi, pj, flags(:, 1), ci, cj, nc)
     call rows_setup(n, nc, ci(1:nc), cj(1:nc), zeta, b, up, dn, ous, ou, ods, od, deg, &
                     dg, di, sd, dgmax)
-    nchg = 0
-    do k = 1, npmax
-      if (flag(k) .neqv. was(k)) then
-        nchg = nchg + 1
-        kc(nchg) = k
+    do s = 2, m
+      nchg = 0
+      do k = 1, npmax
+        if (flags(k, s) .neqv. flags(k, s - 1)) then
+          nchg = nchg + 1
+          kc(nchg) = k
+        end if
+      end do
+      call rows_update(n, npmax, pi, pj, flags(:, s), nchg, kc(1:nchg), zeta, b, up, dn, &
+                       ous, ou, ods, od, nc, deg, dg, di, sd, dgmax, done)
+      if (.not. done) then
+        ok = .false.
+        call contacts_from_flags(npmax, npmax, pi, pj, flags(:, s), ci, cj, nc)
+        call rows_setup(n, nc, ci(1:nc), cj(1:nc), zeta, b, up, dn, ous, ou, ods, od, &
+                        deg, dg, di, sd, dgmax)
       end if
     end do
-    call rows_update(n, npmax, pi, pj, flag, nchg, kc(1:nchg), zeta, b, up, dn, ous, ou, &
-                     ods, od, nc, deg, dg, di, sd, dgmax, ok)
-    if (.not. ok) then
-      call contacts_from_flags(npmax, npmax, pi, pj, flag, ci, cj, nc)
-      call rows_setup(n, nc, ci(1:nc), cj(1:nc), zeta, b, up, dn, ous, ou, ods, od, deg, &
-                      dg, di, sd, dgmax)
-    end if
   end subroutine rows_of_contacts
 
   ! The velocities of the friction model at the state x for the forces f (Python's

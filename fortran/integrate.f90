@@ -100,8 +100,9 @@ contains
     integer, allocatable :: ci(:), cj(:)
     ! the friction solve's contact rows, degrees and diagonal (pyflow_friction
     ! rows_setup), those of the list's contact flags cflag(:, cur): built afresh on
-    ! the first solve on a list (list build rows_build), then kept up to date from the
-    ! pairs kc(1:nchg) whose flags changed (rows_update), nc contacts
+    ! the first solve on a list (list build rows_build) and when rows_update refuses,
+    ! else kept up to date from the pairs kc(1:nchg) whose flags changed (rows_update),
+    ! nc contacts
     integer, allocatable :: up(:, :), dn(:, :), ous(:), ou(:), ods(:), od(:), perm(:), &
                             deg(:), kc(:)
     real(8), allocatable :: dg(:), di(:), sd(:)
@@ -112,8 +113,9 @@ contains
     logical :: rows_ok
     ! the contacts' fingerprint (pyflow_friction contact_set_hash): cfp that of the
     ! flags cflag(:, cur), kept up to date from the pairs changed since the flags before
-    ! (cflag(:, 3 - cur); the forces write both, pyflow_forces compute_forces) while
-    ! the list stays (flags_build), and fp_step that of the
+    ! (cflag(:, 3 - cur); the forces write cflag(:, cur) and the changed pairs
+    ! kc(1:nchg), pyflow_forces compute_forces) while the list stays (flags_build),
+    ! and fp_step that of the
     ! step's own solve, stored in ctr(c_contact_hash) when the step is taken; the
     ! history is shifted at a change (pyflow_friction level_shift)
     integer(8) :: flags_build, cfp, fp_step

@@ -357,23 +357,31 @@ def test_a_friction_run_split_into_calls_is_one_run_bit_for_bit(method):
     assert not np.array_equal(runs[0][1][:, :, 0], runs[0][1][:, :, 1])
 
 
-def test_a_friction_run_in_one_step_calls_is_one_run_bit_for_bit():
+@pytest.mark.parametrize("method", ["euler", "heun"])
+def test_a_friction_run_in_one_step_calls_is_one_run_bit_for_bit(method):
     """Every step its own call: the kernel learns whether a step's contacts changed
     from the state's fingerprint of the step before's (ctr contact_hash), not from
     flags of its own, so a change at the first step of a call shifts the history as
-    it does mid-call (level_shift), and the run is the one-call run bit for bit."""
+    it does mid-call (level_shift); and each call builds the solve's rows afresh,
+    where the one call keeps them up to date across the changes (rows_update).  The
+    run is the one-call run bit for bit."""
     a = compressed(b=1.0, steps=100)
     state = a.get_state()
-    one = Simulation(a.params, seed=3, stability="off")
+    one = Simulation(a.params, seed=3, stability="off", method=method)
     one.set_state(state)
     one.run(150)
-    each = Simulation(a.params, seed=3, stability="off")
+    each = Simulation(a.params, seed=3, stability="off", method=method)
     each.set_state(state)
-    jumps = 0
+    jumps = quiet_list = 0
     for _ in range(150):
+        builds = each.get_state()["ctr"][CTR.index["builds"]]
         each.run(1)
-        jumps += int(each.get_state()["ctr"][CTR.index["contact_jump"]])
-    assert jumps >= 2, jumps                  # the window holds contact changes
+        ctr = each.get_state()["ctr"]
+        jumps += int(ctr[CTR.index["contact_jump"]])
+        quiet_list += int(ctr[CTR.index["contact_jump"]] == 1
+                          and ctr[CTR.index["builds"]] == builds)
+    assert jumps >= 2, jumps                  # the window holds contact changes,
+    assert quiet_list >= 2, quiet_list        # on an unchanged list (rows_update)
     assert np.array_equal(one.unwrapped_positions, each.unwrapped_positions)
     for key in ("v", "ctr"):
         assert np.array_equal(one.get_state()[key], each.get_state()[key]), key
@@ -759,52 +767,69 @@ def numpy_rows(n, pi, pj, flag, zeta, b, slots):
             "sd": np.sqrt(dg), "dgmax": dg.max(), "nc": int(np.sum(flag))}
 
 
+def rows_after(n, pi, pj, sets, zeta, b, slots=5):
+    """fortran/friction.f90 rows_of_contacts: the rows after the contact sets `sets`
+    (a list of boolean arrays over the pairs), one step each, as a dict."""
+    flags = np.asfortranarray(np.stack(sets, axis=1).astype(np.int8))
+    out = friction.rows_of_contacts(n=n, pi=pi, pj=pj, flags=flags, zeta=zeta, b=b,
+                                    slots=slots)
+    keys = ("up", "dn", "ous", "ou", "ods", "od", "deg", "dg", "di", "sd", "dgmax", "nc",
+            "ok")
+    return dict(zip(keys, out))
+
+
+def assert_rows_equal(got, ref):
+    for key, offs, over in (("up", "ous", "ou"), ("dn", "ods", "od")):
+        slot, ref_offs, ref_over = ref[key]
+        assert np.array_equal(got[key], slot), key
+        assert np.array_equal(got[offs], ref_offs), offs
+        assert np.array_equal(got[over][:ref_offs[-1] - 1], ref_over), over
+    assert got["nc"] == ref["nc"] and np.array_equal(got["deg"], ref["deg"])
+    for key in ("dg", "di", "sd"):
+        assert np.array_equal(got[key], ref[key]), key
+    assert got["dgmax"] == ref["dgmax"]
+
+
 @pytest.mark.parametrize("n, npairs, nflip", [
-    (40, 90, 6),         # sparse: every row within its slots, a few changes
+    (40, 90, 6),         # sparse: rows mostly within their slots, a few changes a step
     (40, 400, 60),       # dense: rows with overflow, grown and shrunk by the changes
-    (30, 435, 200),      # every pair a candidate, most flags changed
+    (30, 435, 200),      # every pair a candidate, most flags changed at each step
 ])
 def test_rows_kept_up_to_date_are_the_rows_built_afresh(n, npairs, nflip):
-    """run_steps builds the solve's rows once per list and then inserts and removes
-    the pairs whose contact flag changed (rows_update), which must leave them exactly
-    as a fresh build (the solve's sums in the same order: a run split into calls is
-    the one-call run bit for bit).  Both against the layout built in numpy, for random
-    contact sets and changes, including rows with overflow, pairs in either order,
-    and a disk whose row is longer than rows_update takes (the fresh build then)."""
+    """run_steps builds the solve's rows once per list and then, step after step,
+    inserts and removes the pairs whose contact flag changed (rows_update), which must
+    leave them exactly as a fresh build (the solve's sums in the same order: a run
+    split into calls is the one-call run bit for bit).  After every step of a chain of
+    random changes, against the layout built in numpy, for random contact sets with
+    pairs in either order, including rows with overflow; and a disk whose row is
+    longer than rows_update takes (the fresh build then)."""
     rng = np.random.default_rng(npairs)
     zeta, b, slots = 0.7, 1.3, 5
     cand = np.array([(i, j) for i in range(1, n + 1) for j in range(i + 1, n + 1)])
     grown = shrunk = 0
-    for trial in range(4):
+    for trial in range(3):
         pairs = cand[rng.choice(len(cand), size=npairs, replace=False)]
         swap = rng.random(npairs) < 0.5
         pi = np.where(swap, pairs[:, 1], pairs[:, 0]).astype(np.int32)
         pj = np.where(swap, pairs[:, 0], pairs[:, 1]).astype(np.int32)
-        was = rng.random(npairs) < 0.5
-        flag = was.copy()
-        flip = rng.choice(npairs, size=nflip, replace=False)
-        flag[flip] = ~flag[flip]
-        out = friction.rows_of_contacts(n=n, pi=pi, pj=pj, was=was.astype(np.int8),
-                                        flag=flag.astype(np.int8), zeta=zeta, b=b,
-                                        slots=slots)
-        up, dn, ous, ou, ods, od, deg, dg, di, sd, dgmax, nc, ok = out
-        assert ok and nc >= 0, (trial, ok, nc)
-        ref = numpy_rows(n, pi, pj, flag, zeta, b, slots)
-        for got, (slot, offs, over) in (((up, ous, ou), ref["up"]),
-                                        ((dn, ods, od), ref["dn"])):
-            assert np.array_equal(got[0], slot)
-            assert np.array_equal(got[1], offs)
-            assert np.array_equal(got[2][:offs[-1] - 1], over)
-        assert nc == ref["nc"] and np.array_equal(deg, ref["deg"])
-        for key, val in (("dg", dg), ("di", di), ("sd", sd)):
-            assert np.array_equal(val, ref[key]), key
-        assert dgmax == ref["dgmax"]
-        before = numpy_rows(n, pi, pj, was, zeta, b, slots)
-        for key in ("up", "dn"):
-            d = np.diff(ref[key][1]) - np.diff(before[key][1])
-            grown, shrunk = grown + int(np.any(d > 0)), shrunk + int(np.any(d < 0))
+        sets = [rng.random(npairs) < 0.5]
+        for step in range(6):
+            flag = sets[-1].copy()
+            flip = rng.choice(npairs, size=nflip, replace=False)
+            flag[flip] = ~flag[flip]
+            sets.append(flag)
+        for k in range(1, len(sets) + 1):         # after k - 1 updates in a row
+            got = rows_after(n, pi, pj, sets[:k], zeta, b, slots)
+            assert got["ok"] and got["nc"] >= 0, (trial, k, got["ok"], got["nc"])
+            ref = numpy_rows(n, pi, pj, sets[k - 1], zeta, b, slots)
+            assert_rows_equal(got, ref)
+            if k >= 2:
+                before = numpy_rows(n, pi, pj, sets[k - 2], zeta, b, slots)
+                for key in ("up", "dn"):
+                    d = np.diff(ref[key][1]) - np.diff(before[key][1])
+                    grown, shrunk = grown + int(np.any(d > 0)), shrunk + int(np.any(d < 0))
     if npairs >= 400:                 # the overflow moved both ways, in both directions
-        assert grown >= 4 and shrunk >= 4, (grown, shrunk)
+        assert grown >= 10 and shrunk >= 10, (grown, shrunk)
     # a hub: disk 1 in contact with all 79 others, one more pair forming at it (a row
     # longer than rows_update takes: refused, and the fresh build's rows returned)
     n = 80
@@ -813,19 +838,11 @@ def test_rows_kept_up_to_date_are_the_rows_built_afresh(n, npairs, nflip):
     was = np.ones(n - 1, dtype=bool)
     was[-1] = False
     flag = np.ones(n - 1, dtype=bool)
-    out = friction.rows_of_contacts(n=n, pi=pi, pj=pj, was=was.astype(np.int8),
-                                    flag=flag.astype(np.int8), zeta=zeta, b=b, slots=slots)
-    ref = numpy_rows(n, pi, pj, flag, zeta, b, slots)
-    assert not out[-1] and out[-2] == n - 1
-    assert np.array_equal(out[6], ref["deg"]) and out[10] == ref["dgmax"]
-    rows = [(out[0], out[2], out[3]), (out[1], out[4], out[5])]
-    for (slot, offs, over), (rs, ro, rv) in zip(rows, (ref["up"], ref["dn"])):
-        assert np.array_equal(slot, rs) and np.array_equal(offs, ro)
-        assert np.array_equal(over[:ro[-1] - 1], rv)
+    got = rows_after(n, pi, pj, [was, flag], zeta, b, slots)
+    assert not got["ok"]
+    assert_rows_equal(got, numpy_rows(n, pi, pj, flag, zeta, b, slots))
     # a width other than the kernel's is refused, not read past
-    assert friction.rows_of_contacts(n=n, pi=pi, pj=pj, was=was.astype(np.int8),
-                                     flag=flag.astype(np.int8), zeta=zeta, b=b,
-                                     slots=4)[-2] == -1
+    assert rows_after(n, pi, pj, [was, flag], zeta, b, slots=4)["nc"] == -1
 
 
 def test_the_start_is_the_polynomial_through_the_history():
