@@ -155,9 +155,10 @@ def hub_graph(rng, n, hubs, spokes):
 def test_cg_on_random_contact_graphs(seed):
     """Random graphs (repeated edges and isolated disks included) and random forces:
     the kernel's solve equals numpy's to the tolerance, from a zero and a random
-    start; a uniform velocity field feels no friction."""
+    start; a uniform velocity field feels no friction.  n even and odd (some of the
+    solve's passes take the disks two at a time)."""
     rng = np.random.default_rng(seed)
-    n, zeta, b, tol = 60, 0.7, 3.0, 1e-11
+    n, zeta, b, tol = 60 + seed % 2, 0.7, 3.0, 1e-11
     x, lst, i, j = random_graph(rng, n, 150) if seed < 2 else hub_graph(rng, n, 3, 20)
     lo, hi = np.minimum(i, j), np.maximum(i, j)
     if seed >= 2:       # some disk has more than 4 contacts above and below it
