@@ -50,6 +50,8 @@ py.install_sources(
     'ensemble/progress.py',
     'ensemble/provenance.py',
     'ensemble/reading_time.py',
+    'ensemble/search.py',
+    'ensemble/searching.py',
     'ensemble/summary.py',
     'ensemble/task.py',
   ],

@@ -24,11 +24,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .displacement import mean_anisotropy
-from .flow import critical_force, wilson_interval
+from .flow import critical_force, likelihood_critical_force, wilson_interval
 from .steady import steady_window
 
 __all__ = ["STATUSES", "FLOWING", "DECIDED", "RunMeans", "CellSummary", "run_means",
-           "cell_summary", "cell_key", "group_cells", "cells_of", "other_varying", "varying_keys", "lines", "line_critical_force",
+           "cell_summary", "cell_key", "ESTIMATORS", "group_cells", "cells_of", "other_varying", "varying_keys", "lines", "line_critical_force",
            "abar_table", "steady_snapshots", "fmt_value", "line_label"]
 
 STATUSES = ("flowing", "arrested", "undecided", "unstable", "failed")
@@ -180,14 +180,27 @@ def lines(cells: list[CellSummary], along: str = "f_ext") -> dict[tuple, list]:
     return out
 
 
-def line_critical_force(cells: list[CellSummary], strict: bool = False) -> dict:
-    """f_c of one line (analysis.flow.critical_force on its counts); strict: undecided
-    runs counted as not flowing.  Adds 'resolved': what the scan does resolve when an
-    end of the interval is open (the Wilson bands do not cross 1/2 inside the scan)."""
+#: the f_c estimators: a fixed scan's (the Wilson bands' crossings) and a searched
+#: line's (the probit's likelihood-ratio interval, pyflow/ensemble/search.py)
+ESTIMATORS = ("interpolation", "likelihood")
+
+
+def line_critical_force(cells: list[CellSummary], strict: bool = False,
+                        estimator: str = "interpolation") -> dict:
+    """f_c of one line from its counts; strict: undecided runs counted as not flowing.
+    estimator 'interpolation' (a fixed scan's: analysis.flow.critical_force) or
+    'likelihood' (a searched line's: analysis.flow.likelihood_critical_force).  Adds
+    'resolved': what the drives do resolve when an end of the interval is open."""
+    if estimator not in ESTIMATORS:
+        raise ValueError(f"estimator = {estimator!r}: allowed {ESTIMATORS}")
+    cells = [c for c in cells if c.decided > 0] if estimator == "likelihood" else cells
     f = [c.params.f_ext for c in cells]
     k = [c.counts["flowing"] if strict else c.flowing for c in cells]
     n = [c.decided for c in cells]
-    fc = critical_force(f, k, n)
+    if not f:
+        return {"f_c": math.nan, "low": math.nan, "high": math.nan, "below_range": False,
+                "resolved": "no decided run yet"}
+    fc = (likelihood_critical_force if estimator == "likelihood" else critical_force)(f, k, n)
     lo_open, hi_open = math.isnan(fc["low"]), math.isnan(fc["high"])
     if fc["below_range"]:
         fc["resolved"] = f"f_c < {min(f):.3g} (flow fraction >= 1/2 at the smallest drive)"
@@ -198,6 +211,8 @@ def line_critical_force(cells: list[CellSummary], strict: bool = False) -> dict:
         hi = "above the scan" if hi_open else f"{fc['high']:.3g}"
         fc["resolved"] = (f"{fc['f_c']:.3g}; 95% interval from {lo} to {hi} (widen the "
                           "scan or add realizations to close it)")
+        if estimator == "likelihood":
+            fc["resolved"] = fc["resolved"].replace("widen the scan", "widen the bracket")
     else:
         fc["resolved"] = f"{fc['f_c']:.3g} (95% interval {fc['low']:.3g} to {fc['high']:.3g})"
     return fc

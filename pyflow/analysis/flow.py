@@ -12,7 +12,8 @@ import math
 
 import numpy as np
 
-__all__ = ["wilson_interval", "critical_force", "flow_curve", "fc_text"]
+__all__ = ["wilson_interval", "critical_force", "flow_curve", "fc_text",
+           "likelihood_critical_force", "LR_THRESHOLD"]
 
 
 def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -80,3 +81,108 @@ def fc_text(fc: dict, digits: int = 3, brackets: bool = False,
     if brackets:
         return f"{fc['f_c']:.{digits}g} [{lo}, {hi}]"
     return f"{fc['f_c']:.{digits}g} ({lo} to {hi})"
+
+
+# ---- the drive search's estimator: a probit in log10 f_ext, likelihood-ratio interval --
+
+#: the deviance threshold of the likelihood-ratio interval.  chi^2_1(0.95) = 3.84 is
+#: the asymptotic value; with ~100 runs, most of them placed near f_c by the search,
+#: it covered the true f_c in 93% to 94% of the oracle's searches, so the threshold is
+#: raised to 5.5, which covered 95% to 98% over widths 0 (a step) to 0.3 decades
+#: (docs/ensemble.md, "Drive search"; tests/test_search.py checks it on 1,000 searches)
+LR_THRESHOLD = 5.5
+#: the widths s (decades of f_ext) the profile likelihood maximises over: 1e-4 (a step
+#: to within the drives' resolution) to 3 decades (no dependence on the drive)
+_S_GRID = np.logspace(-4.0, math.log10(3.0), 40)
+#: how far (decades) beyond the outermost drives the interval may reach before an end
+#: is called open
+_MARGIN = 0.5
+
+
+def _profile(m, x, k, n) -> np.ndarray:
+    """max over s of the log-likelihood of P(flow | f) = Phi((log10 f - m) / s) at each m:
+    on the s grid, refined by the parabola through the best grid value and its two
+    neighbours (equal steps in log s)."""
+    from scipy.special import log_ndtr
+    m = np.atleast_1d(np.asarray(m, np.float64))
+    z = (x[None, None, :] - m[:, None, None]) / _S_GRID[None, :, None]
+    ll = (k * log_ndtr(z) + (n - k) * log_ndtr(-z)).sum(-1)
+    j = np.clip(ll.argmax(1), 1, ll.shape[1] - 2)
+    r = np.arange(len(m))
+    a, b, c = ll[r, j - 1], ll[r, j], ll[r, j + 1]
+    den = a - 2 * b + c
+    top = np.where(den < 0, b - 0.125 * (a - c) ** 2 / np.where(den < 0, den, -1.0), b)
+    return np.maximum(ll.max(1), np.minimum(top, b + 5.0))
+
+
+def _separated(x, k, n):
+    """(a, b): the drives either side of a clean step (every run arrested at and below
+    a, every run flowing at and above b), or None."""
+    for i in range(len(x) - 1):
+        if np.all(k[:i + 1] == 0) and np.all(k[i + 1:] == n[i + 1:]):
+            return float(x[i]), float(x[i + 1])
+    return None
+
+
+def likelihood_critical_force(f_ext, flowing, total, threshold: float = LR_THRESHOLD) -> dict:
+    """{'f_c', 'low', 'high', 'below_range', 'above_range'}: the flow probability
+    modelled as a probit in log10 f_ext, P = Phi((log10 f - log10 f_c) / s) with the
+    width s >= 0 free (s -> 0: a step), fitted by maximum likelihood to the counts
+    (flowing of total at each drive); the interval is {f_c : 2 (max l - max_s l(f_c, s))
+    <= threshold} (profile likelihood ratio).  At a clean step (every run arrested below
+    a drive gap, every run flowing above it) f_c is the gap's geometric midpoint.
+    As the fixed scan's estimator (critical_force): a flow fraction >= 1/2 at the
+    smallest drive is 'below_range' (f_c NaN), one < 1/2 at the largest 'above_range';
+    an end beyond the drives by more than half a decade is open (NaN).  The drive
+    search's estimator (pyflow.ensemble.search), and the f_c of every searched line."""
+    f = np.asarray(f_ext, np.float64)
+    k = np.asarray(flowing, np.float64)
+    n = np.asarray(total, np.float64)
+    keep = n > 0
+    f, k, n = f[keep], k[keep], n[keep]
+    nan = math.nan
+    out = {"f_c": nan, "low": nan, "high": nan, "below_range": False, "above_range": False}
+    if len(f) == 0:
+        return out
+    if np.any(f <= 0):
+        raise ValueError("f_ext values must be > 0 for a log-axis fit")
+    o = np.argsort(f)
+    x, k, n = np.log10(f[o]), k[o], n[o]
+    if k[0] / n[0] >= 0.5:
+        out["below_range"] = True
+        return out
+    if k[-1] / n[-1] < 0.5:
+        out["above_range"] = True
+        return out
+    from scipy.optimize import brentq, minimize_scalar
+    lo, hi = x[0] - _MARGIN, x[-1] + _MARGIN
+    m = np.unique(np.concatenate([np.linspace(lo, hi, 101)] +
+                                 [np.linspace(a, b, 12) for a, b in zip(x[:-1], x[1:])]))
+    P = _profile(m, x, k, n)
+    sep = _separated(x, k, n)
+    i0 = int(np.argmax(P))
+    if sep is None:
+        a, b = m[max(i0 - 1, 0)], m[min(i0 + 1, len(m) - 1)]
+        r = minimize_scalar(lambda v: -_profile(v, x, k, n)[0], bounds=(a, b),
+                            method="bounded", options={"xatol": 1e-6})
+        mhat, pmax = (float(r.x), -float(r.fun)) if -r.fun > P[i0] else (m[i0], P[i0])
+    else:
+        mhat = 0.5 * (sep[0] + sep[1])
+        pmax = max(float(P.max()), float(_profile(mhat, x, k, n)[0]))
+
+    def g(v):                       # deviance minus the threshold: < 0 inside
+        return 2.0 * (pmax - _profile(v, x, k, n)[0]) - threshold
+    inside = np.flatnonzero(2.0 * (pmax - P) <= threshold)
+    if len(inside) == 0:            # the interval is narrower than the grid's spacing
+        inside = np.array([min(int(np.searchsorted(m, mhat)), len(m) - 1)])
+    i, j = int(inside[0]), int(inside[-1])
+    low = high = nan
+    if i > 0:
+        b = min(m[i], mhat) if g(min(m[i], mhat)) < 0 else m[i]
+        low = brentq(g, m[i - 1], b, xtol=1e-7) if g(b) < 0 else float(b)
+    if j < len(m) - 1:
+        a = max(m[j], mhat) if g(max(m[j], mhat)) < 0 else m[j]
+        high = brentq(g, a, m[j + 1], xtol=1e-7) if g(a) < 0 else float(a)
+    out.update(f_c=float(10 ** mhat), low=nan if math.isnan(low) else float(10 ** low),
+               high=nan if math.isnan(high) else float(10 ** high))
+    return out

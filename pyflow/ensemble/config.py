@@ -12,6 +12,9 @@
           (the friction solve's iteration bound, b > 0 only; default 1000).
 [arrest]  window, energy_rtol, disp_tol, flow_vfrac (see pyflow/ensemble/arrest.py).
 [monitor] wall_tol, obstacle_tol, energy_jump (run-time monitors, pyflow/engine/simulation.py).
+[search]  f_ext = [low, high] (the bracket), rel_width, runs, max_drives: a drive search
+          for f_c on every line of the [model] scan instead of a fixed [model] f_ext
+          (pyflow/ensemble/search.py); [run] realizations is then [search] runs.
 
 Unknown keys, wrong types and invalid values raise ConfigError naming the key; the
 check runs before anything is written.
@@ -32,6 +35,7 @@ from ..engine.geometry import channel_box
 from ..engine.params import Params
 from ..engine.simulation import CG_MAXITER, METHODS
 from ..store.layout import task_id
+from .search import SearchSpec
 
 __all__ = ["ConfigError", "EnsembleConfig", "Task", "DEFAULT_CONFIG", "load_config",
            "parse_config"]
@@ -76,6 +80,8 @@ _RUN_DEFAULTS = {"snapshot_times": None, "snapshot_every": None, "skin": 0.3,
                  "method": "euler", "stability": "error", "cg_maxiter": CG_MAXITER}
 _MONITOR_KEYS = {"wall_tol": float, "obstacle_tol": float, "energy_jump": float}
 _ARREST_KEYS = {"window": float, "energy_rtol": float, "disp_tol": float, "flow_vfrac": float}
+_SEARCH_KEYS = {"f_ext": list, "rel_width": float, "runs": int, "max_drives": int}
+_SEARCH_DEFAULTS = {"rel_width": 0.1, "runs": 12, "max_drives": 12}
 
 
 @dataclass(frozen=True)
@@ -120,6 +126,10 @@ class EnsembleConfig:
     #: the methods of [run] method, in order, and whether they are a scan (a list)
     methods: tuple[str, ...] = ("euler",)
     method_scan: bool = False
+    #: the drive search ([search]); None for a fixed scan.  With a search, `cells` are
+    #: the searched lines (their f_ext is the bracket's low end, a placeholder) and a
+    #: line's drives become its cells as the search picks them (search_task)
+    search: SearchSpec | None = None
 
     @property
     def cell_methods(self) -> tuple[str, ...]:
@@ -127,6 +137,10 @@ class EnsembleConfig:
         return tuple(self.methods[c % len(self.methods)] for c in range(len(self.cells)))
 
     def tasks(self) -> list[Task]:
+        """Every task of a fixed scan (a searched config's tasks are chosen as the
+        search goes: search_task)."""
+        if self.search is not None:
+            return []
         out = []
         for c, (p, method) in enumerate(zip(self.cells, self.cell_methods)):
             key = _cell_hash(p)          # the model cell's: the same under every method
@@ -136,6 +150,18 @@ class EnsembleConfig:
 
     def steps(self, p: Params, t: float) -> int:
         return int(round(t / p.dt))
+
+    def search_cell(self, line: int, drive: int) -> int:
+        """The cell index of a searched line's `drive`-th distinct drive."""
+        return line * self.search.max_drives + drive
+
+    def search_task(self, line: int, drive: int, i: int, r: int) -> Task:
+        """Realization r at grid index i, the line's `drive`-th distinct drive: seeded
+        as a fixed scan's task of the same parameters (cell hash, r)."""
+        p = self.cells[line].replace(f_ext=self.search.drive(i))
+        c = self.search_cell(line, drive)
+        return Task(c * 100_000 + r, c, r, p, self.seed, (_cell_hash(p), r),
+                    self.cell_methods[line])
 
 
 #: the numerical choices a realization does not depend on: a cell's seed reads its
@@ -200,13 +226,25 @@ def parse_config(text: str) -> EnsembleConfig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config is not valid TOML: {exc}") from None
-    unknown = sorted(set(data) - {"model", "run", "arrest", "monitor"})
+    unknown = sorted(set(data) - {"model", "run", "arrest", "monitor", "search"})
     if unknown:
         raise ConfigError(f"unknown table(s) {unknown}: allowed [model], [run], [arrest], "
-                          "[monitor]")
+                          "[monitor], [search]")
     for t in ("model", "run"):
         if not isinstance(data.get(t), dict):
             raise ConfigError(f"the config needs a [{t}] table")
+    search = _parse_search(data)
+    if search is not None:
+        if "f_ext" in data["model"]:
+            raise ConfigError("[model] f_ext and [search]: the search chooses the drives "
+                              "within [search] f_ext = [low, high]; give one of them")
+        if "realizations" in data["run"]:
+            raise ConfigError("[run] realizations and [search]: a search runs [search] runs "
+                              "realizations at each drive it probes; remove [run] "
+                              "realizations")
+        data["run"] = {**data["run"], "realizations": search.runs}
+        # the lines are checked at the bracket's high end (the largest step dt f_ext)
+        data["model"] = {**data["model"], "f_ext": search.f_hi}
 
     # [model]
     from ..engine.params import SCENES
@@ -356,6 +394,9 @@ def parse_config(text: str) -> EnsembleConfig:
         raise ConfigError(f"[arrest] window = {rule.window!r} must be a whole number of "
                           f"energy_every = {r['energy_every']!r}")
 
+    if search is not None:
+        fixed.pop("f_ext")
+        cells = [p.replace(f_ext=search.f_lo) for p in cells]
     return EnsembleConfig(text=text, scan=scan, fixed=fixed, realizations=r["realizations"],
                           t_max=r["t_max"], seed=r["seed"], energy_every=r["energy_every"],
                           snapshot_times=tuple(snaps), checkpoint_every=r["checkpoint_every"],
@@ -364,7 +405,50 @@ def parse_config(text: str) -> EnsembleConfig:
                           method=None if isinstance(r["method"], list) else methods[0],
                           stability=r["stability"], monitor=dict(mon),
                           cg_maxiter=r["cg_maxiter"], methods=methods,
-                          method_scan=isinstance(r["method"], list))
+                          method_scan=isinstance(r["method"], list), search=search)
+
+
+def _parse_search(data) -> SearchSpec | None:
+    """The [search] table (None without one); errors name the key and the range."""
+    if "search" not in data:
+        return None
+    t = data["search"]
+    if not isinstance(t, dict):
+        raise ConfigError("[search] must be a table")
+    for key in t:
+        if key not in _SEARCH_KEYS:
+            raise ConfigError(f"[search] {key}: unknown key; allowed keys are "
+                              f"{sorted(_SEARCH_KEYS)}")
+    if "f_ext" not in t:
+        raise ConfigError("[search] f_ext: missing (required): the bracket [low, high] of "
+                          "drives to search, e.g. f_ext = [1e-6, 1e-2]")
+    v = {**_SEARCH_DEFAULTS, **{k: _typed("search", k, x, _SEARCH_KEYS[k])
+                                for k, x in t.items()}}
+    br = v["f_ext"]
+    if len(br) != 2:
+        raise ConfigError(f"[search] f_ext = {t['f_ext']!r}: expected the bracket [low, high] "
+                          "(two drives)")
+    lo, hi = br
+    if not lo > 0:
+        raise ConfigError(f"[search] f_ext = {t['f_ext']!r}: allowed range 0 < low < high "
+                          "(a log-axis search needs positive drives)")
+    if not hi > lo:
+        raise ConfigError(f"[search] f_ext = {t['f_ext']!r}: an empty or reversed bracket; "
+                          "allowed range 0 < low < high")
+    if not 0 < v["rel_width"] < 1:
+        raise ConfigError(f"[search] rel_width = {v['rel_width']!r}: allowed range 0 < "
+                          "rel_width < 1 (0.1: f_c to +-10%)")
+    if v["runs"] < 1:
+        raise ConfigError(f"[search] runs = {v['runs']!r}: allowed range >= 1")
+    if v["max_drives"] < 2:
+        raise ConfigError(f"[search] max_drives = {v['max_drives']!r}: allowed range >= 2 "
+                          "(the bracket's two ends)")
+    spec = SearchSpec(float(lo), float(hi), v["rel_width"], v["runs"], v["max_drives"])
+    if spec.top > 99_999:
+        raise ConfigError(f"[search] f_ext = {t['f_ext']!r} with rel_width = "
+                          f"{v['rel_width']!r}: {spec.top + 1} drive grid points; allowed "
+                          "at most 100000 (a narrower bracket or a larger rel_width)")
+    return spec
 
 
 def load_config(path: str | None) -> EnsembleConfig:

@@ -28,8 +28,8 @@ from .config import ConfigError, EnsembleConfig, load_config, parse_config
 from .extend import check_states, extension_error, extension_provenance, pending, resume_point
 from ..analysis.flow import wilson_interval
 from . import launch
-from .summary import (cell_summaries, critical_forces, format_table, summary_command,
-                      summary_rows, summary_table)
+from .summary import (cell_summaries, critical_forces, format_table, search_report,
+                      store_estimator, summary_command, summary_rows, summary_table)
 from .progress import Progress
 from .provenance import canonical, now, provenance
 from .task import Stopped, TaskRun
@@ -77,6 +77,10 @@ def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int,
     finished short of t_max, to continue; see pyflow/ensemble/extend.py).  With
     extend, a config that differs from the stored one only by a larger t_max replaces
     it (after every check passed: a refused extension changes nothing)."""
+    if extend and cfg.search is not None:
+        raise ConfigError("--extend with [search]: a searched store cannot be extended (its "
+                          "drives were chosen from the verdicts at its t_max); run the "
+                          "search with the larger t_max into a new -o")
     if force:
         store.remove(out)
     parts = store.parts_dir(out)
@@ -102,7 +106,8 @@ def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int,
                         raise ConfigError(why)
                     check_states(ens, cfg)
                     new_prov = extension_provenance(ens, old, cfg, now())
-                _check_seeds(ens, cfg, out)
+                if cfg.search is None:
+                    _check_seeds(ens, cfg, out)
                 if new_prov is not None or "extensions" in ens.provenance:
                     recs = list(ens)
                     pend = {r.task_id for r in recs if pending(r, cfg)}
@@ -143,6 +148,16 @@ def _check_seeds(ens, cfg: EnsembleConfig, out: Path) -> None:
                 "that made it, or start a new one with -o or --force")
 
 
+def _work(cfg: EnsembleConfig, out: Path, finished):
+    """The scheduler's work source: a fixed scan's tasks, or the drive search replayed
+    from the store's finished tasks (pyflow/ensemble/searching.py)."""
+    if cfg.search is None:
+        return FixedWork(cfg, finished)
+    from .searching import SearchWork
+    with store.open(out) as ens:
+        return SearchWork(cfg, out, [ens[t] for t in sorted(finished)])
+
+
 def dispatch_order(tasks, finished) -> list:
     """Unfinished tasks, realization-major: a study stopped early (wall-clock limit,
     signal) has the same number of finished realizations in every cell, give or take one."""
@@ -150,39 +165,68 @@ def dispatch_order(tasks, finished) -> list:
                   key=lambda t: (t.realization, t.cell))
 
 
+class FixedWork:
+    """A fixed scan's work for the scheduler: its unfinished tasks in dispatch order."""
+
+    def __init__(self, cfg: EnsembleConfig, finished):
+        tasks = cfg.tasks()
+        self.queue = deque(dispatch_order(tasks, finished))
+        self.total = len(tasks)
+        self.finished_count = len(tasks) - len(self.queue)
+
+    def take(self):
+        return self.queue.popleft() if self.queue else None
+
+    def complete(self) -> bool:
+        return not self.queue
+
+    def finished(self, task, result) -> None:
+        pass
+
+    def write_record(self) -> None:
+        pass
+
+
 # Long on purpose: the scheduler's event loop; its small closures share the loop's
-# state (queue, busy ranks, own task, stopping), which splitting would scatter.
-def _root(comm, MPI, cfg, out, finished, log_every, pend=frozenset()) -> int:
-    tasks = cfg.tasks()
-    todo = deque(dispatch_order(tasks, finished))
+# state (work, busy and waiting ranks, own task, stopping), which splitting would scatter.
+def _root(comm, MPI, cfg, out, work, log_every, pend=frozenset()) -> int:
     size = comm.Get_size()
-    prog = Progress(len(tasks), len(tasks) - len(todo), log_every)
-    busy: dict[int, int] = {}
+    prog = Progress(work.total, work.finished_count, log_every)
+    busy: dict[int, object] = {}               # rank -> its Task
+    waiting: dict[int, float] = {}             # rank -> since when it waits for work
     released: set[int] = set()
     own: TaskRun | None = None
     stopping = False
     status = MPI.Status() if MPI is not None else None
+    t_start, idle = time.perf_counter(), [0.0]
 
     def give(dest):
         if dest in released:
             return
-        if todo and not stopping:
-            t = todo.popleft()
-            comm.send((t.index, resume_point(out, t, pend)), dest=dest, tag=TAG_TASK)
-            busy[dest] = t.index
+        t = None if stopping else work.take()
+        if t is not None:
+            comm.send((t, resume_point(out, t, pend)), dest=dest, tag=TAG_TASK)
+            busy[dest] = t
+            if dest in waiting:
+                idle[0] += time.perf_counter() - waiting.pop(dest)
             prog.update(running=len(busy) + (own is not None))
-        else:
+        elif stopping or work.complete():
             comm.send(None, dest=dest, tag=TAG_STOP if stopping else TAG_DONE)
             released.add(dest)
+            if dest in waiting:
+                idle[0] += time.perf_counter() - waiting.pop(dest)
+        else:                                  # a search waits for verdicts: park it
+            waiting.setdefault(dest, time.perf_counter())
 
     def finish(task, result):
         store.write_task(out, task, result)
+        work.finished(task, result)
+        work.write_record()
         bad = result["status"] in ("failed", "unstable")
-        # ranks computing from now on: those in flight plus those about to take one of
-        # the tasks left (a worker whose result just arrived asks for the next at once)
-        left = len(todo) if not stopping else 0
         prog.update(done=1, failed=int(bad),
-                    running=min(size, len(busy) + int(own is not None) + left))
+                    running=min(size, len(busy) + int(own is not None) + len(waiting)))
+        for dest in list(waiting):             # new probes may have been decided
+            give(dest)
 
     def serve():
         nonlocal stopping
@@ -192,12 +236,9 @@ def _root(comm, MPI, cfg, out, finished, log_every, pend=frozenset()) -> int:
             if tag == TAG_READY:
                 give(src)
             elif tag == TAG_CKPT:
-                idx, ck = msg
-                store.write_checkpoint(out, tasks[idx], ck)
+                store.write_checkpoint(out, busy[src], msg)
             elif tag == TAG_RESULT:
-                idx, result = msg
-                busy.pop(src, None)
-                finish(tasks[idx], result)
+                finish(busy.pop(src), msg)
             elif tag == TAG_STOPPED:
                 busy.pop(src, None)
                 stopping = True
@@ -211,15 +252,19 @@ def _root(comm, MPI, cfg, out, finished, log_every, pend=frozenset()) -> int:
                 if r not in released:
                     comm.send(None, dest=r, tag=TAG_STOP)
                     released.add(r)
+                    if r in waiting:
+                        idle[0] += time.perf_counter() - waiting.pop(r)
             if own is not None:
                 store.write_checkpoint(out, own.task, own.checkpoint())
                 own = None
-        if own is None and todo and not stopping:
-            own = TaskRun(cfg, todo.popleft())
-            ck = resume_point(out, own.task, pend)
-            if ck is not None:
-                own.restore(ck)
-            prog.update(running=len(busy) + 1)
+        if own is None and not stopping:
+            t = work.take()
+            if t is not None:
+                own = TaskRun(cfg, t)
+                ck = resume_point(out, own.task, pend)
+                if ck is not None:
+                    own.restore(ck)
+                prog.update(running=len(busy) + 1)
         if own is not None:
             own.advance()
             if own.at_checkpoint():
@@ -228,12 +273,28 @@ def _root(comm, MPI, cfg, out, finished, log_every, pend=frozenset()) -> int:
                 task, result = own.task, own.result()
                 own = None
                 finish(task, result)
-        elif busy or len(released) < size - 1:
+        elif busy:
+            t0 = time.perf_counter()
             time.sleep(0.002)                  # only the workers have work: wait for them
+            idle[0] += time.perf_counter() - t0
         else:
-            break
+            # nothing runs, so no verdict can come: the work is done (or stopped)
+            if not stopping and not work.complete():
+                raise RuntimeError("the scheduler has no task to give while the work is "
+                                   "not complete (a bug: please report it)")
+            for dest in list(waiting):
+                give(dest)
+            if len(released) == size - 1:
+                break
+            time.sleep(0.002)                  # a worker has not asked yet
     prog.close()
-    store.merge(out, {"finished": now() if not stopping else ""})
+    wall = time.perf_counter() - t_start
+    idle_fraction = idle[0] / (size * wall) if wall > 0 else 0.0
+    store.merge(out, {"finished": now() if not stopping else "",
+                      "idle_fraction": float(idle_fraction)})
+    if cfg.search is not None:
+        print(f"pyflow.ensemble: the ranks were idle {100 * idle_fraction:.1f}% of the "
+              f"run's {wall:.1f} s x {size} rank(s)", file=sys.stderr, flush=True)
     if stopping:
         sig = _stop_signal["sig"] or signal.SIGTERM
         print(f"pyflow.ensemble: stopped by {signal.Signals(sig).name}; tasks in flight were "
@@ -243,13 +304,11 @@ def _root(comm, MPI, cfg, out, finished, log_every, pend=frozenset()) -> int:
 
 
 def _worker(comm, MPI, cfg) -> int:
-    tasks = cfg.tasks()
-
     def should_stop():
         return bool(_stop_signal["sig"]) or comm.Iprobe(source=0, tag=TAG_STOP)
 
     def send_ckpt(run):
-        comm.send((run.task.index, run.checkpoint()), dest=0, tag=TAG_CKPT)
+        comm.send(run.checkpoint(), dest=0, tag=TAG_CKPT)
 
     comm.send(None, dest=0, tag=TAG_READY)
     status = MPI.Status()
@@ -257,18 +316,18 @@ def _worker(comm, MPI, cfg) -> int:
         msg = comm.recv(source=0, tag=MPI.ANY_TAG, status=status)
         if status.Get_tag() in (TAG_DONE, TAG_STOP):
             return 0
-        idx, ck = msg
-        run = TaskRun(cfg, tasks[idx])
+        task, ck = msg
+        run = TaskRun(cfg, task)
         if ck is not None:
             run.restore(ck)
         try:
             run.run_to_end(should_stop=should_stop, on_checkpoint=send_ckpt)
         except Stopped:
             send_ckpt(run)
-            comm.send(idx, dest=0, tag=TAG_STOPPED)
+            comm.send(task.index, dest=0, tag=TAG_STOPPED)
             comm.recv(source=0, tag=TAG_STOP)
             return 0
-        comm.send((idx, run.result()), dest=0, tag=TAG_RESULT)
+        comm.send(run.result(), dest=0, tag=TAG_RESULT)
         comm.send(None, dest=0, tag=TAG_READY)
 
 
@@ -316,6 +375,7 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
             try:                             # one writer per store, before any change
                 lock = store_lock.acquire(out)
                 finished, pend = _prepare(cfg, out, force, MPI, size, extend)
+                work = _work(cfg, out, finished)
             except (ConfigError, store_lock.StoreLocked) as exc:
                 err = str(exc)
         if size > 1:                 # any rank's error stops every rank, rank 0 tells
@@ -328,13 +388,20 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
             code = _guard(comm, size, _worker, comm, MPI, cfg)
             comm.Barrier()           # see below
             return code
-        if not quiet:
+        if not quiet and cfg.search is not None:
+            sp = cfg.search
+            print(f"pyflow.ensemble: a drive search on {len(cfg.cells)} line(s), f_ext in "
+                  f"[{sp.f_lo:g}, {sp.f_hi:g}] to +-{100 * sp.rel_width:g}%, {sp.runs} "
+                  f"run(s) per probe, at most {sp.max_drives} probes per line, on {size} "
+                  f"rank(s); {len(finished)} task(s) already finished; output {out}",
+                  file=sys.stderr, flush=True)
+        elif not quiet:
             n = len(cfg.tasks())
             print(f"pyflow.ensemble: {len(cfg.cells)} parameter cell(s) x {cfg.realizations} "
                   f"realization(s) = {n} tasks on {size} rank(s), {len(finished)} already "
                   f"finished{f', {len(pend)} to extend to t_max' if pend else ''}; output "
                   f"{out}", file=sys.stderr, flush=True)
-        code = _guard(comm, size, _root, comm, MPI, cfg, out, finished, log_every, pend)
+        code = _guard(comm, size, _root, comm, MPI, cfg, out, work, log_every, pend)
         if code == 0 and not quiet:
             _closing_report(out)
         if size > 1:
@@ -354,7 +421,9 @@ def _closing_report(out: Path) -> None:
     """The flow-fraction table, f_c and the flow-fraction plot of a finished run."""
     cells = cell_summaries(out)
     print(format_table(summary_rows(*cells)))
-    for line in critical_forces(cells[0]):
+    for line in critical_forces(cells[0], estimator=store_estimator(out)):
+        print(line)
+    for line in search_report(out):
         print(line)
     from ..plot import PlotError, render
     try:

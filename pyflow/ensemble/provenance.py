@@ -67,7 +67,9 @@ def canonical(cfg: EnsembleConfig) -> str:
                        # only where it differs from the default: stores made before it
                        # existed keep their meaning
                        **({"cg_maxiter": cfg.cg_maxiter}
-                          if cfg.cg_maxiter != CG_MAXITER else {})}, sort_keys=True)
+                          if cfg.cg_maxiter != CG_MAXITER else {}),
+                       **({"search": vars(cfg.search)} if cfg.search is not None else {})},
+                      sort_keys=True)
 
 
 # ---- the run ------------------------------------------------------------------------

@@ -22,7 +22,7 @@ from .config import ConfigError, parse_config
 from .reading_time import check_reading_time, check_rule, records_at
 
 __all__ = ["cell_summaries", "summary_table", "summary_rows", "critical_forces", "format_table",
-           "fmt_value", "summary_command"]
+           "fmt_value", "summary_command", "store_estimator", "search_lines", "search_report"]
 
 _HEAD = {"realizations": "real", "finished": "fin", "flowing": "flow", "arrested": "arr",
          "undecided": "und", "unstable": "unst", "failed": "fail",
@@ -47,6 +47,18 @@ def cell_summaries(path, at: float | None = None, rule=None) -> tuple[list, list
         by_cell: dict = {}
         for rec in ens:
             by_cell.setdefault(rec.cell, []).append(rec.task_id)
+        if cfg.search is not None:            # the cells: the drives the search probed
+            out, real = [], []
+            order = sorted(by_cell, key=lambda c: (c // cfg.search.max_drives,
+                                                   ens[by_cell[c][0]].params.f_ext))
+            for c in order:
+                line = c // cfg.search.max_drives
+                recs = records_at((ens[t] for t in by_cell[c]), cfg, at, rule)
+                first = ens[by_cell[c][0]]
+                out.append(cell_summary(first.params, recs, method=cfg.cell_methods[line]))
+                real.append(1 + max(ens[t].realization for t in by_cell[c]))
+            scan = list(cfg.scan) + ["f_ext"] + (["method"] if cfg.method_scan else [])
+            return out, scan, real
         out = []
         for c, (p, m) in enumerate(zip(cfg.cells, cfg.cell_methods)):
             recs = records_at((ens[t] for t in by_cell.get(c, [])), cfg, at, rule)
@@ -63,12 +75,14 @@ def summary_table(path, at: float | None = None, rule=None) -> list[dict]:
 
 
 def summary_rows(cells, scan, realizations) -> list[dict]:
-    """summary_table's rows from cell_summaries' result."""
+    """summary_table's rows from cell_summaries' result (realizations: one number for
+    every cell, or one per cell: a searched store's drives)."""
     rows = []
     for c, cs in enumerate(cells):
         row = {k: cs.method if k == "method" else getattr(cs.params, k)
                for k in scan} or {"cell": c}
-        row.update(realizations=realizations, finished=cs.finished, **cs.counts,
+        real = realizations[c] if isinstance(realizations, list) else realizations
+        row.update(realizations=real, finished=cs.finished, **cs.counts,
                    flow_fraction=cs.flow_fraction, ff_low=cs.ff_low, ff_high=cs.ff_high,
                    mean_arrest_time=cs.mean_arrest_time, mean_drag=cs.drag[0],
                    mean_velocity=cs.velocity[0], mean_energy=cs.energy[0])
@@ -77,27 +91,89 @@ def summary_rows(cells, scan, realizations) -> list[dict]:
     return rows
 
 
-def critical_forces(path_or_cells, at: float | None = None, rule=None) -> list[str]:
+def store_estimator(path) -> str:
+    """The f_c estimator of a store: 'likelihood' for a drive search's, else
+    'interpolation' (pyflow.analysis.ensemble.line_critical_force)."""
+    with store.open(path) as ens:
+        return "likelihood" if parse_config(ens.config_text).search is not None \
+            else "interpolation"
+
+
+def critical_forces(path_or_cells, at: float | None = None, rule=None,
+                    estimator: str | None = None, strict: bool = False) -> list[str]:
     """One line per line of cells (every parameter but f_ext that differs, and the
     method when it does): f_c with its interval, or what the scan resolves of it.
     at, rule: read at time T, under another arrest rule (a store path only:
-    CellSummaries are read already)."""
+    CellSummaries are read already).  estimator: line_critical_force's (default: the
+    store's, store_estimator; for cells, 'interpolation'); strict: undecided runs
+    counted as not flowing."""
     cells = path_or_cells
     if not isinstance(cells, list):
+        estimator = estimator or store_estimator(path_or_cells)
         cells = cell_summaries(path_or_cells, at, rule)[0]
     elif at is not None or rule is not None:
         raise ValueError("critical_forces(cells, at=..., rule=...): the cells are read "
                          "already; give the store's path, or cells from "
                          "cell_summaries(path, at, rule)")
-    if len({c.params.f_ext for c in cells}) < 2:
+    if len({c.params.f_ext for c in cells}) < 2 and estimator != "likelihood":
         return []
     out = []
     for key, cs in lines(cells, "f_ext").items():
         if any(c.params.f_ext <= 0 for c in cs):
             continue
         where = line_label(key, tex=False) or "all"
-        fc = line_critical_force(cs)
+        fc = line_critical_force(cs, strict=strict, estimator=estimator or "interpolation")
         out.append(f"critical force f_c [{where}]: {fc['resolved']}")
+    return out
+
+
+def search_lines(path) -> list[dict] | None:
+    """A searched store's lines: {'line': label, 'stopped', 'probes', 'runs',
+    'core_hours', 'f_c', 'low', 'high'} (the search's last decision, NaN as None), the
+    core-hours summed from the line's finished task records (their kernel calls' wall
+    time on the machine that ran them); None for a fixed scan."""
+    with store.open(path) as ens:
+        cfg = parse_config(ens.config_text)
+        if cfg.search is None:
+            return None
+        secs: dict = {}
+        for rec in ens:
+            line = rec.cell // cfg.search.max_drives
+            secs[line] = secs.get(line, 0.0) + rec.wall_seconds
+        searches = ens.searches or []
+    vary = list(cfg.scan) + (["method"] if cfg.method_scan else [])
+    out = []
+    for s in searches:
+        label = line_label(tuple((k, s.method if k == "method" else getattr(s.params, k))
+                                 for k in vary), tex=False) or "all"
+        out.append({"line": label, "stopped": s.stopped, "probes": len(s.probes),
+                    "runs": s.runs, "core_hours": secs.get(s.line, 0.0) / 3600.0,
+                    **{k: (None if math.isnan(v) else v)
+                       for k, v in (("f_c", s.f_c), ("low", s.low), ("high", s.high))}})
+    return out
+
+
+_STOPPED = {"converged": "converged (the interval within +-{w:g}%)",
+            "budget": "stopped at its budget of {m} probes (the interval is wider than "
+                      "+-{w:g}%)",
+            "below": "f_c below the bracket (flow fraction >= 1/2 at its low end)",
+            "above": "f_c above the bracket (flow fraction < 1/2 at its high end)",
+            "": "in progress"}
+
+
+def search_report(path) -> list[str]:
+    """The lines printed under a searched store's f_c lines: per line, how the search
+    ended, its probes and runs, and the core-hours it used."""
+    rows = search_lines(path)
+    if rows is None:
+        return []
+    with store.open(path) as ens:
+        sp = parse_config(ens.config_text).search
+    out = []
+    for r in rows:
+        how = _STOPPED[r["stopped"]].format(w=100 * sp.rel_width, m=sp.max_drives)
+        out.append(f"search [{r['line']}]: {how}; {r['probes']} probe(s), {r['runs']} "
+                   f"run(s), {r['core_hours']:.3g} core-hours (this machine's)")
     return out
 
 
@@ -127,6 +203,8 @@ def summary_command(argv) -> int:
         ap.add_argument(opt, type=float, dest=field, metavar="X",
                         help=f"read the verdicts with the arrest rule's {field} = X (no "
                         "stricter than the stored rule: pyflow/ensemble/reading_time.py)")
+    ap.add_argument("--strict", action="store_true",
+                    help="f_c with undecided runs counted as not flowing")
     a = ap.parse_args(argv)
     rule = {k: getattr(a, k) for k in ("window", "energy_rtol", "disp_tol", "flow_vfrac")
             if getattr(a, k) is not None} or None
@@ -136,11 +214,18 @@ def summary_command(argv) -> int:
             return 0
         cells = cell_summaries(a.store, at=a.at, rule=rule)
         rows = summary_rows(*cells)
+        est = store_estimator(a.store)
+        searches = search_lines(a.store)
     except (OSError, store.StoreError, ConfigError) as exc:
         print(f"pyflow.ensemble summary: error: {exc}", file=sys.stderr)
         return 2
+    fc_lines = critical_forces(cells[0], estimator=est, strict=a.strict)
     if a.json:
-        print(json.dumps(rows, indent=1))
+        if searches is None:
+            print(json.dumps(rows, indent=1))
+        else:
+            print(json.dumps({"rows": rows, "critical_forces": fc_lines,
+                              "searches": searches}, indent=1))
         return 0
     if a.at is not None:
         print(f"as read at t = {a.at:g} (pyflow/ensemble/reading_time.py):")
@@ -148,6 +233,8 @@ def summary_command(argv) -> int:
         print("read with the arrest rule " + ", ".join(f"{k} = {v:g}" for k, v in rule.items())
               + " (the others as stored; pyflow/ensemble/reading_time.py):")
     print(format_table(rows))
-    for line in critical_forces(cells[0]):
+    for line in fc_lines:
+        print(line)
+    for line in search_report(a.store):
         print(line)
     return 0

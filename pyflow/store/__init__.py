@@ -9,13 +9,15 @@ docs/store.md describes the layout and the API.
 """
 from .layout import (H5PY_VERSION, READABLE_VERSIONS, SCHEMA, SCHEMA_VERSION, StoreError, parts_dir,
                      task_id)
-from .reader import Ensemble, FinalState, Snapshots, TaskRecord, TRACE_NAMES, open
+from .reader import (Ensemble, FinalState, SearchLine, SearchProbe, Snapshots, TaskRecord,
+                     TRACE_NAMES, open)
 from .writer import (create, drop_checkpoint, merge, read_checkpoint, remove, write_checkpoint,
-                     write_task)
+                     write_search, write_task)
 
 __all__ = ["H5PY_VERSION", "SCHEMA", "SCHEMA_VERSION", "READABLE_VERSIONS", "StoreError", "task_id",
            "parts_dir", "open", "open_ensemble", "Ensemble", "TaskRecord", "Snapshots",
-           "FinalState", "TRACE_NAMES", "create", "write_task", "write_checkpoint",
+           "FinalState", "SearchLine", "SearchProbe", "TRACE_NAMES", "create", "write_task",
+           "write_checkpoint", "write_search",
            "read_checkpoint", "drop_checkpoint", "merge", "remove", "stored_config"]
 
 

@@ -8,6 +8,8 @@ Schema "pyflow.ensemble", version 2:
     OUT.h5.parts/
       task_<id>.h5             one finished task, group /task (written once, never
                                rewritten: attrs, traces/, snapshots/, final/)
+      search.h5                a drive search's decisions (dataset `lines`, JSON; only
+                               in a searched store; rewritten after every probe)
       ckpt_<id>.<seq>.h5       checkpoint segments of a task in flight: each holds the
                                samples and snapshots taken since the previous segment
                                and the full (O(N)) state to continue from
@@ -34,7 +36,7 @@ H5PY_VERSION = h5py.__version__          # for the provenance of every store
 TASK_ID = re.compile(r"^c(\d{4,})_r(\d{4,})$")
 
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "READABLE_VERSIONS", "StoreError", "task_id",
-           "parts_dir", "task_file", "segment_file", "atomic", "text"]
+           "parts_dir", "task_file", "segment_file", "search_file", "atomic", "text"]
 
 
 class StoreError(RuntimeError):
@@ -52,6 +54,10 @@ def parts_dir(path) -> Path:
 
 def task_file(path, tid: str) -> Path:
     return parts_dir(path) / f"task_{tid}.h5"
+
+
+def search_file(path) -> Path:
+    return parts_dir(path) / "search.h5"
 
 
 def segment_file(path, tid: str, seq: int) -> Path:

@@ -23,9 +23,10 @@ import numpy as np
 from ..engine.geometry import Geometry
 from ..engine.observables import total_energy
 from ..engine.params import SCENE_DEFAULTS, Params
-from .layout import READABLE_VERSIONS, SCHEMA, StoreError, parts_dir, text
+from .layout import READABLE_VERSIONS, SCHEMA, StoreError, parts_dir, search_file, text
 
-__all__ = ["Ensemble", "TaskRecord", "Snapshots", "FinalState", "open"]
+__all__ = ["Ensemble", "TaskRecord", "Snapshots", "FinalState", "SearchLine", "SearchProbe",
+           "open"]
 
 #: the per-sample traces of every task (t, the energy parts, drag, mean velocity, the
 #: largest displacement since the previous sample, the largest force, contacts, the
@@ -67,6 +68,53 @@ class FinalState:
     image_y: np.ndarray
     diameters: np.ndarray
     box: np.ndarray
+
+
+@dataclass(frozen=True)
+class SearchProbe:
+    """One completed probe of a drive search and the decision taken after it: its
+    drive, realizations r0 .. r0 + runs - 1, the counts (flowing counts undecided
+    runs, as the fixed scan does; decided leaves failed and unstable runs out), the
+    estimate and 95% interval of f_c after it (NaN: not yet estimable or open), and
+    the next drive (NaN when the search stopped after this probe)."""
+
+    f_ext: float
+    r0: int
+    runs: int
+    flowing: int
+    decided: int
+    f_c: float
+    low: float
+    high: float
+    next_f_ext: float
+
+
+@dataclass(frozen=True)
+class SearchLine:
+    """The drive search of one line of a searched store (pyflow/ensemble/search.py):
+    the line's parameters (f_ext: the bracket's low end, a placeholder) and method,
+    its completed probes, `stopped` ('converged', 'budget', 'below', 'above'; '' while
+    it goes on), the f_c estimate and interval of its last decision, and the
+    core-seconds its finished tasks took (wall time of their kernel calls: a figure of
+    this machine, not of the physics)."""
+
+    line: int
+    params: Params
+    method: str
+    probes: tuple
+    stopped: str
+    f_c: float
+    low: float
+    high: float
+    core_seconds: float
+
+    @property
+    def runs(self) -> int:
+        return sum(p.runs for p in self.probes)
+
+
+def _nan(v) -> float:
+    return math.nan if v is None else float(v)
 
 
 class TaskRecord:
@@ -221,6 +269,28 @@ class Ensemble:
             raise StoreError(f"{self.path}: the index links {len(missing)} task file(s) that "
                              f"are not in {d} (e.g. {missing[0]}); keep OUT.h5 and "
                              "OUT.h5.parts/ together")
+
+    @property
+    def searches(self) -> list[SearchLine] | None:
+        """The drive search's lines (SearchLine), or None for a fixed scan's store."""
+        f = search_file(self.path)
+        if not f.exists():
+            return None
+        try:
+            with h5py.File(f, "r") as fh:
+                lines = json.loads(text(fh["lines"][()]))
+        except (OSError, KeyError, ValueError) as exc:
+            raise StoreError(f"{f}: the search record is not readable ({exc})") from None
+        return [SearchLine(
+            line=int(d["line"]),
+            params=Params.from_dict({**SCENE_DEFAULTS, **d["params"]}),
+            method=str(d["method"]),
+            probes=tuple(SearchProbe(float(p["f_ext"]), int(p["r0"]), int(p["runs"]),
+                                     int(p["flowing"]), int(p["decided"]), _nan(p["f_c"]),
+                                     _nan(p["low"]), _nan(p["high"]), _nan(p["next_f_ext"]))
+                         for p in d["probes"]),
+            stopped=str(d["stopped"]), f_c=_nan(d["f_c"]), low=_nan(d["low"]),
+            high=_nan(d["high"]), core_seconds=float(d["core_seconds"])) for d in lines]
 
     @property
     def task_ids(self) -> list[str]:

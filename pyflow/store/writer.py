@@ -15,10 +15,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .layout import (SCHEMA, SCHEMA_VERSION, StoreError, atomic, parts_dir, segment_file,
-                     task_file, text)
+from .layout import (SCHEMA, SCHEMA_VERSION, StoreError, atomic, parts_dir, search_file,
+                     segment_file, task_file, text)
 
-__all__ = ["create", "write_task", "write_checkpoint", "read_checkpoint", "drop_checkpoint",
+__all__ = ["create", "write_task", "write_search", "write_checkpoint", "read_checkpoint", "drop_checkpoint",
            "merge", "remove"]
 
 
@@ -77,6 +77,14 @@ def write_task(path, task, result) -> None:
     with atomic(task_file(path, task.task_id)) as fh:
         _write_task_group(fh.create_group("task"), task, result)
     drop_checkpoint(path, task)
+
+
+def write_search(path, lines: list[dict]) -> None:
+    """The drive search's record (pyflow.ensemble.searching.search_record), rewritten
+    whole and atomically: it is small (one entry per probe)."""
+    parts_dir(path).mkdir(exist_ok=True)
+    with atomic(search_file(path)) as fh:
+        fh.create_dataset("lines", data=json.dumps(lines), dtype=h5py.string_dtype())
 
 
 def write_checkpoint(path, task, ck: dict) -> None:
