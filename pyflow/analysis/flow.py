@@ -99,20 +99,30 @@ _S_GRID = np.logspace(-4.0, math.log10(3.0), 40)
 _MARGIN = 0.5
 
 
+def _loglik(m, ls, x, k, n) -> np.ndarray:
+    """log-likelihood at centres m (M,) and widths 10**ls (M, S): (M, S)."""
+    from scipy.special import log_ndtr
+    z = (x[None, None, :] - m[:, None, None]) / (10.0 ** ls)[:, :, None]
+    return (k * log_ndtr(z) + (n - k) * log_ndtr(-z)).sum(-1)
+
+
 def _profile(m, x, k, n) -> np.ndarray:
     """max over s of the log-likelihood of P(flow | f) = Phi((log10 f - m) / s) at each m:
-    on the s grid, refined by the parabola through the best grid value and its two
-    neighbours (equal steps in log s)."""
-    from scipy.special import log_ndtr
+    the best of the s grid, then of a finer grid between its two neighbours, then the
+    parabola through the best fine value and its neighbours (equal steps in log s)."""
     m = np.atleast_1d(np.asarray(m, np.float64))
-    z = (x[None, None, :] - m[:, None, None]) / _S_GRID[None, :, None]
-    ll = (k * log_ndtr(z) + (n - k) * log_ndtr(-z)).sum(-1)
-    j = np.clip(ll.argmax(1), 1, ll.shape[1] - 2)
+    ls0 = np.log10(_S_GRID)
+    ll = _loglik(m, np.broadcast_to(ls0, (len(m), len(ls0))), x, k, n)
+    j = np.clip(ll.argmax(1), 1, len(ls0) - 2)
+    h = ls0[1] - ls0[0]
+    ls = ls0[j][:, None] + np.linspace(-h, h, 11)[None, :]
+    ll = _loglik(m, ls, x, k, n)
+    j = np.clip(ll.argmax(1), 1, ls.shape[1] - 2)
     r = np.arange(len(m))
     a, b, c = ll[r, j - 1], ll[r, j], ll[r, j + 1]
     den = a - 2 * b + c
     top = np.where(den < 0, b - 0.125 * (a - c) ** 2 / np.where(den < 0, den, -1.0), b)
-    return np.maximum(ll.max(1), np.minimum(top, b + 5.0))
+    return np.maximum(ll.max(1), np.minimum(top, b + 1.0))
 
 
 def _separated(x, k, n):

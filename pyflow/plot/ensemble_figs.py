@@ -14,7 +14,7 @@ from ..store import StoreError
 from .draw import line_label, new_axes
 from .errors import PlotError
 
-__all__ = ["store_lines", "fig_flow_fraction", "fig_drag", "fig_drag_velocity",
+__all__ = ["store_lines", "estimators", "fig_flow_fraction", "fig_drag", "fig_drag_velocity",
            "fig_anisotropy"]
 
 
@@ -63,10 +63,20 @@ def store_lines(enss, opt) -> list[tuple[str, dict]]:
     return out
 
 
+def estimators(enss, opt) -> list[str]:
+    """The f_c estimator of each entry of store_lines: a drive search's store reads f_c
+    as its search does ('likelihood'); a fixed scan's, and a pool that holds one, by
+    interpolation (pyflow.analysis.ensemble.line_critical_force)."""
+    kinds = ["likelihood" if e.searches is not None else "interpolation" for e in enss]
+    if opt.pool:
+        return ["likelihood" if all(k == "likelihood" for k in kinds) else "interpolation"]
+    return kinds
+
+
 def fig_flow_fraction(enss, opt, ax=None):
     """Flow fraction against f_ext (log axis) per phi, Wilson intervals, f_c."""
     fig, ax = new_axes(ax, wide=False)
-    for pre, by_line in store_lines(enss, opt):
+    for (pre, by_line), est in zip(store_lines(enss, opt), estimators(enss, opt)):
         for key, cs in sorted(by_line.items(), key=lambda kv: str(kv[0])):
             if any(c.params.f_ext <= 0 for c in cs):
                 raise PlotError(f"{line_label(key)}: the flow-fraction figure needs "
@@ -77,7 +87,7 @@ def fig_flow_fraction(enss, opt, ax=None):
             lo = np.array([c.ff_low for c in cs])
             hi = np.array([c.ff_high for c in cs])
             lab = pre + line_label(key)
-            fc = red.line_critical_force(cs) if cs else {"f_c": math.nan}
+            fc = red.line_critical_force(cs, estimator=est) if cs else {"f_c": math.nan}
             if math.isfinite(fc["f_c"]):
                 lab += rf", $f_c \approx$ {fc['f_c']:.2g}"
             ax.errorbar(f, frac, yerr=[frac - lo, hi - frac], marker="o", capsize=3,
