@@ -5,6 +5,7 @@ summary and the figures)."""
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -361,6 +362,30 @@ def test_figures_take_a_searched_store(searched, figure, tmp_path):
         assert sorted(c.params.f_ext for c in by_line[(("phi", 1.4),)]) == f
 
 
+ONE_LINE = SEARCH.replace("phi = [1.2, 1.4]", "phi = 1.4")
+
+
+@pytest.mark.parametrize("np_", [2, 3])
+def test_runs_chosen_ahead_keep_the_ranks_busy_and_change_nothing(searched, np_):
+    """One line: while a probe's last runs are in flight the idle ranks start the probe
+    its most likely outcome decides; the drives, f_c and every array are those of one
+    rank, bit for bit (three ranks on two cores: oversubscribed, still the same)."""
+    d, _, _ = searched
+    (d / "one_line.toml").write_text(ONE_LINE)
+    r1 = run_cli(["one_line.toml", "-o", "line1.h5"], cwd=d)
+    assert r1.returncode == 0, r1.stderr
+    r = run_cli(["one_line.toml", "-o", f"line{np_}.h5"], np_=np_, cwd=d)
+    assert r.returncode == 0, r.stderr
+    m = re.search(r"idle ([0-9.]+)% .* (\d+) started, (\d+) taken", r.stderr)
+    assert m, r.stderr
+    assert int(m.group(2)) >= 1
+    assert_same(task_arrays(d / "line1.h5"), task_arrays(d / f"line{np_}.h5"))
+    assert _record(d / "line1.h5") == _record(d / f"line{np_}.h5")
+    with store.open(d / f"line{np_}.h5") as ens:
+        assert 0 <= ens.provenance["idle_fraction"] < 1
+        assert ens.checkpoints == []
+
+
 def _start(d, out, np_=2):
     cmd = [sys.executable, "-m", "pyflow.ensemble", "s.toml", "-o", out]
     if np_ > 1:
@@ -408,3 +433,59 @@ def test_a_changed_search_on_an_existing_store_is_refused(searched):
     (d / "s3.toml").write_text(SEARCH.replace("rel_width = 0.3", "rel_width = 0.2"))
     r = run_cli(["s3.toml", "-o", "one.h5"], cwd=d)
     assert r.returncode == 2 and "different configuration" in r.stderr
+
+
+def _scheduled(cfg, verdict_of, rng, ranks, monkeypatch):
+    """A drive search driven as the scheduler drives it, with `ranks` workers whose
+    results arrive in a random order; runs chosen ahead when nothing else is left;
+    a cancelled run may still deliver its result (it finished before the cancel came)."""
+    from pyflow.ensemble import searching
+    written = []
+    monkeypatch.setattr(searching.store, "write_task",
+                        lambda out, task, result: written.append(task.task_id))
+    work = searching.SearchWork(cfg, "unused.h5")
+    running, zombies = [], []
+    while not work.complete():
+        while len(running) < ranks:
+            t = work.take() or work.take_ahead()
+            if t is None:
+                break
+            running.append(t)
+        pool = running + zombies
+        assert pool, "the search stalled with nothing running"
+        t = pool[rng.integers(len(pool))]
+        (running if t in running else zombies).remove(t)
+        work.finished(t, {"status": verdict_of(t), "wall_seconds": 1.0})
+        for c in work.drain_cancel():
+            if c in running:
+                running.remove(c)
+                if rng.random() < 0.5:
+                    zombies.append(c)
+    return searching.search_record(cfg, work.lines, [0.0] * len(work.lines)), written, work
+
+
+@pytest.mark.parametrize("width", [0.0, 0.1])
+def test_any_order_of_verdicts_gives_the_same_search(width, monkeypatch):
+    cfg = parse_config(ONE_LINE.replace("rel_width = 0.3", "rel_width = 0.1")
+                       .replace("runs = 3", "runs = 4").replace("max_drives = 5",
+                                                                  "max_drives = 10"))
+    fc = 2.2e-3
+
+    def verdict_of(t):             # a fixed verdict per task identity (seed key)
+        u = np.random.default_rng(list(t.seed_key)).random()
+        p = float(t.params.f_ext > fc) if width == 0 else \
+            float(norm.cdf(math.log10(t.params.f_ext / fc) / width))
+        return "flowing" if u < p else "arrested"
+    ref, ref_written, _ = _scheduled(cfg, verdict_of, np.random.default_rng(0), 1, monkeypatch)
+    assert ref[0]["stopped"] in ("converged", "budget") and len(ref[0]["probes"]) >= 4
+    ahead = adopted = cancelled = 0
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        rec, written, work = _scheduled(cfg, verdict_of, rng, int(rng.integers(2, 6)),
+                                        monkeypatch)
+        assert rec == ref
+        assert sorted(written) == sorted(ref_written)      # each task written once
+        ahead += work.ahead_started
+        adopted += work.ahead_adopted
+        cancelled += work.ahead_started - work.ahead_adopted
+    assert adopted > 0 and cancelled > 0

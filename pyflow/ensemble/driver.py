@@ -37,7 +37,8 @@ from ..store import lock as store_lock
 
 __all__ = ["main", "run_ensemble", "summary_table", "wilson_interval"]
 
-TAG_READY, TAG_CKPT, TAG_RESULT, TAG_STOPPED, TAG_TASK, TAG_STOP, TAG_DONE = range(1, 8)
+TAG_READY, TAG_CKPT, TAG_RESULT, TAG_STOPPED, TAG_TASK, TAG_STOP, TAG_DONE, TAG_CANCEL = \
+    range(1, 9)
 EXIT_CONFIG, EXIT_SIGINT, EXIT_SIGTERM = 2, 130, 143
 
 _stop_signal = {"sig": 0}
@@ -152,7 +153,7 @@ def _work(cfg: EnsembleConfig, out: Path, finished):
     """The scheduler's work source: a fixed scan's tasks, or the drive search replayed
     from the store's finished tasks (pyflow/ensemble/searching.py)."""
     if cfg.search is None:
-        return FixedWork(cfg, finished)
+        return FixedWork(cfg, finished, out)
     from .searching import SearchWork
     with store.open(out) as ens:
         return SearchWork(cfg, out, [ens[t] for t in sorted(finished)])
@@ -168,20 +169,30 @@ def dispatch_order(tasks, finished) -> list:
 class FixedWork:
     """A fixed scan's work for the scheduler: its unfinished tasks in dispatch order."""
 
-    def __init__(self, cfg: EnsembleConfig, finished):
+    def __init__(self, cfg: EnsembleConfig, finished, out):
         tasks = cfg.tasks()
         self.queue = deque(dispatch_order(tasks, finished))
         self.total = len(tasks)
         self.finished_count = len(tasks) - len(self.queue)
+        self.out = out
 
     def take(self):
         return self.queue.popleft() if self.queue else None
 
+    def take_ahead(self):
+        return None
+
     def complete(self) -> bool:
         return not self.queue
 
+    def keeps_checkpoints(self, task) -> bool:
+        return True
+
     def finished(self, task, result) -> None:
-        pass
+        store.write_task(self.out, task, result)
+
+    def drain_cancel(self) -> list:
+        return []
 
     def write_record(self) -> None:
         pass
@@ -203,7 +214,7 @@ def _root(comm, MPI, cfg, out, work, log_every, pend=frozenset()) -> int:
     def give(dest):
         if dest in released:
             return
-        t = None if stopping else work.take()
+        t = None if stopping else (work.take() or work.take_ahead())
         if t is not None:
             comm.send((t, resume_point(out, t, pend)), dest=dest, tag=TAG_TASK)
             busy[dest] = t
@@ -219,9 +230,15 @@ def _root(comm, MPI, cfg, out, work, log_every, pend=frozenset()) -> int:
             waiting.setdefault(dest, time.perf_counter())
 
     def finish(task, result):
-        store.write_task(out, task, result)
-        work.finished(task, result)
+        nonlocal own
+        work.finished(task, result)            # written before the next message
         work.write_record()
+        for t in work.drain_cancel():          # chosen ahead, and no decision took it
+            if own is not None and own.task is t:
+                own = None
+            for r, bt in busy.items():
+                if bt is t:
+                    comm.send(t.index, dest=r, tag=TAG_CANCEL)
         bad = result["status"] in ("failed", "unstable")
         prog.update(done=1, failed=int(bad),
                     running=min(size, len(busy) + int(own is not None) + len(waiting)))
@@ -234,9 +251,11 @@ def _root(comm, MPI, cfg, out, work, log_every, pend=frozenset()) -> int:
             src, tag = status.Get_source(), status.Get_tag()
             msg = comm.recv(source=src, tag=tag)
             if tag == TAG_READY:
+                busy.pop(src, None)            # a cancelled task's rank asks again
                 give(src)
             elif tag == TAG_CKPT:
-                store.write_checkpoint(out, busy[src], msg)
+                if work.keeps_checkpoints(busy[src]):
+                    store.write_checkpoint(out, busy[src], msg)
             elif tag == TAG_RESULT:
                 finish(busy.pop(src), msg)
             elif tag == TAG_STOPPED:
@@ -255,10 +274,11 @@ def _root(comm, MPI, cfg, out, work, log_every, pend=frozenset()) -> int:
                     if r in waiting:
                         idle[0] += time.perf_counter() - waiting.pop(r)
             if own is not None:
-                store.write_checkpoint(out, own.task, own.checkpoint())
+                if work.keeps_checkpoints(own.task):
+                    store.write_checkpoint(out, own.task, own.checkpoint())
                 own = None
         if own is None and not stopping:
-            t = work.take()
+            t = work.take() or work.take_ahead()
             if t is not None:
                 own = TaskRun(cfg, t)
                 ck = resume_point(out, own.task, pend)
@@ -267,7 +287,7 @@ def _root(comm, MPI, cfg, out, work, log_every, pend=frozenset()) -> int:
                 prog.update(running=len(busy) + 1)
         if own is not None:
             own.advance()
-            if own.at_checkpoint():
+            if own.at_checkpoint() and work.keeps_checkpoints(own.task):
                 store.write_checkpoint(out, own.task, own.checkpoint())
             if own.done:
                 task, result = own.task, own.result()
@@ -294,7 +314,9 @@ def _root(comm, MPI, cfg, out, work, log_every, pend=frozenset()) -> int:
                       "idle_fraction": float(idle_fraction)})
     if cfg.search is not None:
         print(f"pyflow.ensemble: the ranks were idle {100 * idle_fraction:.1f}% of the "
-              f"run's {wall:.1f} s x {size} rank(s)", file=sys.stderr, flush=True)
+              f"run's {wall:.1f} s x {size} rank(s); runs chosen ahead of a decision: "
+              f"{work.ahead_started} started, {work.ahead_adopted} taken by it",
+              file=sys.stderr, flush=True)
     if stopping:
         sig = _stop_signal["sig"] or signal.SIGTERM
         print(f"pyflow.ensemble: stopped by {signal.Signals(sig).name}; tasks in flight were "
@@ -303,8 +325,17 @@ def _root(comm, MPI, cfg, out, work, log_every, pend=frozenset()) -> int:
     return 0
 
 
+class _Cancelled(Exception):
+    """The task chosen ahead that this rank runs is not wanted (a drive search)."""
+
+
 def _worker(comm, MPI, cfg) -> int:
+    current = {"index": None}
+
     def should_stop():
+        while comm.Iprobe(source=0, tag=TAG_CANCEL):
+            if comm.recv(source=0, tag=TAG_CANCEL) == current["index"]:
+                raise _Cancelled()              # (a stale cancel of an earlier task: dropped)
         return bool(_stop_signal["sig"]) or comm.Iprobe(source=0, tag=TAG_STOP)
 
     def send_ckpt(run):
@@ -316,12 +347,18 @@ def _worker(comm, MPI, cfg) -> int:
         msg = comm.recv(source=0, tag=MPI.ANY_TAG, status=status)
         if status.Get_tag() in (TAG_DONE, TAG_STOP):
             return 0
+        if status.Get_tag() == TAG_CANCEL:      # for a task that ended meanwhile
+            continue
         task, ck = msg
+        current["index"] = task.index
         run = TaskRun(cfg, task)
         if ck is not None:
             run.restore(ck)
         try:
             run.run_to_end(should_stop=should_stop, on_checkpoint=send_ckpt)
+        except _Cancelled:
+            comm.send(None, dest=0, tag=TAG_READY)
+            continue
         except Stopped:
             send_ckpt(run)
             comm.send(task.index, dest=0, tag=TAG_STOPPED)

@@ -17,7 +17,7 @@ from collections import deque
 
 from .. import store
 from .config import ConfigError, EnsembleConfig, Task
-from .search import LineSearch
+from .search import LineSearch, decide, verdict_counts
 
 __all__ = ["SearchWork", "search_record"]
 
@@ -64,24 +64,78 @@ class SearchWork:
                                       "this search's decisions (a store of another version "
                                       "or config); use --force or a new -o")
         self.queue: deque = deque()
-        self.active: set = set()            # (line, i, r) queued or running
+        self.active: set = set()            # (line, i, r) of the real tasks queued or running
+        self.ahead: dict = {}               # (line, i, r) -> Task: chosen ahead, running
+        self.stash: dict = {}               # (line, i, r) -> result: chosen ahead, not adopted
+        self.cancel: list = []              # Tasks chosen ahead that no decision wants
+        self.ahead_started = self.ahead_adopted = 0
+        self._ahead_of = {}                 # (line, i, r) -> the line's completed probes then
+        self._ran_ahead: set = set()        # keys whose running task was started ahead
+        self._guess: dict = {}              # line -> (state, ranked next probes)
         self.changed = True                 # the record on disk is out of date
         self._refill()
 
+    def _key(self, task: Task) -> tuple:
+        return (task.cell // self.spec.max_drives, self.spec.index_of(task.params.f_ext),
+                task.realization)
+
+    def _label(self, line: int, i: int, r: int) -> Task:
+        """The task of (line, i, r) as the line's decisions so far place it."""
+        order = self.lines[line].drives()
+        d = order.index(i) if i in order else len(order)
+        return self.cfg.search_task(line, d, i, r)
+
     def _refill(self) -> None:
-        want = []
-        for line, s in enumerate(self.lines):
-            p = s.pending
-            if p is None:
-                continue
-            d = s.drives().index(p.i)
-            for r in range(p.r0, p.r0 + p.runs):
-                key = (line, p.i, r)
-                if (p.i, r) not in self.verdicts[line] and key not in self.active:
-                    want.append((r, line, key, self.cfg.search_task(line, d, p.i, r)))
-        for r, line, key, t in sorted(want, key=lambda w: (w[0], w[1])):
-            self.queue.append(t)
+        """Queue the pending probes' tasks; adopt what was chosen ahead (a stashed result
+        is recorded at once, which may complete the probe: hence the loop)."""
+        again = True
+        while again:
+            again = False
+            want = []
+            for line, s in enumerate(self.lines):
+                p = s.pending
+                if p is None:
+                    continue
+                for r in range(p.r0, p.r0 + p.runs):
+                    key = (line, p.i, r)
+                    if (p.i, r) in self.verdicts[line] or key in self.active:
+                        continue
+                    if key in self.stash:
+                        self._record(self._label(*key), self.stash.pop(key))
+                        self.ahead_adopted += 1
+                        again = True
+                        break
+                    if key in self.ahead:        # running ahead: from now on a real task
+                        del self.ahead[key]
+                        self.active.add(key)
+                        self._ran_ahead.add(key)
+                        self.ahead_adopted += 1
+                        continue
+                    want.append((r, line, key))
+                if again:
+                    break
+        for r, line, key in sorted(want, key=lambda w: (w[0], w[1])):
+            self.queue.append(self._label(*key))
             self.active.add(key)
+            self._ran_ahead.discard(key)
+        # what was chosen ahead for a probe no decision took is cancelled
+        for key, t in list(self.ahead.items()):
+            p = self.lines[key[0]].pending
+            if p is None or p.i != key[1] or not p.r0 <= key[2] < p.r0 + p.runs:
+                if len(self.lines[key[0]].completed) > self._ahead_of[key]:
+                    self.cancel.append(t)
+                    del self.ahead[key]
+
+    def _record(self, task: Task, result: dict) -> None:
+        line, i, r = self._key(task)
+        store.write_task(self.out, task, result)
+        self.verdicts[line][(i, r)] = result["status"]
+        self.core_seconds[line] += float(result["wall_seconds"])
+        self.active.discard((line, i, r))
+        before = len(self.lines[line].decisions)
+        self.lines[line].advance(self.verdicts[line])
+        if len(self.lines[line].decisions) != before:
+            self.changed = True
 
     # ---- the scheduler's interface --------------------------------------------------
     @property
@@ -99,17 +153,77 @@ class SearchWork:
     def complete(self) -> bool:
         return all(s.done for s in self.lines)
 
+    def keeps_checkpoints(self, task: Task) -> bool:
+        """A task chosen ahead is never checkpointed (it may be relabelled or dropped;
+        after a kill it runs again from its start, to the same bits)."""
+        key = self._key(task)
+        return key in self.active and key not in self._ran_ahead
+
     def finished(self, task: Task, result: dict) -> None:
-        line = task.cell // self.spec.max_drives
-        i = self.spec.index_of(task.params.f_ext)
-        self.verdicts[line][(i, task.realization)] = result["status"]
-        self.core_seconds[line] += float(result["wall_seconds"])
-        self.active.discard((line, i, task.realization))
-        before = len(self.lines[line].decisions)
-        self.lines[line].advance(self.verdicts[line])
-        if len(self.lines[line].decisions) != before:
-            self.changed = True
+        """A task's result: recorded (written, its verdict taken) if a decision wants it,
+        else kept aside in case one does."""
+        key = self._key(task)
+        if key in self.active:
+            self._record(self._label(*key), result)
             self._refill()
+        else:
+            self.ahead.pop(key, None)
+            self.stash[key] = result
+
+    def take_ahead(self, limit: int = 4) -> Task | None:
+        """A task of the probe that the most likely outcome of the runs in flight would
+        decide next (only while at most `limit` runs of the line's probe are in flight;
+        its verdicts count only if that probe is decided: the decisions stay a function
+        of the verdicts).  None when nothing is worth starting."""
+        for line, s in enumerate(self.lines):
+            p = s.pending
+            if p is None:
+                continue
+            flying = [r for r in range(p.r0, p.r0 + p.runs)
+                      if (p.i, r) not in self.verdicts[line]]
+            if not flying or len(flying) > limit:
+                continue
+            for probe in self._ranked(line, p, len(flying)):
+                for r in range(probe.r0, probe.r0 + probe.runs):
+                    key = (line, probe.i, r)
+                    if key in self.ahead or key in self.stash or key in self.active \
+                            or (probe.i, r) in self.verdicts[line]:
+                        continue
+                    order = s.drives()
+                    d = order.index(probe.i) if probe.i in order else len(order)
+                    t = self.cfg.search_task(line, d, probe.i, r)
+                    self.ahead[key] = t
+                    self._ahead_of[key] = len(s.completed)
+                    self.ahead_started += 1
+                    return t
+        return None
+
+    def _ranked(self, line: int, p, u: int) -> list:
+        """The next probes that the outcomes of the u runs in flight would decide, most
+        likely first (binomial weights from the probe's verdicts so far)."""
+        from math import comb
+        s = self.lines[line]
+        known = [self.verdicts[line][(p.i, r)] for r in range(p.r0, p.r0 + p.runs)
+                 if (p.i, r) in self.verdicts[line]]
+        state = (len(s.completed), len(known), u)
+        if self._guess.get(line, (None,))[0] == state:
+            return self._guess[line][1]
+        k, n = verdict_counts(known)
+        q = (k + 1) / (n + 2)
+        weight: dict = {}
+        for j in range(u + 1):
+            d = decide(self.spec, s.completed + [(p, k + j, n + u)])
+            if d.next is not None:
+                w = comb(u, j) * q ** j * (1 - q) ** (u - j)
+                weight[d.next] = weight.get(d.next, 0.0) + w
+        ranked = sorted(weight, key=lambda pr: (-weight[pr], pr.i, pr.r0))
+        self._guess[line] = (state, ranked)
+        return ranked
+
+    def drain_cancel(self) -> list:
+        """The tasks chosen ahead that no decision took (to stop where they run)."""
+        out, self.cancel = self.cancel, []
+        return out
 
     def write_record(self) -> None:
         """The search's record into the store (after every decision)."""
