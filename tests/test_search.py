@@ -444,18 +444,21 @@ def _scheduled(cfg, verdict_of, rng, ranks, monkeypatch):
     monkeypatch.setattr(searching.store, "write_task",
                         lambda out, task, result: written.append(task.task_id))
     work = searching.SearchWork(cfg, "unused.h5")
-    running, zombies = [], []
+    running, zombies, delivered = [], [], set()
     while not work.complete():
         while len(running) < ranks:
             t = work.take() or work.take_ahead()
             if t is None:
                 break
+            # a result once delivered is never computed again (kept or recorded)
+            assert (t.seed_key, t.params.f_ext) not in delivered
             running.append(t)
         pool = running + zombies
         assert pool, "the search stalled with nothing running"
         t = pool[rng.integers(len(pool))]
         (running if t in running else zombies).remove(t)
         work.finished(t, {"status": verdict_of(t), "wall_seconds": 1.0})
+        delivered.add((t.seed_key, t.params.f_ext))
         for c in work.drain_cancel():
             if c in running:
                 running.remove(c)
