@@ -216,3 +216,68 @@ def test_line_labels_name_scenes_and_booleans():
     # two switches at their defaults do not make "paper" when the third is unknown
     two = (("pair_image_y", False), ("boundary_substep", False))
     assert line_label(two) == "pair_image_y = false, boundary_substep = false"
+
+
+ARREST_CFG = """
+[model]
+N = 80
+phi = 1.4
+sigma_obs = 3.0
+f_ext = [1e-4, 1e-1]
+[run]
+realizations = 1
+t_max = 6000.0
+seed = 11
+energy_every = 5.0
+snapshot_every = 500.0
+checkpoint_every = 600.0
+[arrest]
+window = 300.0
+"""
+
+
+@pytest.fixture(scope="module")
+def arrested_first(tmp_path_factory):
+    """A store whose first task (lowest drive) arrests and whose second flows."""
+    d = tmp_path_factory.mktemp("arr")
+    (d / "a.toml").write_text(ARREST_CFG)
+    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "a.toml", "-o", "a.h5"],
+                       cwd=d, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    with store.open(d / "a.h5") as ens:
+        assert ens["c0000_r0000"].status == "arrested"
+        assert ens["c0001_r0000"].status == "flowing"
+    return d / "a.h5"
+
+
+@pytest.mark.parametrize("figure", ["displacement", "d2min", "neighbor-change", "nonaffine"])
+def test_snapshot_figures_default_to_a_flowing_task_and_name_an_arrested_one(arrested_first,
+                                                                               figure):
+    title = plot.draw(figure, arrested_first).axes[0].get_title()
+    assert "c0001_r0000" in title and "arrested" not in title
+    title = plot.draw(figure, arrested_first, task="c0000_r0000").axes[0].get_title()
+    assert "c0000_r0000 (arrested at t = " in title
+
+
+def test_pooling_refuses_one_realization_run_twice(tiny, tmp_path):
+    """Two stores made with the same seed hold the same realizations (same seed, same
+    diameters): pooling them would count each run twice."""
+    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", str(tiny / "c.toml"), "-o",
+                        str(tmp_path / "again.h5")], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    with pytest.raises(plot.PlotError, match="same realization twice"):
+        plot.render("flow-fraction", [tiny / "s.h5", tmp_path / "again.h5"],
+                    tmp_path / "x.png", pool=True)
+    # another seed: independent realizations, pooled
+    (tmp_path / "seed.toml").write_text(CFG.replace("seed = 3", "seed = 4"))
+    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "seed.toml", "-o", "b.h5"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    from pyflow.plot.ensemble_figs import _pooled_cells
+    with store.open(tiny / "s.h5") as a, store.open(tmp_path / "b.h5") as b:
+        cells = _pooled_cells([a, b], None)
+    assert sorted(c.finished for c in cells) == [4, 4, 4, 4]
+    from pyflow.studies.convergence import line_rows
+    with pytest.raises(ValueError, match="same realization twice"):
+        line_rows([tiny / "s.h5", tmp_path / "again.h5"], rule={"window": 100.0})

@@ -28,7 +28,7 @@ from .flow import critical_force, likelihood_critical_force, wilson_interval
 from .steady import steady_window
 
 __all__ = ["STATUSES", "FLOWING", "DECIDED", "RunMeans", "CellSummary", "run_means",
-           "cell_summary", "cell_key", "ESTIMATORS", "group_cells", "cells_of", "other_varying", "varying_keys", "lines", "line_critical_force",
+           "cell_summary", "cell_key", "ESTIMATORS", "duplicate_realization", "group_cells", "cells_of", "other_varying", "varying_keys", "lines", "line_critical_force",
            "abar_table", "steady_snapshots", "fmt_value", "line_label"]
 
 STATUSES = ("flowing", "arrested", "undecided", "unstable", "failed")
@@ -127,6 +127,25 @@ def cell_key(p, method: str = "euler") -> str:
     default 'euler', its method) as a string."""
     ident = p.identity() if method == "euler" else {**p.identity(), "method": method}
     return json.dumps(ident, sort_keys=True)
+
+
+def duplicate_realization(sources) -> str | None:
+    """Why a pool of stores must be refused, or None: sources is [(store name, records)];
+    two records of the same cell (parameters and method) with the same seed (entropy and
+    spawn key) are one realization run twice (two stores made with the same [run] seed),
+    not two independent runs, and would overstate every interval."""
+    seen: dict = {}
+    for name, records in sources:
+        for rec in records:
+            key = (cell_key(rec.params, getattr(rec, "method", "euler")), rec.seed_entropy,
+                   tuple(rec.seed_spawn_key))
+            if key in seen and seen[key][0] != name:
+                other, tid = seen[key]
+                return (f"the stores hold the same realization twice ({other} task {tid} and "
+                        f"{name} task {rec.task_id}: same parameters and seed); pool stores "
+                        "made with different [run] seed values, or different cells")
+            seen.setdefault(key, (name, rec.task_id))
+    return None
 
 
 def group_cells(records) -> list[tuple[object, list]]:

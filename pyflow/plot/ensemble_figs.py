@@ -22,11 +22,16 @@ def _pooled_cells(enss, select) -> list:
     """CellSummaries over several stores of one model: a cell (parameters and method)
     present in several stores pools their runs."""
     groups: dict = {}
+    chosen = []
     for ens in enss:
         try:
-            recs = ens.select(**select) if select else list(ens)
+            chosen.append((ens, ens.select(**select) if select else list(ens)))
         except StoreError as exc:
             raise PlotError(f"--{exc}") from None
+    why = red.duplicate_realization([(str(e.path), recs) for e, recs in chosen])
+    if why is not None:
+        raise PlotError(f"--pool: {why}")
+    for ens, recs in chosen:
         for rec in recs:
             key = red.cell_key(rec.params, rec.method)
             groups.setdefault(key, (rec.params, rec.method, []))[2].append((ens, rec.task_id))

@@ -18,8 +18,23 @@ __all__ = ["fig_displacement", "fig_d2min", "fig_neighbor_change", "fig_nonaffin
            "fig_energy", "pick_task", "snapshot_pair"]
 
 
+#: the default task's preference: a run that moves shows displacements, D2min and
+#: neighbour changes; an arrested one shows round-off
+_PREFERENCE = ("flowing", "undecided", "arrested", "unstable", "failed")
+
+
+def task_label(rec) -> str:
+    """A task's id as figure titles show it, with its verdict unless it flowed."""
+    if rec.status == "flowing":
+        return rec.task_id
+    if rec.status == "arrested":
+        return f"{rec.task_id} (arrested at t = {rec.arrest_time:g})"
+    return f"{rec.task_id} ({rec.status})"
+
+
 def pick_task(ens, opt, need_snapshots: int = 0):
-    """The record of --task, or the first task with enough snapshots."""
+    """The record of --task, or the first flowing task with enough snapshots (then
+    undecided, then any other: an arrested run's maps are round-off)."""
     hint = "(set [run] snapshot_times or snapshot_every)"
     if opt.task is not None:
         if opt.task not in ens:
@@ -33,9 +48,16 @@ def pick_task(ens, opt, need_snapshots: int = 0):
         return rec
     if not len(ens):
         raise PlotError(f"{ens.path} holds no finished task")
+    best = None
     for rec in ens:
         if len(rec.snapshot_times) >= need_snapshots:
-            return rec
+            rank = _PREFERENCE.index(rec.status) if rec.status in _PREFERENCE else 9
+            if best is None or rank < best[0]:
+                best = (rank, rec)
+            if rank == 0:
+                break
+    if best is not None:
+        return best[1]
     raise PlotError(f"no task in {ens.path} has {need_snapshots} snapshots, which this "
                     f"figure needs {hint}")
 
@@ -95,7 +117,7 @@ def snapshot_pair(ens, opt) -> Pair:
     if k1 >= len(t):
         raise PlotError(f"task {rec.task_id}: no snapshot after t = {t[k0]:g} (snapshots at "
                         f"{t[0]:g} ... {t[-1]:g})")
-    return Pair(rec.task_id, rec.geometry, rec.final.diameters, s.positions[k0],
+    return Pair(task_label(rec), rec.geometry, rec.final.diameters, s.positions[k0],
                 s.positions[k1], s.image[k0], s.image[k1], s.image_y[k0], s.image_y[k1],
                 float(t[k0]), float(t[k1]))
 

@@ -209,9 +209,14 @@ def line_rows(paths, rule=DEFAULT_RULE) -> list[dict]:
     numbers of docs/results.md), with the runs per drive and their stored cost."""
     from ..analysis.ensemble import line_label, lines
     from .results import line_report
-    cells, seconds = [], {}
+    from ..analysis.ensemble import duplicate_realization
+    cells, seconds, sources = [], {}, []
     for path in paths:
         with store.open(path) as ens:
+            sources.append((str(path), list(ens)))
+            why = duplicate_realization(sources)
+            if why is not None:
+                raise ValueError(why)
             cells += _cells(ens, rule)
             for rec in ens:
                 k = (rec.params.N, rec.params.sigma_obs)
