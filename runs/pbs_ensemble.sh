@@ -63,8 +63,12 @@ say() { echo "pyflow batch [job ${PBS_JOBID:-?}, #$CHAIN_INDEX]: $*" >&2; }
 count_tasks() {
   "$PY" -m pyflow.ensemble summary "$OUT" --json 2>/dev/null | "$PY" -c '
 import json, sys
-rows = json.load(sys.stdin)
-print(sum(r["finished"] for r in rows), sum(r["realizations"] for r in rows))' \
+d = json.load(sys.stdin)
+if isinstance(d, dict):     # a drive search: complete when every line has stopped
+    done = sum(r["finished"] for r in d["rows"])
+    print(done, done + (0 if all(s["stopped"] for s in d["searches"]) else 1))
+else:
+    print(sum(r["finished"] for r in d), sum(r["realizations"] for r in d))' \
     2>/dev/null || echo "0 0"
 }
 
@@ -117,6 +121,10 @@ say "the run exited with $rc; $after of $total tasks finished ($(( after - befor
 
 # complete whatever the exit code: a rank may be ended by a late SIGTERM after the last task
 if [ "$rc" = 0 ] || { [ "$total" -gt 0 ] && [ "$after" -ge "$total" ]; }; then
+  if [ "$rc" = 3 ]; then
+    say "the study is complete, with failed or unstable tasks (listed above): not resubmitting"
+    exit 3
+  fi
   say "the study is complete"; exit 0
 fi
 [ "$RESUBMIT" = 1 ] || exit "$rc"

@@ -290,7 +290,10 @@ def test_unstable_task_is_recorded_and_others_go_on(tmp_path):
         r.stderr and "safe value is 0.1" in r.stderr
     (tmp_path / "u.toml").write_text(cfg)
     r = run_cli(["u.toml", "-o", "u.h5"], np_=2, cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
+    # the study finishes, says which tasks did not and why, and exits with 3
+    assert r.returncode == 3, r.stderr
+    assert "3 of 6 tasks did not run to their verdict" in r.stderr
+    assert all(f"c0001_r000{i} unstable: step " in r.stderr for i in range(3)), r.stderr
     with store.open(tmp_path / "u.h5") as ens:
         st = {rec.task_id: rec.status for rec in ens}
         assert all(st[f"c0000_r000{i}"] in ("flowing", "arrested", "undecided") for i in range(3))
@@ -340,6 +343,9 @@ def test_arrest_rule_on_synthetic_traces():
     (("N = 80", "N = 1"), "[model] delta = 0.15 needs N >= 2"),
     (("sigma_obs = 3.0", "sigma_obs = 30.0"), "[model] sigma_obs = 30.0 does not fit"),
     (("f_ext = [1e-4, 1e-2]", "f_ext = [1, 1.0]"), "same parameters twice"),
+    (("N = 80", "N = 80\ndelta = 0.8"), "[model] delta = 0.8: at N = 80 almost every "
+     "realization draws a non-positive diameter"),
+    (("N = 80", "N = 900\ndelta = 0.5"), "allowed range delta <= 0.412"),
 ])
 def test_config_rejects_what_every_task_would_fail_on(edit, key):
     with pytest.raises(ConfigError, match=re.escape(key)):

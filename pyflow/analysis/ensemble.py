@@ -212,7 +212,7 @@ def line_critical_force(cells: list[CellSummary], strict: bool = False,
     'resolved': what the drives do resolve when an end of the interval is open."""
     if estimator not in ESTIMATORS:
         raise ValueError(f"estimator = {estimator!r}: allowed {ESTIMATORS}")
-    cells = [c for c in cells if c.decided > 0] if estimator == "likelihood" else cells
+    cells = [c for c in cells if c.decided > 0]    # a drive whose runs all failed says nothing
     f = [c.params.f_ext for c in cells]
     k = [c.counts["flowing"] if strict else c.flowing for c in cells]
     n = [c.decided for c in cells]

@@ -181,6 +181,19 @@ def _cell_hash(p: Params) -> int:
     return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")
 
 
+def _fails_almost_always(N: int, delta: float) -> bool:
+    """A Gaussian sample of N diameters 1 + delta z has a diameter <= 0 with probability
+    1 - Phi(1/delta)^N (pyflow.engine.geometry.diameters; its rescaling to exact moments
+    moves this little): above 0.999 every task of a cell would fail."""
+    return delta > _delta_max(N, 0.999)
+
+
+def _delta_max(N: int, p_fail: float) -> float:
+    """The delta at which a sample of N diameters fails with probability p_fail."""
+    from scipy.special import ndtri
+    return 1.0 / float(ndtri((1.0 - p_fail) ** (1.0 / N)))
+
+
 def _typed(table: str, key: str, value, kind):
     where = f"[{table}] {key}"
     if kind is int:
@@ -292,6 +305,13 @@ def parse_config(text: str) -> EnsembleConfig:
         seen[key] = p
         if p.delta > 0 and p.N < 2:
             raise ConfigError(f"[model] delta = {p.delta!r} needs N >= 2 (N = {p.N})")
+        if p.delta > 0 and _fails_almost_always(p.N, p.delta):
+            raise ConfigError(
+                f"[model] delta = {p.delta!r}: at N = {p.N} almost every realization draws "
+                "a non-positive diameter (a Gaussian sample of N diameters of mean 1 and "
+                f"std delta), so every task would fail; allowed range delta <= "
+                f"{_delta_max(p.N, 0.999):.3g} (more than 1 in 1000 samples valid), and "
+                f"delta <= {_delta_max(p.N, 0.01):.3g} for fewer than 1% failed tasks")
         # the box depends on the sample only through sum sigma^2 = N (1 + delta^2)
         try:
             channel_box(p, np.full(p.N, math.sqrt(1.0 + p.delta**2)))

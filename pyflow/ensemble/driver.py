@@ -39,7 +39,7 @@ __all__ = ["main", "run_ensemble", "summary_table", "wilson_interval"]
 
 TAG_READY, TAG_CKPT, TAG_RESULT, TAG_STOPPED, TAG_TASK, TAG_STOP, TAG_DONE, TAG_CANCEL = \
     range(1, 9)
-EXIT_CONFIG, EXIT_SIGINT, EXIT_SIGTERM = 2, 130, 143
+EXIT_CONFIG, EXIT_FAILED, EXIT_SIGINT, EXIT_SIGTERM = 2, 3, 130, 143
 
 _stop_signal = {"sig": 0}
 
@@ -441,6 +441,8 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
         code = _guard(comm, size, _root, comm, MPI, cfg, out, work, log_every, pend)
         if code == 0 and not quiet:
             _closing_report(out)
+        if code == 0 and _failed_report(out):
+            code = EXIT_FAILED
         if size > 1:
             # no rank reaches MPI_Finalize (where SIGTERM is back at its default action)
             # before the others are done: a late TERM would kill a finished worker and
@@ -454,6 +456,30 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
             signal.signal(s, h)
 
 
+def _failed_report(out: Path, most: int = 10) -> int:
+    """Print the tasks of the store that failed or were unstable, with the first line of
+    their reason; returns their number (the run's exit code is then EXIT_FAILED)."""
+    with store.open(out) as ens:
+        bad = [(r.task_id, r.status, r.error) for r in ens if r.status in ("failed",
+                                                                          "unstable")]
+        total = len(ens)
+    if not bad:
+        return 0
+    print(f"pyflow.ensemble: {len(bad)} of {total} tasks did not run to their verdict "
+          "(left out of every flow fraction):", file=sys.stderr)
+    for tid, st, err in bad[:most]:
+        lines = [x for x in err.strip().splitlines() if x.strip()]
+        why = lines[-1] if st == "failed" and lines else (lines[0] if lines else "")
+        print(f"  {tid} {st}: {why}", file=sys.stderr)
+    if len(bad) > most:
+        print(f"  ... and {len(bad) - most} more (python -m pyflow.ensemble summary {out} "
+              "counts them; pyflow.store.open(...)[task].error holds each reason)",
+              file=sys.stderr)
+    print(f"pyflow.ensemble: exit code {EXIT_FAILED}: the study finished with failed tasks",
+          file=sys.stderr, flush=True)
+    return len(bad)
+
+
 def _closing_report(out: Path) -> None:
     """The flow-fraction table, f_c and the flow-fraction plot of a finished run."""
     cells = cell_summaries(out)
@@ -463,6 +489,9 @@ def _closing_report(out: Path) -> None:
     for line in search_report(out):
         print(line)
     from ..plot import PlotError, render
+    if not any(c.decided for c in cells[0]):
+        print("no flow-fraction plot: no run was decided (every task failed or was unstable)")
+        return
     try:
         png = render("flow-fraction", out, out.with_name(out.stem + "_flow_fraction.png"))
         print(f"flow-fraction plot: {png}")
