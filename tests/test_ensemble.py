@@ -165,7 +165,9 @@ def test_summary_command(tiny_runs):
     d, _, _ = tiny_runs
     r = run_cli(["summary", "one.h5"], cwd=d)
     assert r.returncode == 0, r.stderr
-    assert "critical force f_c" in r.stdout
+    assert "critical force f_c [phi = 1.2]: " in r.stdout     # never a bare [all]
+    assert "key: real = realizations, fin = finished" in r.stdout
+    assert "incomplete" not in r.stdout
     rows = summary_table(d / "one.h5")
     assert [row["f_ext"] for row in rows] == [1e-4, 1e-2]
     for row in rows:
@@ -258,6 +260,8 @@ def test_signal_checkpoints_and_resume_is_bit_identical(long_reference, sig, nam
         n_done = len(ens)
         assert ens.provenance["finished"] == ""
     assert 1 <= n_done < 6
+    r = run_cli(["summary", out], cwd=d)            # a stopped store says so
+    assert r.returncode == 0 and f"incomplete: {n_done} of 6 tasks finished" in r.stdout
     r = run_cli(["long.toml", "-o", out], np_=2, cwd=d)
     assert r.returncode == 0, r.stderr
     assert f"{n_done} already finished" in r.stderr
@@ -346,10 +350,24 @@ def test_arrest_rule_on_synthetic_traces():
     (("N = 80", "N = 80\ndelta = 0.8"), "[model] delta = 0.8: at N = 80 almost every "
      "realization draws a non-positive diameter"),
     (("N = 80", "N = 900\ndelta = 0.5"), "allowed range delta <= 0.412"),
+    (("f_ext = [1e-4, 1e-2]", "f_ext = [-1e-3, 1e-2]"), "[model] f_ext = -0.001: allowed "
+     "range f_ext >= 0"),
 ])
 def test_config_rejects_what_every_task_would_fail_on(edit, key):
     with pytest.raises(ConfigError, match=re.escape(key)):
         parse_config(TINY.replace(*edit))
+
+
+def test_an_obstacle_that_leaves_less_than_a_disk_to_the_walls_is_warned_of():
+    from pyflow.ensemble.config import ConfigWarning
+    narrow = TINY.replace("N = 80", "N = 400").replace("sigma_obs = 3.0", "sigma_obs = 10.0")
+    with pytest.warns(ConfigWarning, match=r"sigma_obs = 10.0 at N = 400.*leaves 0\.\d\d "
+                      "mean diameters to each wall"):
+        parse_config(narrow)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        parse_config(TINY.replace("N = 80", "N = 400"))   # 2.6 diameters each side
 
 
 def test_stored_images_match_stored_positions(tiny_runs):

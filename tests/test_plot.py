@@ -281,3 +281,94 @@ def test_pooling_refuses_one_realization_run_twice(tiny, tmp_path):
     from pyflow.studies.convergence import line_rows
     with pytest.raises(ValueError, match="same realization twice"):
         line_rows([tiny / "s.h5", tmp_path / "again.h5"], rule={"window": 100.0})
+
+
+def _overlaps(fig) -> list:
+    """Pairs of tick labels of one axis whose drawn boxes intersect."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    r = canvas.get_renderer()
+    bad = []
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            boxes = [(t.get_text(), t.get_window_extent(r)) for t in
+                     axis.get_ticklabels(which="both") if t.get_visible() and t.get_text()]
+            for i in range(len(boxes)):
+                for j in range(i + 1, len(boxes)):
+                    if boxes[i][1].overlaps(boxes[j][1]):
+                        bad.append((boxes[i][0], boxes[j][0]))
+    return bad
+
+
+@pytest.fixture(scope="module")
+def narrow(tmp_path_factory):
+    """Drives within a decade (3e-4 to 1.2e-3): matplotlib labels the minor ticks."""
+    d = tmp_path_factory.mktemp("narrow")
+    (d / "n.toml").write_text(CFG.replace("f_ext = [1e-3, 1e-2]",
+                                          "f_ext = [3e-4, 4e-4, 6e-4, 8e-4, 1.2e-3]")
+                              .replace("realizations = 2", "realizations = 1")
+                              .replace("phi = [1.0, 1.2]", "phi = 1.2"))
+    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "n.toml", "-o", "n.h5"],
+                       cwd=d, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return d / "n.h5"
+
+
+@pytest.mark.parametrize("figure", ["flow-fraction", "drag", "drag-velocity"])
+def test_tick_labels_do_not_overlap(tiny, narrow, arrested_first, figure):
+    """Drawn alone and into a small Axes of a user's figure (3.2 x 2.6 in), from drives
+    within a decade and over three decades: no two tick labels of an axis overlap (the
+    minor ticks of a short log axis were labelled and collided)."""
+    from matplotlib.figure import Figure
+    for path in (tiny / "s.h5", narrow, arrested_first):
+        small = Figure(figsize=(3.2, 2.6))
+        for fig in (plot.draw(figure, path), plot.draw(figure, path, ax=small.add_subplot())):
+            assert _overlaps(fig) == [], (figure, path.name, _overlaps(fig))
+            labels = [t.get_text() for t in fig.axes[0].xaxis.get_ticklabels() if t.get_text()]
+            assert len(labels) >= 2
+
+
+def test_abar_lags_are_the_papers_by_default():
+    from pyflow.analysis.ensemble import PAPER_LAGS, default_lags
+    assert default_lags(np.arange(0.0, 2001.0, 100.0)) == (PAPER_LAGS, False)
+    assert default_lags(np.arange(0.0, 601.0, 50.0)) == ((100.0, 300.0), False)
+    lags, fallback = default_lags(np.arange(0.0, 701.0, 70.0))
+    assert fallback and lags == (70.0, 280.0)
+    from pyflow.studies.results import anisotropy_report
+    import inspect
+    assert inspect.signature(anisotropy_report).parameters["lags"].default == PAPER_LAGS
+
+
+def test_abar_lags_each_have_their_marker(tiny):
+    fig = plot.draw("anisotropy", tiny / "s.h5", lags=(50.0, 100.0, 200.0),
+                    select={"phi": [1.2], "f_ext": [1e-3]})
+    markers = [c.lines[0].get_marker() for c in fig.axes[0].containers]
+    assert len(markers) == len(set(markers)) >= 2
+
+
+def test_flow_fraction_legend_gives_the_interval_open_or_not(tiny, arrested_first):
+    from pyflow.analysis import ensemble as red
+    from pyflow.analysis.flow import fc_text
+    for path in (tiny / "s.h5", arrested_first):
+        fig = plot.draw("flow-fraction", path)
+        labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+        with store.open(path) as ens:
+            for key, cs in red.lines(red.cells_of(ens), "f_ext").items():
+                fc = red.line_critical_force(cs)
+                if np.isfinite(fc["f_c"]):
+                    want = fc_text(fc, digits=2, scan="drives")
+                    assert any(want in lab for lab in labels), (want, labels)
+                    assert "to" in want           # both ends said, "open" when open
+
+
+def test_plot_refusals_print_no_tex(tmp_path):
+    cfg = CFG.replace("f_ext = [1e-3, 1e-2]", "f_ext = [0.0, 1e-2]").replace(
+        "realizations = 2", "realizations = 1").replace("t_max = 600.0", "t_max = 100.0")
+    (tmp_path / "z.toml").write_text(cfg)
+    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "z.toml", "-o", "z.h5"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([sys.executable, "-m", "pyflow.plot", "flow-fraction", "z.h5", "-o",
+                        "z.png"], cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 2 and "phi = 1:" in r.stderr and "$" not in r.stderr, r.stderr

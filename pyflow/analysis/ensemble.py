@@ -28,7 +28,7 @@ from .flow import critical_force, likelihood_critical_force, wilson_interval
 from .steady import steady_window
 
 __all__ = ["STATUSES", "FLOWING", "DECIDED", "RunMeans", "CellSummary", "run_means",
-           "cell_summary", "cell_key", "ESTIMATORS", "duplicate_realization", "group_cells", "cells_of", "other_varying", "varying_keys", "lines", "line_critical_force",
+           "cell_summary", "cell_key", "ESTIMATORS", "PAPER_LAGS", "default_lags", "duplicate_realization", "group_cells", "cells_of", "other_varying", "varying_keys", "lines", "line_critical_force",
            "abar_table", "steady_snapshots", "fmt_value", "line_label"]
 
 STATUSES = ("flowing", "arrested", "undecided", "unstable", "failed")
@@ -235,6 +235,27 @@ def line_critical_force(cells: list[CellSummary], strict: bool = False,
     else:
         fc["resolved"] = f"{fc['f_c']:.3g} (95% interval {fc['low']:.3g} to {fc['high']:.3g})"
     return fc
+
+
+#: the lags of A-bar in the paper's anisotropy figure (t0): the default of every A-bar
+#: table and figure (pyflow.plot anisotropy, pyflow.results anisotropy)
+PAPER_LAGS = (100.0, 300.0, 1200.0)
+
+
+def default_lags(snapshot_times) -> tuple[tuple, bool]:
+    """(lags, fallback): the paper's lags that are whole numbers of the snapshot
+    spacing and shorter than the series; if none is, 1, 4 and 16 spacings (fallback
+    True: the caller says so)."""
+    t = np.asarray(snapshot_times, np.float64)
+    if len(t) < 2:
+        return (), True
+    spacing = float(np.median(np.diff(t)))
+    span = float(t[-1] - t[0])
+    fit = tuple(lag for lag in PAPER_LAGS if lag < span and
+                math.isclose(lag / spacing, round(lag / spacing), rel_tol=1e-9))
+    if fit:
+        return fit, False
+    return tuple(spacing * m for m in (1, 4, 16) if m < len(t)), True
 
 
 def steady_snapshots(rec) -> tuple[np.ndarray, object]:

@@ -37,12 +37,16 @@ from ..engine.simulation import CG_MAXITER, METHODS
 from ..store.layout import task_id
 from .search import SearchSpec
 
-__all__ = ["ConfigError", "EnsembleConfig", "Task", "DEFAULT_CONFIG", "load_config",
+__all__ = ["ConfigError", "ConfigWarning", "EnsembleConfig", "Task", "DEFAULT_CONFIG", "load_config",
            "parse_config"]
 
 
 class ConfigError(ValueError):
     """An invalid ensemble configuration; the message names the key."""
+
+
+class ConfigWarning(UserWarning):
+    """A valid configuration that is probably not what the user means."""
 
 
 #: the embedded default: a small yield-drag scan at the paper's phi = 1.2 that
@@ -312,11 +316,23 @@ def parse_config(text: str) -> EnsembleConfig:
                 f"std delta), so every task would fail; allowed range delta <= "
                 f"{_delta_max(p.N, 0.999):.3g} (more than 1 in 1000 samples valid), and "
                 f"delta <= {_delta_max(p.N, 0.01):.3g} for fewer than 1% failed tasks")
+        if p.f_ext < 0:
+            raise ConfigError(f"[model] f_ext = {p.f_ext!r}: allowed range f_ext >= 0 (the "
+                              "drive points along +x; every reduction reads the flow that "
+                              "way)")
         # the box depends on the sample only through sum sigma^2 = N (1 + delta^2)
         try:
-            channel_box(p, np.full(p.N, math.sqrt(1.0 + p.delta**2)))
+            box = channel_box(p, np.full(p.N, math.sqrt(1.0 + p.delta**2)))
         except ValueError as exc:
             raise ConfigError(f"[model] {exc}") from None
+        gap = 0.5 * (box[1] - 2.0 * (p.w if p.walls else 0.0) - p.sigma_obs)
+        if p.sigma_obs > 0 and p.walls and gap < 1.0:
+            import warnings
+            warnings.warn(ConfigWarning(
+                f"[model] sigma_obs = {p.sigma_obs!r} at N = {p.N}, phi = {p.phi!r}: the "
+                f"obstacle leaves {gap:.2f} mean diameters to each wall (L_y = "
+                f"{box[1]:.3g}): the flow past it is single file, not the paper's "
+                "channel flow; raise N or lower sigma_obs"), stacklevel=2)
 
     # [run]
     run = data["run"]

@@ -28,7 +28,7 @@ from .config import ConfigError, EnsembleConfig, load_config, parse_config
 from .extend import check_states, extension_error, extension_provenance, pending, resume_point
 from ..analysis.flow import wilson_interval
 from . import launch
-from .summary import (cell_summaries, critical_forces, format_table, search_report,
+from .summary import (TABLE_KEY, cell_summaries, critical_forces, format_table, search_report,
                       store_estimator, summary_command, summary_rows, summary_table)
 from .progress import Progress
 from .provenance import canonical, now, provenance
@@ -484,6 +484,7 @@ def _closing_report(out: Path) -> None:
     """The flow-fraction table, f_c and the flow-fraction plot of a finished run."""
     cells = cell_summaries(out)
     print(format_table(summary_rows(*cells)))
+    print(TABLE_KEY)
     for line in critical_forces(cells[0], estimator=store_estimator(out)):
         print(line)
     for line in search_report(out):

@@ -121,7 +121,8 @@ def critical_forces(path_or_cells, at: float | None = None, rule=None,
     for key, cs in lines(cells, "f_ext").items():
         if any(c.params.f_ext <= 0 for c in cs):
             continue
-        where = line_label(key, tex=False) or "all"
+        # a store with one line names its phi (nothing else varies): never a bare "all"
+        where = line_label(key, tex=False) or f"phi = {cs[0].params.phi:g}"
         fc = line_critical_force(cs, strict=strict, estimator=estimator or "interpolation")
         out.append(f"critical force f_c [{where}]: {fc['resolved']}")
     return out
@@ -145,7 +146,7 @@ def search_lines(path) -> list[dict] | None:
     out = []
     for s in searches:
         label = line_label(tuple((k, s.method if k == "method" else getattr(s.params, k))
-                                 for k in vary), tex=False) or "all"
+                                 for k in vary), tex=False) or f"phi = {s.params.phi:g}"
         out.append({"line": label, "stopped": s.stopped, "probes": len(s.probes),
                     "runs": s.runs, "core_hours": secs.get(s.line, 0.0) / 3600.0,
                     **{k: (None if math.isnan(v) else v)
@@ -175,6 +176,36 @@ def search_report(path) -> list[str]:
         out.append(f"search [{r['line']}]: {how}; {r['probes']} probe(s), {r['runs']} "
                    f"run(s), {r['core_hours']:.3g} core-hours (this machine's)")
     return out
+
+
+#: what the table's short column names mean (printed under it)
+TABLE_KEY = ("key: real = realizations, fin = finished, flow / arr / und = flowing / "
+             "arrested / undecided (neither rule\n     fired by t_max), unst = unstable, "
+             "fail = failed; flow_frac = (flow + und) / (flow + und + arr)\n     with its "
+             "95% Wilson interval; <t_arrest>, <drag_x>, <v_x>, <E/N>: means over the "
+             "cell's runs\n     (docs/ensemble.md, \"Summary\")")
+
+
+def completeness(path) -> str | None:
+    """A line saying that the store is not complete (tasks or searches still to run),
+    or None when it is."""
+    with store.open(path) as ens:
+        cfg = parse_config(ens.config_text)
+        done, flying = len(ens), len(ens.checkpoints)
+        if cfg.search is not None:
+            lines = ens.searches or []
+            going = [s for s in lines if not s.stopped]
+            if lines and not going:
+                return None
+            return (f"incomplete: {len(going) if lines else len(cfg.cells)} of "
+                    f"{len(cfg.cells)} search(es) still going ({done} task(s) finished); "
+                    "rerun the run's command to finish: the f_c lines are provisional")
+        total = len(cfg.tasks())
+    if done >= total:
+        return None
+    return (f"incomplete: {done} of {total} tasks finished ({flying} checkpointed in "
+            "flight); rerun the run's command to finish: the counts and f_c lines are "
+            "provisional")
 
 
 def format_table(rows: list[dict]) -> str:
@@ -227,12 +258,16 @@ def summary_command(argv) -> int:
             print(json.dumps({"rows": rows, "critical_forces": fc_lines,
                               "searches": searches}, indent=1))
         return 0
+    note = completeness(a.store)
+    if note is not None:
+        print(note)
     if a.at is not None:
         print(f"as read at t = {a.at:g} (pyflow/ensemble/reading_time.py):")
     if rule is not None:
         print("read with the arrest rule " + ", ".join(f"{k} = {v:g}" for k, v in rule.items())
               + " (the others as stored; pyflow/ensemble/reading_time.py):")
     print(format_table(rows))
+    print(TABLE_KEY)
     for line in fc_lines:
         print(line)
     for line in search_report(a.store):

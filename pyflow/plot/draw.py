@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["L_UNIT", "T_UNIT", "new_axes", "channel", "disks", "line_label"]
+__all__ = ["L_UNIT", "T_UNIT", "new_axes", "channel", "disks", "line_label", "tidy_ticks"]
 
 from ..analysis.ensemble import line_label  # noqa: E402  (the labels of the figures)
 
@@ -60,3 +60,27 @@ def disks(ax, pos, d, box, values=None, colors=None, cmap="viridis", **kw):
         coll.set_facecolors(np.asarray(colors, dtype=object)[idx].tolist())
     ax.add_collection(coll)
     return coll
+
+
+def tidy_ticks(ax, n_linear: int = 5) -> None:
+    """Tick labels that do not overlap: on a log axis, labels at the decades only when the
+    view spans two or more (matplotlib otherwise labels minor ticks too, which collide
+    on a short axis), else at 1, 2 and 5 times the decades; on a linear axis at most
+    n_linear labels in scientific notation.  Call after the data are drawn."""
+    import math
+    from matplotlib.ticker import (LogFormatterSciNotation, LogLocator, MaxNLocator,
+                                   NullFormatter, ScalarFormatter)
+    for axis in (ax.xaxis, ax.yaxis):
+        if axis.get_scale() == "log":
+            lo, hi = sorted(axis.get_view_interval())
+            if lo > 0 and math.log10(hi / lo) < 2:
+                axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+                axis.set_major_formatter(LogFormatterSciNotation(labelOnlyBase=False))
+            else:
+                axis.set_major_locator(LogLocator())
+            axis.set_minor_formatter(NullFormatter())
+        elif axis.get_scale() == "linear":
+            axis.set_major_locator(MaxNLocator(n_linear))
+            f = ScalarFormatter(useMathText=True)
+            f.set_powerlimits((-3, 3))
+            axis.set_major_formatter(f)

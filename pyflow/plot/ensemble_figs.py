@@ -10,8 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis import ensemble as red
+from ..analysis.flow import fc_text
 from ..store import StoreError
-from .draw import line_label, new_axes
+from .draw import line_label, new_axes, tidy_ticks
 from .errors import PlotError
 
 __all__ = ["store_lines", "estimators", "fig_flow_fraction", "fig_drag", "fig_drag_velocity",
@@ -84,7 +85,7 @@ def fig_flow_fraction(enss, opt, ax=None):
     for (pre, by_line), est in zip(store_lines(enss, opt), estimators(enss, opt)):
         for key, cs in sorted(by_line.items(), key=lambda kv: str(kv[0])):
             if any(c.params.f_ext <= 0 for c in cs):
-                raise PlotError(f"{line_label(key)}: the flow-fraction figure needs "
+                raise PlotError(f"{line_label(key, tex=False)}: the flow-fraction figure needs "
                                 "f_ext > 0 (log axis)")
             cs = [c for c in cs if c.decided > 0]
             f = np.array([c.params.f_ext for c in cs])
@@ -93,14 +94,17 @@ def fig_flow_fraction(enss, opt, ax=None):
             hi = np.array([c.ff_high for c in cs])
             lab = pre + line_label(key)
             fc = red.line_critical_force(cs, estimator=est) if cs else {"f_c": math.nan}
-            if math.isfinite(fc["f_c"]):
-                lab += rf", $f_c \approx$ {fc['f_c']:.2g}"
+            if cs and (math.isfinite(fc["f_c"]) or fc.get("below_range")):
+                lab += ", $f_c$ " + (fc_text(fc, digits=2, scan="drives")
+                                     if math.isfinite(fc["f_c"]) else
+                                     f"< {min(c.params.f_ext for c in cs):.2g}")
             ax.errorbar(f, frac, yerr=[frac - lo, hi - frac], marker="o", capsize=3,
                         label=lab)
     ax.set_xscale("log")
     ax.set_ylim(-0.05, 1.05)
     ax.set_xlabel(r"$f^{\rm ext}$ [$\epsilon/\bar\sigma$]")
     ax.set_ylabel("flow fraction (95% Wilson)")
+    tidy_ticks(ax)
     ax.legend(fontsize=7)
     ax.set_title(opt.title or "fraction of flowing runs", fontsize=9)
     return fig
@@ -131,6 +135,7 @@ def fig_drag(enss, opt, ax=None):
     ax.set_yscale("log")
     ax.set_xlabel(r"$f^{\rm ext}$ [$\epsilon/\bar\sigma$]")
     ax.set_ylabel(r"drag $F_x$ [$\epsilon/\bar\sigma$]")
+    tidy_ticks(ax)
     ax.legend(fontsize=7)
     ax.set_title(opt.title or "force of the particles on the obstacle", fontsize=9)
     return fig
@@ -166,6 +171,7 @@ def fig_drag_velocity(enss, opt, ax=None):
     ax.set_ylim(bottom=0)
     ax.set_xlabel(r"mean velocity $\langle v_x \rangle$ [$\bar\sigma/t_0$]")
     ax.set_ylabel(r"drag $F_x$ [$\epsilon/\bar\sigma$]")
+    tidy_ticks(ax, n_linear=4)
     ax.legend(fontsize=7)
     ax.set_title(opt.title or "drag against velocity (per-run means)", fontsize=9)
     return fig
@@ -189,8 +195,11 @@ def fig_anisotropy(ens, opt, ax=None):
         raise PlotError(f"no task in {ens.path} has snapshots; A-bar needs snapshot series "
                         "(set [run] snapshot_every)")
     t = with_snaps[0].snapshot_times
-    spacing = float(np.median(np.diff(t)))
-    lags = opt.lags or tuple(spacing * m for m in (1, 4, 16) if m < len(t))
+    lags, note = opt.lags, ""
+    if lags is None:
+        lags, fallback = red.default_lags(t)
+        note = f" (lags of the snapshots: the paper's {red.PAPER_LAGS} do not fit)" \
+            if fallback else ""
     lines = anisotropy_data(ens, lags, opt.select)
     if not any(lag in per for table in lines.values() for per in table.values()
                for lag in lags):
@@ -198,13 +207,15 @@ def fig_anisotropy(ens, opt, ax=None):
                         f"{ens.path}")
     fig, ax = new_axes(ax, wide=False)
     styles = ("-", "--", ":", "-.")
+    markers = ("o", "s", "^", "D", "v", "P")
     for n, (combo, table) in enumerate(lines.items()):
         pre = line_label(combo) + ", " if combo else ""
         for i, lag in enumerate(lags):
             pts = [(dl, *table[dl][lag][:2]) for dl in sorted(table) if lag in table[dl]]
             if pts:
                 x, y, e = np.array(pts).T
-                ax.errorbar(x, y, yerr=np.nan_to_num(e), marker="o", capsize=3,
+                ax.errorbar(x, y, yerr=np.nan_to_num(e), marker=markers[i % len(markers)],
+                            capsize=3,
                             color=f"C{n}" if combo else None,
                             ls=styles[i % len(styles)] if combo else "-",
                             label=pre + rf"$\Delta t$ = {lag:g}")
@@ -212,5 +223,5 @@ def fig_anisotropy(ens, opt, ax=None):
     ax.set_ylabel(r"$\overline{A}$")
     ax.set_ylim(bottom=0)
     ax.legend(fontsize=8)
-    ax.set_title(opt.title or r"anisotropy of non-affine displacements", fontsize=9)
+    ax.set_title(opt.title or r"anisotropy of non-affine displacements" + note, fontsize=9)
     return fig

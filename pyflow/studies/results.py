@@ -233,7 +233,7 @@ def format_yield_drag(rep) -> str:
 
 # ---- anisotropy ----------------------------------------------------------------------
 
-def anisotropy_report(path, lags=(100.0, 300.0, 1200.0), local_bins=None) -> dict:
+def anisotropy_report(path, lags=red.PAPER_LAGS, local_bins=None) -> dict:
     """{line: {delta: {lag: (A-bar, error over runs, pairs, runs, runs left out)}}}, one
     line per combination of the parameters other than delta that the store varies
     (usually one line, key ()); pyflow.analysis.ensemble.abar_table; local_bins: see
