@@ -95,7 +95,9 @@ def main(argv=None) -> int:
     try:
         n = export_task(a.store, a.task, out, final_only=a.final)
     except (KeyError, OSError, store.StoreError) as exc:
-        print(f"pyflow.export: error: {exc}", file=sys.stderr)
+        # a KeyError's str() quotes its message: print the message itself
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"pyflow.export: error: {msg}", file=sys.stderr)
         return 2
     print(f"{out}: {n} frame(s)")
     return 0

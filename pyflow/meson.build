@@ -47,6 +47,7 @@ py.install_sources(
     'ensemble/driver.py',
     'ensemble/extend.py',
     'ensemble/launch.py',
+    'ensemble/listing.py',
     'ensemble/progress.py',
     'ensemble/provenance.py',
     'ensemble/reading_time.py',

@@ -206,6 +206,52 @@ def test_bad_config_fails_cleanly_and_touches_nothing(tiny_runs, tmp_path, edit,
     assert target.stat().st_mtime_ns == stamp
 
 
+def test_a_changed_config_names_the_key_and_how_to_add_runs(tiny_runs, tmp_path):
+    d, _, _ = tiny_runs
+    (d / "more.toml").write_text(TINY.replace("realizations = 3", "realizations = 5"))
+    before = store_bytes(d / "one.h5")
+    r = run_cli(["more.toml", "-o", "one.h5"], cwd=d)
+    assert r.returncode == 2
+    assert "[run] realizations = 5 differs from the store's [run] realizations = 3" in r.stderr
+    assert "second store" in r.stderr and "--pool" in r.stderr
+    (d / "drives.toml").write_text(TINY.replace("f_ext = [1e-4, 1e-2]", "f_ext = [1e-4, 1e-3]"))
+    r = run_cli(["drives.toml", "-o", "one.h5"], cwd=d)
+    assert r.returncode == 2 and "[model] f_ext = [0.0001, 0.001] differs" in r.stderr
+    (d / "longer.toml").write_text(TINY.replace("t_max = 400.0", "t_max = 800.0"))
+    r = run_cli(["longer.toml", "-o", "one.h5"], cwd=d)
+    assert r.returncode == 2 and "add --extend" in r.stderr
+    assert store_bytes(d / "one.h5") == before
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_output_naming_a_directory_is_refused_and_left_alone(tiny_runs, tmp_path, force):
+    d, _, _ = tiny_runs
+    (tmp_path / "out.h5").mkdir()
+    (tmp_path / "out.h5" / "keep.txt").write_text("mine")
+    r = run_cli([str(d / "tiny.toml"), "-o", "out.h5"] + (["--force"] if force else []),
+                cwd=tmp_path)
+    assert r.returncode == 2 and "is a directory where the store's index file goes" in \
+        r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert (tmp_path / "out.h5" / "keep.txt").read_text() == "mine"
+
+
+def test_tasks_lists_ids_parameters_and_status(tiny_runs):
+    d, _, _ = tiny_runs
+    r = run_cli(["tasks", "one.h5"], cwd=d)
+    assert r.returncode == 0, r.stderr
+    with store.open(d / "one.h5") as ens:
+        for rec in ens:
+            line = next(x for x in r.stdout.splitlines() if x.strip().startswith(rec.task_id))
+            assert rec.status in line and f"{rec.params.f_ext:.4g}" in line
+    import json
+    j = json.loads(run_cli(["tasks", "one.h5", "--json", "--status", "flowing"], cwd=d).stdout)
+    with store.open(d / "one.h5") as ens:
+        assert sorted(t["task"] for t in j["tasks"]) == \
+            sorted(rec.task_id for rec in ens if rec.status == "flowing")
+    assert "summary OUT.h5" in run_cli(["--help"], cwd=d).stdout
+    assert "tasks OUT.h5" in run_cli(["--help"], cwd=d).stdout
+
+
 def test_different_config_on_existing_file_is_an_error(tiny_runs, tmp_path):
     d, _, _ = tiny_runs
     other = tmp_path / "other.toml"

@@ -372,3 +372,18 @@ def test_plot_refusals_print_no_tex(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pyflow.plot", "flow-fraction", "z.h5", "-o",
                         "z.png"], cwd=tmp_path, capture_output=True, text=True)
     assert r.returncode == 2 and "phi = 1:" in r.stderr and "$" not in r.stderr, r.stderr
+
+
+def test_a_lag_that_is_not_a_snapshot_multiple_names_the_lag(tiny):
+    with pytest.raises(plot.PlotError) as e:
+        plot.render("d2min", tiny / "s.h5", tiny / "x.png", lag=75.0)
+    msg = str(e.value)
+    assert msg.startswith("--lag = 75:") and "--t0" not in msg and "50 apart" in msg
+
+
+def test_export_of_a_wrong_task_id_prints_no_stray_quotes(tiny):
+    r = subprocess.run([sys.executable, "-m", "pyflow.export", str(tiny / "s.h5"),
+                        "c9999_r0000"], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr.startswith("pyflow.export: error: task 'c9999_r0000' is not in"), r.stderr
+    assert not r.stderr.startswith('pyflow.export: error: "')

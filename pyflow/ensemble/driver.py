@@ -25,7 +25,8 @@ from pathlib import Path
 
 from .. import store
 from .config import ConfigError, EnsembleConfig, load_config, parse_config
-from .extend import check_states, extension_error, extension_provenance, pending, resume_point
+from .extend import (check_states, difference, differs_text, extension_error,
+                     extension_provenance, pending, resume_point)
 from ..analysis.flow import wilson_interval
 from . import launch
 from .summary import (TABLE_KEY, cell_summaries, critical_forces, format_table, search_report,
@@ -78,6 +79,11 @@ def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int,
     finished short of t_max, to continue; see pyflow/ensemble/extend.py).  With
     extend, a config that differs from the stored one only by a larger t_max replaces
     it (after every check passed: a refused extension changes nothing)."""
+    if out.is_dir() or store.parts_dir(out).is_file():
+        bad = out if out.is_dir() else store.parts_dir(out)
+        raise ConfigError(f"-o {out}: {bad} is a {'directory' if bad.is_dir() else 'file'} "
+                          f"where the store's {'index file' if bad == out else 'parts folder'} "
+                          "goes; name a file such as OUT.h5 (nothing was changed)")
     if extend and cfg.search is not None:
         raise ConfigError("--extend with [search]: a searched store cannot be extended (its "
                           "drives were chosen from the verdicts at its t_max); run the "
@@ -97,12 +103,7 @@ def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int,
                     except ConfigError as exc:
                         old, why = None, f"--extend: the store's config does not parse ({exc})"
                     if not extend:
-                        hint = ("; only [run] t_max is larger: add --extend to continue the "
-                                "flowing runs" if why is None and cfg.t_max > old.t_max else "")
-                        raise ConfigError(
-                            f"{out} holds a different configuration: rerun with the config "
-                            "stored in it (python -m pyflow.ensemble summary "
-                            f"{out} --config prints it), or use --force or a new -o{hint}")
+                        raise ConfigError(_refusal(out, old, cfg, why))
                     if why is not None:
                         raise ConfigError(why)
                     check_states(ens, cfg)
@@ -133,7 +134,26 @@ def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int,
     return set(), set()
 
 
-def _check_seeds(ens, cfg: EnsembleConfig, out: Path) -> None:
+def _refusal(out: Path, old, cfg: EnsembleConfig, why) -> str:
+    """The message for a config that differs from the store's: which key, and what to do
+    (--extend for a larger t_max; for more realizations or drives a second store, pooled)."""
+    if old is None:
+        what = why
+    elif why is None and cfg.t_max > old.t_max:
+        return (f"{out} holds a different configuration: only [run] t_max = {cfg.t_max!r} "
+                f"differs from the store's {old.t_max!r}: add --extend to continue the "
+                "flowing runs to it")
+    else:
+        diff = difference(old, cfg)
+        what = differs_text(diff) if diff is not None else (
+            f"[run] t_max = {cfg.t_max!r} differs from the store's t_max = {old.t_max!r}")
+    return (f"{out} holds a different configuration: {what}. Rerun with the config stored "
+            f"in it (python -m pyflow.ensemble summary {out} --config prints it), or use "
+            "--force or a new -o. To add realizations or drives, run them into a second "
+            "store (-o OTHER.h5; more realizations of the same cells need another [run] "
+            "seed) and pool the two: python -m pyflow.plot flow-fraction A.h5 B.h5 --pool "
+            "(more realizations or other drives), python -m pyflow.results yield-drag A.h5 "
+            "B.h5 (other drives)")
     """Refuse to add runs to a store whose finished tasks were seeded otherwise than
     this version seeds them (a store made by a version with another seed rule):
     mixing the two would silently pair different initial states."""
@@ -506,8 +526,19 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "summary":
         return summary_command(argv[1:])
-    ap = argparse.ArgumentParser(prog="python -m pyflow.ensemble", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    if argv and argv[0] == "tasks":
+        from .listing import tasks_command
+        return tasks_command(argv[1:])
+    ap = argparse.ArgumentParser(
+        prog="python -m pyflow.ensemble", description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="other commands (each with its own --help):\n"
+               "  python -m pyflow.ensemble summary OUT.h5 [--at T] [--json] [--config] "
+               "[--strict]\n"
+               "      [--window W] [--energy-rtol R] [--disp-tol D] [--flow-vfrac F]\n"
+               "      the flow-fraction table, f_c per line, a search's decisions\n"
+               "  python -m pyflow.ensemble tasks OUT.h5 [--status S ...] [--json]\n"
+               "      every task with its parameters and status")
     ap.add_argument("config", nargs="?", help="CONFIG.toml (default: the embedded small "
                     "yield-drag scan; print it with --print-default)")
     ap.add_argument("-o", "--output", default="ensemble.h5", help="OUT.h5 (default %(default)s)")

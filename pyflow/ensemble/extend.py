@@ -21,7 +21,7 @@ from ..analysis.ensemble import FLOWING
 from .config import ConfigError, EnsembleConfig
 from .provenance import canonical
 
-__all__ = ["pending", "extension_error", "check_states", "resume_point", "from_record"]
+__all__ = ["pending", "extension_error", "difference", "differs_text", "check_states", "resume_point", "from_record"]
 
 _RUN = ("realizations", "seed", "energy_every", "checkpoint_every", "skin", "stability",
         "cg_maxiter")
@@ -51,21 +51,16 @@ def _model_keys(old: EnsembleConfig, new: EnsembleConfig) -> list[str]:
                   if old.scan.get(k) != new.scan.get(k)) or ["(the scan)"]
 
 
-def extension_error(old: EnsembleConfig, new: EnsembleConfig) -> str | None:
-    """Why `new` cannot extend a store made with `old` (the message names the key),
-    or None: they differ at most by a larger [run] t_max."""
-    def refuse(where, a, b):
-        a, b = ("unset (the default)" if v is None else repr(v) for v in (a, b))
-        return (f"--extend: {where} = {b} differs from the store's {where} = {a}; an "
-                "extension may change [run] t_max only (to a larger value): start from "
-                "the stored config (summary OUT.h5 --config)")
-    if new.t_max < old.t_max:
-        return (f"--extend: [run] t_max = {new.t_max!r} is below the store's t_max = "
-                f"{old.t_max!r}: allowed range t_max >= {old.t_max!r} (an extension only "
-                "lengthens the runs)")
+def difference(old: EnsembleConfig, new: EnsembleConfig):
+    """(where, old value, new value) of the first key other than [run] t_max in which
+    two configs differ (the [model] keys of a changed scan together), or None."""
+    if (old.search is None) != (new.search is None) or \
+            (old.search is not None and old.search != new.search):
+        return ("[search]", None if old.search is None else vars(old.search),
+                None if new.search is None else vars(new.search))
     if (old.methods, old.method_scan) != (new.methods, new.method_scan):
-        return refuse("[run] method", list(old.methods) if old.method_scan else old.method,
-                      list(new.methods) if new.method_scan else new.method)
+        return ("[run] method", list(old.methods) if old.method_scan else old.method,
+                list(new.methods) if new.method_scan else new.method)
     if [p.identity() for p in old.cells] != [p.identity() for p in new.cells]:
         keys = _model_keys(old, new)
 
@@ -73,19 +68,40 @@ def extension_error(old: EnsembleConfig, new: EnsembleConfig) -> str | None:
             v = [cfg.scan[k] if k in cfg.scan else getattr(cfg.cells[0], k, None)
                  for k in keys]
             return v[0] if len(v) == 1 else dict(zip(keys, v))
-        return refuse("[model] " + ", ".join(keys), value(old), value(new))
+        return ("[model] " + ", ".join(keys), value(old), value(new))
     for key in _RUN:
         if getattr(old, key) != getattr(new, key):
-            return refuse(f"[run] {key}", getattr(old, key), getattr(new, key))
+            return (f"[run] {key}", getattr(old, key), getattr(new, key))
     a, b = _snapshot_spec(old), _snapshot_spec(new)
     for key in a:
         if a[key] != b[key]:
-            return refuse(f"[run] {key}", a[key], b[key])
+            return (f"[run] {key}", a[key], b[key])
     for table, x, y in (("arrest", vars(old.arrest), vars(new.arrest)),
                         ("monitor", old.monitor, new.monitor)):
         for key in sorted(set(x) | set(y)):
             if x.get(key) != y.get(key):
-                return refuse(f"[{table}] {key}", x.get(key), y.get(key))
+                return (f"[{table}] {key}", x.get(key), y.get(key))
+    return None
+
+
+def differs_text(diff) -> str:
+    """'WHERE = new differs from the store's WHERE = old' of difference()'s result."""
+    where, a, b = diff
+    a, b = ("unset (the default)" if v is None else repr(v) for v in (a, b))
+    return f"{where} = {b} differs from the store's {where} = {a}"
+
+
+def extension_error(old: EnsembleConfig, new: EnsembleConfig) -> str | None:
+    """Why `new` cannot extend a store made with `old` (the message names the key),
+    or None: they differ at most by a larger [run] t_max."""
+    if new.t_max < old.t_max:
+        return (f"--extend: [run] t_max = {new.t_max!r} is below the store's t_max = "
+                f"{old.t_max!r}: allowed range t_max >= {old.t_max!r} (an extension only "
+                "lengthens the runs)")
+    diff = difference(old, new)
+    if diff is not None:
+        return (f"--extend: {differs_text(diff)}; an extension may change [run] t_max only "
+                "(to a larger value): start from the stored config (summary OUT.h5 --config)")
     return None
 
 

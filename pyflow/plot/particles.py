@@ -112,8 +112,20 @@ def snapshot_pair(ens, opt) -> Pair:
     t = s.t
     k0 = _default_start(rec, t, opt.lag) if opt.t0 is None else _index_of(t, opt.t0,
                                                                           rec.task_id, "--t0")
-    k1 = k0 + 1 if opt.lag is None else _index_of(t, t[k0] + opt.lag, rec.task_id,
-                                                  "--t0 + --lag")
+    if opt.lag is None:
+        k1 = k0 + 1
+    else:
+        k = np.flatnonzero(np.isclose(t, t[k0] + opt.lag, rtol=0,
+                                      atol=1e-9 * max(1.0, abs(t[k0] + opt.lag))))
+        if k.size == 0:
+            spacing = float(np.median(np.diff(t))) if len(t) > 1 else float("nan")
+            start = (f"--t0 = {t[k0]:g}" if opt.t0 is not None else
+                     f"the start t = {t[k0]:g} (the first snapshot in the steady window)")
+            raise PlotError(f"--lag = {opt.lag:g}: task {rec.task_id} has no snapshot "
+                            f"{opt.lag:g} after {start}; its snapshots are {spacing:g} "
+                            f"apart ({t[0]:g} ... {t[-1]:g}): give a --lag that is a "
+                            "multiple of that")
+        k1 = int(k[0])
     if k1 >= len(t):
         raise PlotError(f"task {rec.task_id}: no snapshot after t = {t[k0]:g} (snapshots at "
                         f"{t[0]:g} ... {t[-1]:g})")
