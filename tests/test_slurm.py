@@ -8,6 +8,7 @@ line, VENV, CONFIG, OUT (and RESUBMIT, STOP_MARGIN, LOG_EVERY) in the environmen
 Every store is compared with an independent `mpirun -n 2` run of the same study, task by
 task and array by array, bit for bit.
 """
+import math
 import os
 import re
 import signal
@@ -111,16 +112,23 @@ def reference(tmp_path_factory):
 @pytest.fixture(scope="module")
 def chain_reference(tmp_path_factory):
     """CHAIN_STUDY run by `mpirun -n 2` outside any batch system (the studies that must
-    outlast a job: the SLURM chain and the PBS stop)."""
+    outlast a job: the SLURM chain and the PBS stop), and the machine's pace measured on
+    it: the seconds one of its tasks takes on one rank now (jobs' time budgets are sized
+    in tasks from it, so that a loaded machine changes the seconds, not the outcome)."""
     d = tmp_path_factory.mktemp("chain_reference")
+    t0 = time.time()
     (d / "chain.toml").write_text(CHAIN_STUDY)
     r = subprocess.run([str(MPIRUN), "-n", "2", sys.executable, "-m", "pyflow.ensemble",
                         "chain.toml", "-o", "chain_ref.h5"], cwd=d, capture_output=True,
                        text=True, timeout=900)
     assert r.returncode == 0, r.stderr
+    elapsed = time.time() - t0
     ref = store_arrays(d / "chain_ref.h5")
     assert len(ref) == N_TASKS
-    return ref
+    with store.open(d / "chain_ref.h5") as ens:
+        kernel = max(rec.wall_seconds for rec in ens)
+    # the slowest task's kernel time, or the run's wall time per task and rank
+    return ref, max(kernel, 2.0 * elapsed / N_TASKS)
 
 
 def submit(cluster, cwd: Path, out: str, *opts, config="study.toml", **env) -> str:
@@ -253,12 +261,18 @@ def follow_chain(cluster, d, first) -> list[tuple[str, str, dict]]:
 
 
 def test_chain_completes_a_study_longer_than_a_job(cluster, chain_reference, tmp_path):
-    # --time=1 and STOP_MARGIN=50: each job computes ~10 s, the study 40 to 60 s on 2 ranks.
-    # The script's --signal=TERM@300 would fire at once in a 1-minute job: lowered too.
+    # Each job computes for about 4 tasks' time on a rank (the pace measured just before,
+    # at least 10 s): the study is 12 tasks a rank, so three or more jobs whatever the
+    # machine's speed.  The script's --signal=TERM@300 would fire at once in so short a
+    # job: lowered too.
+    ref, pace = chain_reference
+    window = max(10, math.ceil(4 * pace))
+    minutes = math.ceil((window + 50) / 60)
     d = tmp_path
     (d / "chain.toml").write_text(CHAIN_STUDY)
-    first = submit(cluster, d, "chain.h5", "--ntasks=2", "--time=1", config="chain.toml",
-                   RESUBMIT=1, STOP_MARGIN=50, SBATCH_SIGNAL="TERM@10")
+    first = submit(cluster, d, "chain.h5", "--ntasks=2", f"--time={minutes}",
+                   config="chain.toml", RESUBMIT=1, STOP_MARGIN=60 * minutes - window,
+                   SBATCH_SIGNAL="TERM@10")
     jobs = follow_chain(cluster, d, first)
     logs = "\n".join(f"=== job {j}\n{t}" for j, t, _ in jobs)
     assert len(jobs) >= 3, logs
@@ -277,13 +291,17 @@ def test_chain_completes_a_study_longer_than_a_job(cluster, chain_reference, tmp
         events += done - before
         previous = done
     assert events == N_TASKS, logs
-    assert_same_store(chain_reference, d / "chain.h5")
+    assert_same_store(ref, d / "chain.h5")
 
 
-def test_chain_stops_when_a_job_finishes_no_task(cluster, tmp_path):
+def test_chain_stops_when_a_job_finishes_no_task(cluster, chain_reference, tmp_path):
+    # the long task is 5 chain tasks of steps: a window of at most 2 of them (2 to 6 s)
+    # cannot finish it at the pace measured
+    _, pace = chain_reference
+    window = max(2, min(6, math.floor(2 * pace)))
     d = tmp_path
     jid = submit(cluster, d, "slow.h5", "--ntasks=2", "--time=1", config="long.toml",
-                 RESUBMIT=1, STOP_MARGIN=54, SBATCH_SIGNAL="TERM@5")
+                 RESUBMIT=1, STOP_MARGIN=60 - window, SBATCH_SIGNAL="TERM@5")
     info = wait_end(cluster, d, jid, timeout=120)
     text = job_log(d, jid)
     assert "not resubmitting: this job finished no task" in text, text
@@ -332,12 +350,15 @@ def test_pbs_script_stops_resubmits_and_resumes(chain_reference, tmp_path):
         (d / "bin" / name).chmod(0o755)
     (d / "nodefile").write_text(f"{platform.node()}\n" * 2)     # 2 MPI processes
     (d / "study.toml").write_text(CHAIN_STUDY)
+    ref, pace = chain_reference
+    window = max(9, math.ceil(4 * pace))          # about 4 tasks a rank of the 12
     job1 = dict(VENV=VENV, CONFIG="study.toml", OUT="pbs.h5", RESUBMIT=1, LOG_EVERY=0,
-                STOP_MARGIN=12, FAKE_WALLTIME="00:00:22", SCRIPT=PBS_SCRIPT)
+                STOP_MARGIN=12, FAKE_WALLTIME=f"00:{(window + 13) // 60:02d}:"
+                f"{(window + 13) % 60:02d}", SCRIPT=PBS_SCRIPT)
     r = subprocess.run(["bash", str(PBS_SCRIPT)], cwd="/", env=_pbs_env(d, "1.fakepbs", **job1),
-                       capture_output=True, text=True, timeout=300)
+                       capture_output=True, text=True, timeout=300 + 10 * window)
     assert r.returncode == 0, r.stderr
-    assert "stopping the run in 9 s" in r.stderr, r.stderr      # 22 - 1 - 12
+    assert f"stopping the run in {window} s" in r.stderr, r.stderr   # walltime - 1 - 12
     assert "= 24 tasks on 2 rank(s)" in r.stderr, r.stderr      # NRANKS from the nodefile
     assert "stopped by SIGTERM" in r.stderr and "queued job 2.fakepbs" in r.stderr, r.stderr
     args = (d / "qsub.args").read_text().splitlines()
@@ -357,4 +378,4 @@ def test_pbs_script_stops_resubmits_and_resumes(chain_reference, tmp_path):
     assert r.returncode == 0, r.stderr
     assert f"{stopped_at} already finished" in r.stderr and "the study is complete" in r.stderr
     assert not (d / "qsub.args").exists()                         # no resubmission
-    assert_same_store(chain_reference, d / "pbs.h5")
+    assert_same_store(ref, d / "pbs.h5")

@@ -49,13 +49,14 @@ class ConfigWarning(UserWarning):
     """A valid configuration that is probably not what the user means."""
 
 
-#: the embedded default: a small yield-drag scan at the paper's phi = 1.2 that
-#: finishes in a few minutes on 2 cores (smaller N and t_max than the paper's study)
+#: the embedded default: a small yield-drag scan at the paper's phi = 1.2 (smaller
+#: t_max than the paper's study; its time on 2 ranks: docs/ensemble.md)
 DEFAULT_CONFIG = """\
 # pyflow default ensemble: a small yield-drag scan of the paper's system (N = 900,
 # phi = 1.2, delta = 0.15, sigma_obs = 10, dt = 0.1) at three drives, four realizations
 # each, up to t = 5e4 (the paper classifies at 1e5: runs/yield_drag_full.toml).
-# About a minute on 2 cores: arrested runs stop early, flowing ones run to t_max.
+# Its time on 2 ranks: docs/ensemble.md (arrested runs stop early, flowing ones run to
+# t_max).
 [model]
 phi = 1.2
 f_ext = [1e-5, 1e-4, 1e-3]

@@ -17,7 +17,7 @@ from .. import store
 from ..analysis.ensemble import STATUSES, fmt_value, varying_keys
 from .summary import format_table
 
-__all__ = ["task_rows", "tasks_command"]
+__all__ = ["task_rows", "tasks_command", "tasks_parser"]
 
 
 def task_rows(path, statuses=None) -> tuple[list[dict], list[str]]:
@@ -45,13 +45,21 @@ def task_rows(path, statuses=None) -> tuple[list[dict], list[str]]:
 
 
 def tasks_command(argv) -> int:
+    a = tasks_parser().parse_args(argv)
+    return _tasks(a)
+
+
+def tasks_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m pyflow.ensemble tasks",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("store", help="OUT.h5")
     ap.add_argument("--status", nargs="+", choices=STATUSES, metavar="S",
                     help=f"only tasks of these statuses ({', '.join(STATUSES)})")
     ap.add_argument("--json", action="store_true", help="rows as JSON")
-    a = ap.parse_args(argv)
+    return ap
+
+
+def _tasks(a) -> int:
     try:
         rows, flying = task_rows(a.store, a.status)
     except (OSError, store.StoreError) as exc:

@@ -22,7 +22,7 @@ from .config import ConfigError, parse_config
 from .reading_time import check_reading_time, check_rule, records_at
 
 __all__ = ["cell_summaries", "summary_table", "summary_rows", "critical_forces", "format_table",
-           "fmt_value", "summary_command", "store_estimator", "search_lines", "search_report"]
+           "fmt_value", "summary_command", "summary_parser", "store_estimator", "search_lines", "search_report"]
 
 _HEAD = {"realizations": "real", "finished": "fin", "flowing": "flow", "arrested": "arr",
          "undecided": "und", "unstable": "unst", "failed": "fail",
@@ -221,6 +221,13 @@ def format_table(rows: list[dict]) -> str:
 def summary_command(argv) -> int:
     """``python -m pyflow.ensemble summary``: prints the table (or --json rows, or the
     stored --config); returns the exit code (2: an unreadable store or a bad --at)."""
+    a = summary_parser().parse_args(argv)
+    return _summary(a)
+
+
+def summary_parser() -> argparse.ArgumentParser:
+    """The summary command's options (docs/ensemble.md's usage lists them: a test
+    checks)."""
     ap = argparse.ArgumentParser(prog="python -m pyflow.ensemble summary",
                                  description="Flow-fraction table of an ensemble file.")
     ap.add_argument("store", help="OUT.h5")
@@ -236,7 +243,10 @@ def summary_command(argv) -> int:
                         "stricter than the stored rule: pyflow/ensemble/reading_time.py)")
     ap.add_argument("--strict", action="store_true",
                     help="f_c with undecided runs counted as not flowing")
-    a = ap.parse_args(argv)
+    return ap
+
+
+def _summary(a) -> int:
     rule = {k: getattr(a, k) for k in ("window", "energy_rtol", "disp_tol", "flow_vfrac")
             if getattr(a, k) is not None} or None
     try:

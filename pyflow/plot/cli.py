@@ -59,8 +59,9 @@ def main(argv=None) -> int:
                     help="ensemble figures: merge the cells of several stores of one model")
     a = ap.parse_intermixed_args(argv)
     if a.list:
-        for k, fn in FIGURES.items():
-            print(f"{k:16s} {fn.__doc__.strip().splitlines()[0]}")
+        for k, fn in FIGURES.items():         # the docstring's first paragraph, whole
+            first = " ".join(fn.__doc__.strip().split("\n\n")[0].split())
+            print(f"{k:16s} {first}")
         return 0
     if not (a.figure and a.store and a.output):
         ap.error("FIGURE STORE.h5 -o OUT.png|pdf are required (or --list)")
