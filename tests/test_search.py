@@ -37,7 +37,7 @@ max_drives = 5
 t_max = 6000.0
 seed = 11
 energy_every = 5.0
-snapshot_times = [0.0, 3000.0]
+snapshot_every = 1000.0
 checkpoint_every = 600.0
 [arrest]
 window = 300.0
@@ -340,12 +340,15 @@ def test_summary_of_a_searched_store(searched):
         assert f"critical force f_c [phi = 1.4]: {fs['f_c']:.3g}" in rs.stdout
 
 
-@pytest.mark.parametrize("figure", ["flow-fraction", "drag", "drag-velocity"])
+@pytest.mark.parametrize("figure", ["flow-fraction", "drag", "drag-velocity", "displacement",
+                                    "d2min", "neighbor-change", "nonaffine", "energy",
+                                    "anisotropy"])
 def test_figures_take_a_searched_store(searched, figure, tmp_path):
     from pyflow.plot import render
     from pyflow.plot.ensemble_figs import store_lines
     d, _, _ = searched
-    png = render(figure, d / "one.h5", tmp_path / f"{figure}.png")
+    kw = {"lags": (1000.0,)} if figure == "anisotropy" else {}
+    png = render(figure, d / "one.h5", tmp_path / f"{figure}.png", **kw)
     assert png.stat().st_size > 10_000
     if figure == "flow-fraction":
         from pyflow.plot import Options
@@ -492,3 +495,26 @@ def test_any_order_of_verdicts_gives_the_same_search(width, monkeypatch):
         adopted += work.ahead_adopted
         cancelled += work.ahead_started - work.ahead_adopted
     assert adopted > 0 and cancelled > 0
+
+
+def test_a_search_over_a_method_scan_has_a_line_per_method(tmp_path):
+    """[run] method = [euler, heun] with [search]: a line per method, each searched, the
+    summary's lines and the record naming the method; both lines start from the same
+    initial states (the method is not in the seed)."""
+    cfg = ONE_LINE.replace("t_max = 6000.0", "t_max = 6000.0\nmethod = [\"euler\", \"heun\"]")
+    (tmp_path / "m.toml").write_text(cfg)
+    r = run_cli(["m.toml", "-o", "m.h5"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    out = run_cli(["summary", "m.h5"], cwd=tmp_path).stdout
+    for m in ("euler", "heun"):
+        assert f"critical force f_c [method = {m}]" in out, out
+        assert f"search [method = {m}]" in out, out
+    with store.open(tmp_path / "m.h5") as ens:
+        lines = ens.searches
+        assert [s.method for s in lines] == ["euler", "heun"]
+        first = {s.method: s.probes[0].f_ext for s in lines}
+        assert first["euler"] == first["heun"] == 1e-4
+        e = [r for r in ens if r.method == "euler" and r.params.f_ext == 1e-4]
+        h = [r for r in ens if r.method == "heun" and r.params.f_ext == 1e-4]
+        assert [r.seed_spawn_key for r in e] == [r.seed_spawn_key for r in h]
+        assert e[0].cell // 5 == 0 and h[0].cell // 5 == 1
