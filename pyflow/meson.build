@@ -93,6 +93,7 @@ py.install_sources(
     'studies/friction.py',
     'studies/friction_starts.py',
     'studies/results.py',
+    'studies/search_cost.py',
     'studies/stability.py',
     'studies/wake.py',
   ],

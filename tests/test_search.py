@@ -518,3 +518,20 @@ def test_a_search_over_a_method_scan_has_a_line_per_method(tmp_path):
         h = [r for r in ens if r.method == "heun" and r.params.f_ext == 1e-4]
         assert [r.seed_spawn_key for r in e] == [r.seed_spawn_key for r in h]
         assert e[0].cell // 5 == 0 and h[0].cell // 5 == 1
+
+
+def test_search_cost_agrees_with_the_summary(searched):
+    """The cost study's numbers are the summary's (one definition each)."""
+    from pyflow.ensemble.summary import search_lines
+    from pyflow.studies.search_cost import cost_rows
+    d, _, _ = searched
+    rows = {r["line"]: r for r in cost_rows(d / "one.h5")}
+    for s in search_lines(d / "one.h5"):
+        r = rows[s["line"]]
+        assert r["core_hours"] == pytest.approx(s["core_hours"], rel=1e-12)
+        assert r["runs"] == s["runs"] and r["stopped"] == s["stopped"]
+        for k in ("f_c", "low", "high"):
+            assert (r[k] == s[k]) or (math.isnan(r[k]) and s[k] is None), k
+    with store.open(d / "one.h5") as ens:
+        steps = sum(rec.steps * rec.params.N for rec in ens if rec.params.phi == 1.4)
+    assert rows["phi = 1.4"]["particle_steps"] == steps

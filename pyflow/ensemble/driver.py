@@ -222,7 +222,8 @@ class FixedWork:
 # state (work, busy and waiting ranks, own task, stopping), which splitting would scatter.
 def _root(comm, MPI, cfg, out, work, log_every, pend=frozenset()) -> int:
     size = comm.Get_size()
-    prog = Progress(work.total, work.finished_count, log_every)
+    prog = Progress(work.total, work.finished_count, log_every,
+                    bound=cfg.search is not None)
     busy: dict[int, object] = {}               # rank -> its Task
     waiting: dict[int, float] = {}             # rank -> since when it waits for work
     released: set[int] = set()

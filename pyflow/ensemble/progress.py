@@ -28,8 +28,12 @@ def format_eta(seconds: float) -> str:
 
 
 class Progress:
-    def __init__(self, total: int, done: int, log_every: float, stream=None):
+    def __init__(self, total: int, done: int, log_every: float, stream=None,
+                 bound: bool = False):
+        """bound: total is an upper bound (a drive search stops when its interval is
+        narrow enough), said as such, and so is the ETA."""
         self.total, self.done, self.failed, self.running = total, done, 0, 0
+        self.bound = bound
         self.t0, self.d0, self.last, self.log_every = time.time(), done, None, log_every
         self.stream = sys.stderr if stream is None else stream
         self.bar = None
@@ -59,12 +63,16 @@ class Progress:
         now = time.time() if now is None else now
         self.last = now
         fresh = self.done - self.d0
+        at_most = "at most " if self.bound else ""
         if fresh > 0:
-            eta = f"ETA {format_eta((self.total - self.done) * (now - self.t0) / fresh)}"
+            eta = (f"ETA {at_most}"
+                   f"{format_eta((self.total - self.done) * (now - self.t0) / fresh)}")
         else:
             eta = "ETA after the first task"
-        print(f"[{_now()}] tasks {self.done}/{self.total} done, {self.running} running, "
-              f"{self.failed} failed, {eta}", file=self.stream, flush=True)
+        total = f"of at most {self.total}" if self.bound else f"/{self.total}"
+        print(f"[{_now()}] tasks {self.done}{' ' if self.bound else ''}{total} done, "
+              f"{self.running} running, {self.failed} failed, {eta}", file=self.stream,
+              flush=True)
 
     def close(self) -> None:
         if self.bar is not None:
