@@ -18,6 +18,7 @@ from .. import _threads  # noqa: F401  (before numpy: one core per process)
 
 import argparse
 import signal
+import warnings
 import sys
 import time
 from collections import deque
@@ -154,6 +155,9 @@ def _refusal(out: Path, old, cfg: EnsembleConfig, why) -> str:
             "seed) and pool the two: python -m pyflow.plot flow-fraction A.h5 B.h5 --pool "
             "(more realizations or other drives), python -m pyflow.results yield-drag A.h5 "
             "B.h5 (other drives)")
+
+
+def _check_seeds(ens, cfg: EnsembleConfig, out: Path) -> None:
     """Refuse to add runs to a store whose finished tasks were seeded otherwise than
     this version seeds them (a store made by a version with another seed rule):
     mixing the two would silently pair different initial states."""
@@ -426,7 +430,10 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
         cfg = None
         if err is None:
             try:
-                cfg = load_config(config)
+                with warnings.catch_warnings():
+                    if rank != 0:            # rank 0 says it once
+                        warnings.simplefilter("ignore")
+                    cfg = load_config(config)
             except ConfigError as exc:
                 err = str(exc)
         if rank == 0 and err is None:
@@ -436,6 +443,10 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
                 work = _work(cfg, out, finished)
             except (ConfigError, store_lock.StoreLocked) as exc:
                 err = str(exc)
+            except Exception as exc:         # noqa: BLE001 - a bug: every rank must hear it
+                import traceback
+                traceback.print_exc()
+                err = f"preparing {out} failed ({type(exc).__name__}: {exc}); see above"
         if size > 1:                 # any rank's error stops every rank, rank 0 tells
             err = next((e for e in comm.allgather(err) if e is not None), None)
         if err is not None:
