@@ -17,7 +17,7 @@ from scipy.stats import norm
 
 from pyflow import store
 from pyflow.analysis.ensemble import FLOWING, cell_summary, line_critical_force
-from pyflow.analysis.flow import LR_THRESHOLD, likelihood_critical_force
+from pyflow.analysis.flow import LAPSE, LR_THRESHOLD, likelihood_critical_force
 from pyflow.ensemble.config import ConfigError, parse_config
 from pyflow.ensemble.search import LineSearch, SearchSpec, decide, oracle_search, verdict_counts
 
@@ -102,9 +102,12 @@ def _brute(f, k, n, threshold=LR_THRESHOLD):
     m = np.linspace(x.min() - 0.5, x.max() + 0.5, 4001)
     s = np.logspace(-4, math.log10(3.0), 600)
     best = np.full(len(m), -np.inf)
+    lapse = LAPSE
     for sv in s:
         z = (x[None, :] - m[:, None]) / sv
-        ll = (k * norm.logcdf(z) + (n - k) * norm.logcdf(-z)).sum(1)
+        p = lapse / 2 + (1 - lapse) * norm.cdf(z)
+        q = lapse / 2 + (1 - lapse) * norm.cdf(-z)
+        ll = (k * np.log(p) + (n - k) * np.log(q)).sum(1)
         best = np.maximum(best, ll)
     dev = 2 * (best.max() - best)
     inside = m[dev <= threshold]
@@ -202,17 +205,20 @@ def test_undecided_counts_as_flowing_and_failures_are_left_out():
 
 # ---- the interval is honest ---------------------------------------------------------
 
-@pytest.mark.parametrize("width", [0.0, 0.05])
-def test_the_interval_covers_the_true_f_c_in_at_least_93_percent(width):
-    """1,000 seeded searches on an oracle: a probit in log10 f_ext of known centre and
-    width (decades), and the step (width 0); the true f_c is drawn over 0.6 decades."""
+@pytest.mark.parametrize("width,lapse,searches", [(0.0, 0.0, 1000), (0.05, 0.0, 1000),
+                                                   (0.0, 0.03, 300)])
+def test_the_interval_covers_the_true_f_c_in_at_least_93_percent(width, lapse, searches):
+    """Seeded searches on an oracle (no kernel): a probit in log10 f_ext of known centre
+    and width (decades), the step (width 0), and the step with a lapse (a run flows
+    with probability `lapse` whatever the drive: the odd creeping run); the true f_c (a
+    flow probability of 1/2) is drawn over 0.6 decades."""
     spec = SearchSpec(1e-6, 1e-2, 0.1, 12, 12)
-    rng = np.random.default_rng(20261220 + int(width * 1000))
+    rng = np.random.default_rng(20261220 + int(width * 1000) + int(lapse * 1e4))
     covered, runs, stopped = 0, [], {}
-    for _ in range(1000):
+    for _ in range(searches):
         fc = 10 ** (-3.3 + 0.6 * rng.random())
         if width == 0:
-            p = lambda f, fc=fc: float(f > fc)                       # noqa: E731
+            p = lambda f, fc=fc: lapse + (1 - lapse) * float(f > fc)   # noqa: E731
         else:
             p = lambda f, fc=fc: float(norm.cdf(math.log10(f / fc) / width))  # noqa: E731
         d, n = oracle_search(spec, p, rng)
@@ -221,10 +227,10 @@ def test_the_interval_covers_the_true_f_c_in_at_least_93_percent(width):
         lo = 0.0 if math.isnan(d.low) else d.low
         hi = math.inf if math.isnan(d.high) else d.high
         covered += lo <= fc <= hi
-    print(f"width {width}: coverage {covered / 1000:.3f}, median runs {np.median(runs):g}, "
-          f"stopped {stopped}")
-    assert covered >= 930
-    assert stopped.get("converged", 0) >= 900
+    print(f"width {width}, lapse {lapse}: coverage {covered / searches:.3f}, median runs "
+          f"{np.median(runs):g}, stopped {stopped}")
+    assert covered >= 0.93 * searches
+    assert stopped.get("converged", 0) >= 0.9 * searches
     assert np.median(runs) <= 120
 
 
@@ -535,3 +541,14 @@ def test_search_cost_agrees_with_the_summary(searched):
     with store.open(d / "one.h5") as ens:
         steps = sum(rec.steps * rec.params.N for rec in ens if rec.params.phi == 1.4)
     assert rows["phi = 1.4"]["particle_steps"] == steps
+
+
+@pytest.mark.parametrize("estimator", ["interpolation", "likelihood"])
+def test_no_f_c_from_cells_without_a_decided_run(estimator):
+    """A line whose runs all failed says nothing: no 'f_c > max' (issue 25, point 3)."""
+    from pyflow import Params
+    cells = [cell_summary(Params(f_ext=f), []) for f in (1e-4, 1e-3)]
+    for c in cells:
+        c.counts["failed"] = 3
+    fc = line_critical_force(cells, estimator=estimator)
+    assert fc["resolved"] == "no decided run yet" and math.isnan(fc["f_c"])

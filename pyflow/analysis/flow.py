@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 __all__ = ["wilson_interval", "critical_force", "flow_curve", "fc_text",
-           "likelihood_critical_force", "LR_THRESHOLD"]
+           "likelihood_critical_force", "LR_THRESHOLD", "LAPSE"]
 
 
 def wilson_interval(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -93,17 +93,30 @@ def fc_text(fc: dict, digits: int = 3, brackets: bool = False,
 LR_THRESHOLD = 5.5
 #: the widths s (decades of f_ext) the profile likelihood maximises over: 1e-4 (a step
 #: to within the drives' resolution) to 3 decades (no dependence on the drive)
-_S_GRID = np.logspace(-4.0, math.log10(3.0), 40)
+_S_GRID = np.logspace(-4.0, math.log10(3.0), 28)
 #: how far (decades) beyond the outermost drives the interval may reach before an end
 #: is called open
 _MARGIN = 0.5
 
 
+#: the lapse rate of the flow model: a run's verdict is the other one with probability
+#: LAPSE / 2 whatever the drive, P = LAPSE / 2 + (1 - LAPSE) Phi(z).  Some runs are odd
+#: (at phi = 1.2, N = 900 one run of 12 at f_ext = 1e-4, six times below f_c, creeps and
+#: is undecided, counted as flowing): without a lapse one such run forces the probit
+#: wide and the interval with it, and a 2% lapse in the oracle's verdicts brought the
+#: step's coverage down to 88%; with LAPSE = 0.02 it covered 96% to 100% with and
+#: without lapses (docs/ensemble.md, "Drive search").  Symmetric, so P = 1/2 at f_c.
+LAPSE = 0.02
+
+
 def _loglik(m, ls, x, k, n) -> np.ndarray:
     """log-likelihood at centres m (M,) and widths 10**ls (M, S): (M, S)."""
-    from scipy.special import log_ndtr
+    from scipy.special import ndtr
     z = (x[None, None, :] - m[:, None, None]) / (10.0 ** ls)[:, :, None]
-    return (k * log_ndtr(z) + (n - k) * log_ndtr(-z)).sum(-1)
+    # the lapse keeps P within [LAPSE / 2, 1 - LAPSE / 2]: its logs need no tail care,
+    # and the lapse is symmetric, so the other verdict's probability is 1 - P
+    p = LAPSE / 2 + (1.0 - LAPSE) * ndtr(z)
+    return (k * np.log(p) + (n - k) * np.log1p(-p)).sum(-1)
 
 
 def _profile(m, x, k, n) -> np.ndarray:
@@ -136,8 +149,9 @@ def _separated(x, k, n):
 
 def likelihood_critical_force(f_ext, flowing, total, threshold: float = LR_THRESHOLD) -> dict:
     """{'f_c', 'low', 'high', 'below_range', 'above_range'}: the flow probability
-    modelled as a probit in log10 f_ext, P = Phi((log10 f - log10 f_c) / s) with the
-    width s >= 0 free (s -> 0: a step), fitted by maximum likelihood to the counts
+    modelled as a probit in log10 f_ext with a small lapse, P = LAPSE / 2 + (1 - LAPSE)
+    Phi((log10 f - log10 f_c) / s) with the width s >= 0 free (s -> 0: a step), fitted
+    by maximum likelihood to the counts
     (flowing of total at each drive); the interval is {f_c : 2 (max l - max_s l(f_c, s))
     <= threshold} (profile likelihood ratio).  At a clean step (every run arrested below
     a drive gap, every run flowing above it) f_c is the gap's geometric midpoint.
@@ -164,35 +178,58 @@ def likelihood_critical_force(f_ext, flowing, total, threshold: float = LR_THRES
     if k[-1] / n[-1] < 0.5:
         out["above_range"] = True
         return out
-    from scipy.optimize import brentq, minimize_scalar
     lo, hi = x[0] - _MARGIN, x[-1] + _MARGIN
-    m = np.unique(np.concatenate([np.linspace(lo, hi, 101)] +
-                                 [np.linspace(a, b, 12) for a, b in zip(x[:-1], x[1:])]))
+    m = np.unique(np.concatenate([np.linspace(lo, hi, 61)] +
+                                 [np.linspace(a, b, 8) for a, b in zip(x[:-1], x[1:])]))
     P = _profile(m, x, k, n)
     sep = _separated(x, k, n)
+
+    def refine_max(a, b):
+        """The profile's top between a and b: two rounds of a 33-point grid, each round
+        around the best point of the one before."""
+        best = (m[0], -np.inf)
+        for _ in range(2):
+            g = np.linspace(a, b, 33)
+            pg = _profile(g, x, k, n)
+            t = int(np.argmax(pg))
+            best = max(best, (float(g[t]), float(pg[t])), key=lambda v: v[1])
+            h = g[1] - g[0]
+            a, b = g[t] - h, g[t] + h
+        return best
+
     i0 = int(np.argmax(P))
     if sep is None:
-        a, b = m[max(i0 - 1, 0)], m[min(i0 + 1, len(m) - 1)]
-        r = minimize_scalar(lambda v: -_profile(v, x, k, n)[0], bounds=(a, b),
-                            method="bounded", options={"xatol": 1e-6})
-        mhat, pmax = (float(r.x), -float(r.fun)) if -r.fun > P[i0] else (m[i0], P[i0])
+        mhat, pmax = refine_max(m[max(i0 - 1, 0)], m[min(i0 + 1, len(m) - 1)])
+        if pmax < P[i0]:
+            mhat, pmax = float(m[i0]), float(P[i0])
     else:
         mhat = 0.5 * (sep[0] + sep[1])
         pmax = max(float(P.max()), float(_profile(mhat, x, k, n)[0]))
 
-    def g(v):                       # deviance minus the threshold: < 0 inside
-        return 2.0 * (pmax - _profile(v, x, k, n)[0]) - threshold
+    def crossing(a, b):
+        """Where the deviance crosses the threshold between a (inside) and b (outside):
+        two rounds of a 33-point grid, then linear interpolation."""
+        for _ in range(2):
+            g = np.linspace(a, b, 33)
+            dev = 2.0 * (pmax - _profile(g, x, k, n)) - threshold
+            out_ = np.flatnonzero(dev > 0)
+            if len(out_) == 0:
+                return float(b)
+            t = int(out_[0]) if a < b else int(out_[0])
+            if t == 0:
+                return float(g[0])
+            a, b = g[t - 1], g[t]
+        d0, d1 = dev[t - 1], dev[t]
+        return float(a + (b - a) * (-d0) / (d1 - d0)) if d1 != d0 else float(b)
     inside = np.flatnonzero(2.0 * (pmax - P) <= threshold)
     if len(inside) == 0:            # the interval is narrower than the grid's spacing
         inside = np.array([min(int(np.searchsorted(m, mhat)), len(m) - 1)])
     i, j = int(inside[0]), int(inside[-1])
     low = high = nan
     if i > 0:
-        b = min(m[i], mhat) if g(min(m[i], mhat)) < 0 else m[i]
-        low = brentq(g, m[i - 1], b, xtol=1e-7) if g(b) < 0 else float(b)
+        low = crossing(min(m[i], mhat), m[i - 1])
     if j < len(m) - 1:
-        a = max(m[j], mhat) if g(max(m[j], mhat)) < 0 else m[j]
-        high = brentq(g, a, m[j + 1], xtol=1e-7) if g(a) < 0 else float(a)
+        high = crossing(max(m[j], mhat), m[j + 1])
     out.update(f_c=float(10 ** mhat), low=nan if math.isnan(low) else float(10 ** low),
                high=nan if math.isnan(high) else float(10 ** high))
     return out

@@ -235,13 +235,16 @@ def _root(comm, MPI, cfg, out, work, log_every, pend=frozenset()) -> int:
     stopping = False
     status = MPI.Status() if MPI is not None else None
     t_start, idle = time.perf_counter(), [0.0]
+    serial, handed = [0], {}                   # hand-outs: a cancel names one, not a task
 
     def give(dest):
         if dest in released:
             return
         t = None if stopping else (work.take() or work.take_ahead())
         if t is not None:
-            comm.send((t, resume_point(out, t, pend)), dest=dest, tag=TAG_TASK)
+            serial[0] += 1                     # names this hand-out (a cancel names it)
+            handed[dest] = serial[0]
+            comm.send((t, resume_point(out, t, pend), serial[0]), dest=dest, tag=TAG_TASK)
             busy[dest] = t
             if dest in waiting:
                 idle[0] += time.perf_counter() - waiting.pop(dest)
@@ -263,10 +266,13 @@ def _root(comm, MPI, cfg, out, work, log_every, pend=frozenset()) -> int:
                 own = None
             for r, bt in busy.items():
                 if bt is t:
-                    comm.send(t.index, dest=r, tag=TAG_CANCEL)
+                    comm.send(handed[r], dest=r, tag=TAG_CANCEL)
         bad = result["status"] in ("failed", "unstable")
+        # ranks computing from now on: those in flight plus those about to take one of
+        # the tasks left (a worker whose result just arrived asks for the next at once)
+        left = len(work.queue) if not stopping else 0
         prog.update(done=1, failed=int(bad),
-                    running=min(size, len(busy) + int(own is not None) + len(waiting)))
+                    running=min(size, len(busy) + int(own is not None) + left))
         for dest in list(waiting):             # new probes may have been decided
             give(dest)
 
@@ -355,11 +361,11 @@ class _Cancelled(Exception):
 
 
 def _worker(comm, MPI, cfg) -> int:
-    current = {"index": None}
+    current = {"serial": None}
 
     def should_stop():
         while comm.Iprobe(source=0, tag=TAG_CANCEL):
-            if comm.recv(source=0, tag=TAG_CANCEL) == current["index"]:
+            if comm.recv(source=0, tag=TAG_CANCEL) == current["serial"]:
                 raise _Cancelled()              # (a stale cancel of an earlier task: dropped)
         return bool(_stop_signal["sig"]) or comm.Iprobe(source=0, tag=TAG_STOP)
 
@@ -374,8 +380,7 @@ def _worker(comm, MPI, cfg) -> int:
             return 0
         if status.Get_tag() == TAG_CANCEL:      # for a task that ended meanwhile
             continue
-        task, ck = msg
-        current["index"] = task.index
+        task, ck, current["serial"] = msg
         run = TaskRun(cfg, task)
         if ck is not None:
             run.restore(ck)
