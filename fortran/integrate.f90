@@ -92,10 +92,10 @@ contains
     integer(8), intent(out) :: steps_done
 !f2py integer intent(hide), depend(x) :: n = shape(x, 0)
 !f2py integer intent(hide), depend(pi) :: maxpairs = len(pi)
-    real(8) :: meas(nmeas), dtz, half2, dmax2, d2, sk
+    real(8) :: meas(nmeas), dtz, half2, d2, sk
     real(8) :: cf(3)
     integer :: i, np, perl, wstep, ostep, nsmp, nchg
-    logical :: fresh, enlarge, redo, fric
+    logical :: fresh, enlarge, redo, fric, over
     real(8), allocatable :: work(:, :), xp(:, :), fp(:, :)
     integer, allocatable :: ci(:), cj(:)
     ! the friction solve's contact rows, degrees and diagonal (pyflow_friction
@@ -222,7 +222,7 @@ contains
         if (status /= st_ok) exit
         if (redo) cycle                    ! the predictor left the skin: rebuild first
       end if
-      call euler_move(n, dtz, f, xref, x, dmax2, bad)
+      call euler_move(n, dtz, half2, f, xref, x, over, bad)
       if (fric) then                       ! the step is taken
         ! the history first made consistent with a change of the contacts, at this
         ! step or at the step before (only now: a Heun step redone for its list keeps
@@ -252,10 +252,10 @@ contains
         call boundary_substep(n, x, lx, ly, w, sigma_obs, kw, dtz, walls, obstacle, cf, &
                               status, bad)
         if (status /= st_ok) exit
-        dmax2 = 0d0
+        over = .false.
         do i = 1, n
           d2 = (x(i, 1) - xref(i, 1))**2 + (x(i, 2) - xref(i, 2))**2
-          if (d2 > dmax2) dmax2 = d2
+          if (d2 > half2) over = .true.
         end do
       end if
       ctr(c_step) = ctr(c_step) + 1
@@ -265,7 +265,7 @@ contains
         status = st_nonfinite
         exit
       end if
-      if (dmax2 > half2) ctr(c_rebuild) = 1
+      if (over) ctr(c_rebuild) = 1
     end do
     if (fric) then                         ! the history back, in the disks' order
       do k = 1, 3
@@ -432,20 +432,26 @@ contains
 
   end subroutine run_steps
 
-  ! The step x += dtz f (Eq. overdamped_dynamics, explicit Euler), with the largest
-  ! squared displacement from xref in dmax2 and bad = a particle whose displacement is
-  ! not finite (NaN or Inf: caught, never carried on; bad unchanged otherwise).  Its
-  ! own routine: inside run_steps' loop, with the friction's state beside it, gfortran
-  ! kept the loop's operands on the stack (measured: 30 us per step at N = 14,400).
-  pure subroutine euler_move(n, dtz, f, xref, x, dmax2, bad)
+  ! The step x += dtz f (Eq. overdamped_dynamics, explicit Euler), with the list's
+  ! check in the same pass: over whether a disk has moved more than sqrt(half2) from
+  ! xref (the rebuild rule of pyflow_cells), bad = a particle whose displacement is
+  ! not finite (NaN or Inf: caught, never carried on; the last such one; bad
+  ! unchanged otherwise).  The pass keeps one flag, the max of 0/1 (a compare of
+  ! d2 that NaN fails as well), not the largest d2 and the particle: a max of d2 and a
+  ! conditional store do not vectorise (21 against 11.5 instructions per disk); the
+  ! rare step with a flag set looks again (over and bad as the scalar rule gives).
+  ! Its own routine: inside run_steps' loop, with the friction's state beside it,
+  ! gfortran kept the loop's operands on the stack (measured: 30 us per step at N =
+  ! 14,400).
+  pure subroutine euler_move(n, dtz, half2, f, xref, x, over, bad)
     integer, intent(in) :: n
-    real(8), intent(in) :: dtz, f(n, 2), xref(n, 2)
+    real(8), intent(in) :: dtz, half2, f(n, 2), xref(n, 2)
     real(8), intent(inout) :: x(n, 2)
-    real(8), intent(out) :: dmax2
+    logical, intent(out) :: over
     integer, intent(inout) :: bad
-    real(8) :: x1, x2, ddx, ddy, d2
+    real(8) :: x1, x2, ddx, ddy, d2, flag
     integer :: i
-    dmax2 = 0d0
+    flag = 0d0
     do i = 1, n
       x1 = x(i, 1) + dtz * f(i, 1)
       x2 = x(i, 2) + dtz * f(i, 2)
@@ -454,7 +460,15 @@ contains
       ddx = x1 - xref(i, 1)
       ddy = x2 - xref(i, 2)
       d2 = ddx * ddx + ddy * ddy
-      if (d2 > dmax2) dmax2 = d2
+      flag = max(flag, merge(1d0, 0d0, .not. (d2 <= half2)))
+    end do
+    over = .false.
+    if (flag == 0d0) return
+    do i = 1, n                          ! the same d2 from the moved x
+      ddx = x(i, 1) - xref(i, 1)
+      ddy = x(i, 2) - xref(i, 2)
+      d2 = ddx * ddx + ddy * ddy
+      if (d2 > half2) over = .true.
       if (.not. (d2 <= huge(1d0))) bad = i
     end do
   end subroutine euler_move
