@@ -15,7 +15,7 @@ module pyflow_cells
   use pyflow_layout, only: st_ok, st_capacity, st_nonfinite, st_box, st_range, wrap_log2
   implicit none
   private
-  public :: wrap_x, build_list
+  public :: wrap_x, build_list, boundary_list
 
 contains
 
@@ -220,5 +220,59 @@ contains
     if (npairs > maxpairs) status = st_capacity
     deallocate (icell, cstart, perm, rank, cxs, cys, cds)
   end subroutine build_list
+
+  ! The disks that can reach a wall or the obstacle before the next list build, from
+  ! the positions xb of the build (xref): until then no disk moves more than skin/2
+  ! from xb (the rebuild rule), so a wall force (y < w or y > ly - w) or an obstacle
+  ! force (r < sigma_obs/2, nearest image) can act only on a disk within skin/2 of
+  ! that region at the build; the lists take a whole skin, so that rounding in the
+  ! rule's test cannot leave one out.  nb(1) disks bnd(1:nb(1), 1) for the walls
+  ! (walls /= 0), nb(2) disks bnd(1:nb(2), 2) for the obstacle (obstacle /= 0), each
+  ! ascending, so that the forces' sums over them are those over all disks, bit for
+  ! bit (pyflow_forces compute_forces).  A function of xb and skin alone.
+  pure subroutine boundary_list(n, xb, lx, ly, w, sigma_obs, skin, walls, obstacle, &
+                                pery, nb, bnd)
+    integer, intent(in) :: n, walls, obstacle, pery
+    real(8), intent(in) :: xb(n, 2), lx, ly, w, sigma_obs, skin
+    integer, intent(out) :: nb(2), bnd(n, 2)
+    integer :: i
+    real(8) :: ylo, yhi, cx, cy, dx, dy, reach2
+    nb = 0
+    if (walls /= 0) then
+      ylo = w + skin
+      yhi = ly - w - skin
+      do i = 1, n
+        if (xb(i, 2) < ylo .or. xb(i, 2) > yhi) then
+          nb(1) = nb(1) + 1
+          bnd(nb(1), 1) = i
+        end if
+      end do
+    end if
+    if (obstacle /= 0) then
+      cx = 0.5d0 * lx
+      cy = 0.5d0 * ly
+      reach2 = (0.5d0 * sigma_obs + skin)**2
+      do i = 1, n
+        dx = xb(i, 1) - cx                 ! the nearest image, as the force takes it
+        if (dx > cx) then
+          dx = dx - lx
+        else if (dx < -cx) then
+          dx = dx + lx
+        end if
+        dy = xb(i, 2) - cy
+        if (pery /= 0) then
+          if (dy > cy) then
+            dy = dy - ly
+          else if (dy < -cy) then
+            dy = dy + ly
+          end if
+        end if
+        if (dx * dx + dy * dy < reach2) then
+          nb(2) = nb(2) + 1
+          bnd(nb(2), 2) = i
+        end if
+      end do
+    end if
+  end subroutine boundary_list
 
 end module pyflow_cells

@@ -26,6 +26,9 @@ contains
   ! walls, obstacle: 0 leaves that term out (a scene without it); pery /= 0: periodic
   ! in y as well (the bulk box; shy holds the pairs' y offsets).
   ! work(npmax, 2): scratch for the pair forces.
+  ! nb, bnd: the disks the wall and obstacle terms visit (pyflow_cells boundary_list:
+  ! bnd(1:nb(1), 1) and bnd(1:nb(2), 2), built with the list); nb(k) < 0 visits every
+  ! disk (sample_state: a state off the step loop's list).
   ! flags /= 0 (the friction solve's contacts, pyflow_integrate): flag(k) whether pair
   ! k of the list is in contact (its force nonzero: the one definition of a contact
   ! in a step, which the friction's rows are built from), nchg the number of pairs
@@ -38,8 +41,10 @@ contains
   ! law outside the loops, so that each loop vectorises.)
   subroutine compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                             sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                            measure, work, f, meas, status, bad, flags, was, flag, kc, nchg)
+                            measure, work, f, meas, status, bad, flags, was, flag, kc, nchg, &
+                            nb, bnd)
     integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, measure, flags
+    integer, intent(in) :: nb(2), bnd(:, :)
     real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
@@ -51,7 +56,7 @@ contains
     integer, intent(inout) :: kc(*)
     integer, intent(out) :: nchg
     logical(1) :: c
-    integer :: i, j, k
+    integer :: i, j, k, m, nv
     real(8) :: dx, dy, u, fr, fx, fy, is2, rho, am1, fm2
     real(8) :: e_wall, e_obs, dragx, dragy, ytop, rad, gap, yi
     integer :: hit
@@ -68,9 +73,14 @@ contains
       f(i, 2) = 0d0
     end do
 
+    ! walls and obstacle: only the disks of their lists (a test per disk over all of
+    ! them was 1/5 of a step's instructions at N = 900); each disk's force as before
     if (walls /= 0) then
       ytop = ly - w
-      do i = 1, n
+      nv = merge(n, nb(1), nb(1) < 0)
+      do m = 1, nv
+        i = m
+        if (nb(1) >= 0) i = bnd(m, 1)
         yi = x(i, 2)
         if (yi < w) then
           f(i, 2) = f(i, 2) + kw * (w - yi)
@@ -84,7 +94,10 @@ contains
 
     if (obstacle /= 0) then
       rad = 0.5d0 * sigma_obs
-      do i = 1, n
+      nv = merge(n, nb(2), nb(2) < 0)
+      do m = 1, nv
+        i = m
+        if (nb(2) >= 0) i = bnd(m, 2)
         call obstacle_force(x(i, 1), x(i, 2), lx, ly, rad, kw, pery, hit, fx, fy, gap)
         if (hit == 0) cycle
         if (hit == 2) then                 ! at the centre the direction is undefined
@@ -264,7 +277,8 @@ contains
 !f2py intent(hide) :: work
     real(8), allocatable :: xt(:, :)
     real(8) :: scratch(nmeas), cf(3), fm2
-    integer :: i, nok(1), nchg
+    integer :: i, nok(1), nchg, noi(1, 2)
+    integer, parameter :: all(2) = [-1, -1]   ! walls and obstacle over every disk
     logical(1) :: nowas(1), nofl(1)      ! (no contact flags here)
     if (size(meas) /= nmeas) then
       status = st_layout
@@ -273,11 +287,11 @@ contains
     end if
     call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 1, &
-                        work, f, meas, status, bad, 0, nowas, nofl, nok, nchg)
+                        work, f, meas, status, bad, 0, nowas, nofl, nok, nchg, all, noi)
     if (split == 0 .or. status /= 0) return
     call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, 0, 0, pery, 0, &
-                        work, f, scratch, status, bad, 0, nowas, nofl, nok, nchg)
+                        work, f, scratch, status, bad, 0, nowas, nofl, nok, nchg, all, noi)
     if (status /= 0) return
     allocate (xt(n, 2))
     xt = x + dtz * f

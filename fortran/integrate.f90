@@ -28,7 +28,7 @@
 ! the update is the frictionless one, bit for bit.
 module pyflow_integrate
   use pyflow_layout
-  use pyflow_cells, only: wrap_x, build_list
+  use pyflow_cells, only: wrap_x, build_list, boundary_list
   use pyflow_forces, only: compute_forces, sample_state, boundary_substep
   use pyflow_friction, only: contacts_from_flags, rows_setup, rows_update, solve_rows, &
                              sweep_order, extrapolate_levels, level_shift, &
@@ -69,8 +69,8 @@ contains
   subroutine run_steps(n, x, img, xref, xs, d, lx, ly, w, sigma_obs, kw, alpha, eps, &
                        f_ext, zeta, dt, skin, mode, walls, obstacle, pery, pairy, split, &
                        method, b, cg_tol, cg_maxit, v, mon, est, maxpairs, pi, pj, shx, &
-                       shy, ivs, ctr, nsteps, sample_every, f, samples, nsampled, &
-                       steps_done, npairs, status, bad)
+                       shy, ivs, nb, bnd, ctr, nsteps, sample_every, f, samples, &
+                       nsampled, steps_done, npairs, status, bad)
     integer, intent(in) :: n, maxpairs, mode, walls, obstacle, pery, pairy, split, method
     integer, intent(in) :: cg_maxit
     real(8), intent(in) :: b, cg_tol
@@ -82,6 +82,10 @@ contains
     real(8), intent(inout) :: est(:)
     integer, intent(inout) :: pi(maxpairs), pj(maxpairs)
     real(8), intent(inout) :: shx(maxpairs), shy(maxpairs), ivs(maxpairs)
+    ! the disks within reach of the walls and of the obstacle (pyflow_cells
+    ! boundary_list), built with the list from xref; nb(1) < 0 (a restored state, whose
+    ! list the caller rebuilt from xref): built from xref here, first
+    integer, intent(inout) :: nb(2), bnd(n, 2)
     integer(8), intent(inout) :: ctr(:)
     integer(8), intent(in) :: nsteps, sample_every
     real(8), intent(inout) :: f(n, 2)
@@ -193,6 +197,8 @@ contains
     fresh = .false.
     enlarge = est(e_pending) /= 0d0
 
+    if (ctr(c_rebuild) == 0 .and. nb(1) < 0) &
+      call boundary_list(n, xref, lx, ly, w, sigma_obs, sk, wstep, ostep, pery, nb, bnd)
     do
       if (ctr(c_rebuild) /= 0) then
         call rebuild()
@@ -211,7 +217,7 @@ contains
       call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, sigma_obs, &
                           kw, alpha, eps, f_ext, mode, wstep, ostep, pery, 0, work, f, &
                           meas, status, bad, merge(1, 0, fric), cflag(:, 3 - cur), &
-                          cflag(:, cur), kc, nchg)
+                          cflag(:, cur), kc, nchg, nb, bnd)
       if (status /= st_ok) exit
       if (fric) then
         call friction_solve(x, f, spare(1), .false.)
@@ -291,6 +297,7 @@ contains
       call build_list(n, xref, d, lx, ly, sk, perl, maxpairs, pi, pj, shx, shy, ivs, &
                       npairs, status, bad)
       if (status /= st_ok) return
+      call boundary_list(n, xref, lx, ly, w, sigma_obs, sk, wstep, ostep, pery, nb, bnd)
       enlarge = .false.
       est(e_pending) = 0d0
       np = npairs
@@ -373,7 +380,7 @@ contains
       call compute_forces(n, xp, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
                           sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
                           0, work, fp, meas, status, bad, merge(1, 0, fric), &
-                          cflag(:, 3 - cur), cflag(:, cur), kc, nchg)
+                          cflag(:, 3 - cur), cflag(:, cur), kc, nchg, nb, bnd)
       if (status /= st_ok) return
       if (fric) then
         call friction_solve(xp, fp, spare(2), .true.)

@@ -150,7 +150,7 @@ def test_wrong_packed_sizes_are_refused_by_the_kernels():
         out = kernels.integrate.run_steps(
             x=sim._x, img=sim._img, xref=sim._xref, xs=sim._xs, d=sim._d, zeta=p.zeta,
             dt=p.dt, skin=sim.skin, pairy=0, split=0, method=1, b=0.0, cg_tol=1e-8,
-            cg_maxit=10, v=sim._v, nsteps=5, sample_every=1,
+            cg_maxit=10, v=sim._v, nb=sim._nb, bnd=sim._bnd, nsteps=5, sample_every=1,
             f=sim._f, **{**good, key: arr}, **sim._model(), **sim._list.arrays)
         assert out[3] == Status.LAYOUT and out[:3] == (0, 0, 0), key
     assert np.array_equal(sim.unwrapped_positions, x0) and sim.step == 0

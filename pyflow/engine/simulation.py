@@ -88,6 +88,10 @@ class Simulation:
         self._v = np.zeros((n, 2, 3), order="F")
         self._ctr = CTR.new(sampled=-1, rebuild=1, contact_hash=-1)
         self._list = PairList(4 * n)
+        # the disks within reach of the walls and of the obstacle, built by the kernel
+        # with the list (from xref); counts -1: to be built from xref by the next call
+        self._nb = np.full(2, -1, dtype=np.int32)
+        self._bnd = np.zeros((n, 2), dtype=np.int32, order="F")
         self._ensure_list()
 
     def _set_switches(self) -> None:
@@ -276,6 +280,7 @@ class Simulation:
             getattr(self, "_" + key)[:] = st[key]
         self._ctr.array[:] = st["ctr"]
         self._est.array[:] = st["est"]
+        self._nb[:] = -1                    # the kernel rebuilds them from xref
         if self._ctr.rebuild == 0:          # the list in force was built from xref
             self._build_from_xref()
 
@@ -317,7 +322,8 @@ class Simulation:
                 x=self._x, img=self._img, xref=self._xref, xs=self._xs, d=self._d,
                 zeta=p.zeta, dt=p.dt, skin=self.skin, pairy=self._pairy,
                 split=self._split, method=METHODS[self.method], b=p.b, cg_tol=p.cg_tol,
-                cg_maxit=self.cg_maxiter, v=self._v, mon=self._mon.array,
+                cg_maxit=self.cg_maxiter, v=self._v, nb=self._nb, bnd=self._bnd,
+                mon=self._mon.array,
                 est=self._est.array, ctr=self._ctr.array, nsteps=left,
                 sample_every=sample_every, f=self._f, samples=samples, **self._model(),
                 **self._list.arrays)
