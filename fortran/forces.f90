@@ -24,8 +24,9 @@ contains
   ! Total forces f (and, with measure /= 0, the measurements meas).
   ! mode: 1 Hertz (alpha = 5/2), 2 harmonic (alpha = 2), 0 general alpha > 1.
   ! walls, obstacle: 0 leaves that term out (a scene without it); pery /= 0: periodic
-  ! in y as well (the bulk box; shy holds the pairs' y offsets).
-  ! work(npmax, 2): scratch for the pair forces.
+  ! in y as well (the bulk box; shy holds the pairs' y offsets).  ysh = 0: the list
+  ! has no y offsets (built without y images: every shy is zero), and shy is not read
+  ! (1.4 MB a step fewer at N = 57,600; dy + 0 changes no bit of a force).
   ! nb, bnd: the disks the wall and obstacle terms visit (pyflow_cells boundary_list:
   ! bnd(1:nb(1), 1) and bnd(1:nb(2), 2), built with the list); nb(k) < 0 visits every
   ! disk (sample_state: a state off the step loop's list).
@@ -41,24 +42,30 @@ contains
   ! law outside the loops, so that each loop vectorises.)
   subroutine compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                             sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                            measure, work, f, meas, status, bad, flags, was, flag, kc, nchg, &
+                            ysh, measure, f, meas, status, bad, flags, was, flag, kc, nchg, &
                             nb, bnd)
-    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, measure, flags
+    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, ysh, measure
+    integer, intent(in) :: flags
     integer, intent(in) :: nb(2), bnd(:, :)
     real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
-    real(8), intent(inout) :: work(npmax, 2)
     real(8), intent(out) :: f(n, 2), meas(nmeas)
     integer, intent(out) :: status, bad
     logical(1), intent(in) :: was(*)
     logical(1), intent(inout) :: flag(*)
     integer, intent(inout) :: kc(*)
     integer, intent(out) :: nchg
+    ! the pairs by blocks of nblk: a block's pair forces wk (4 KB) stay in L1 between
+    ! the two passes, where a work array over the whole list was written and read
+    ! back (2.8 MB at N = 57,600: callgrind's model of a 2 MB L2 counts half the
+    ! misses); 256 took fewer instructions than 64 (the vector loops' set-up per block)
+    integer, parameter :: nblk = 256
+    real(8) :: wk(nblk, 2)
     logical(1) :: c
-    integer :: i, j, k, m, nv
-    real(8) :: dx, dy, u, fr, fx, fy, is2, rho, am1, fm2
-    real(8) :: e_wall, e_obs, dragx, dragy, ytop, rad, gap, yi
+    integer :: i, j, k, k0, m, nv
+    real(8) :: dx, dy, u, fr, fx, fy, is2, rho, am1, fm2, a1, a2, w1, w2
+    real(8) :: e_wall, e_obs, dragx, dragy, ytop, rad, gap, yi, pm(5)
     integer :: hit
     real(8), parameter :: tiny_rho = 1d-150   ! rho = 0 only for coincident particles
 
@@ -66,6 +73,7 @@ contains
     bad = 0
     meas = 0d0
     e_wall = 0d0; e_obs = 0d0; dragx = 0d0; dragy = 0d0
+    pm = 0d0
     am1 = alpha - 1d0
 
     do i = 1, n
@@ -114,89 +122,115 @@ contains
       end do
     end if
 
-    ! Pair forces in two passes: a branch-free pass over the flat list that the
-    ! compiler vectorises, then the scatter.  With rho = r/s_ij and u = max(0, 1-rho),
+    ! Pair forces, block by block in two passes: a branch-free pass over the block
+    ! that the compiler vectorises, then the scatter.  With rho = r/s_ij and
+    ! u = max(0, 1-rho),
     ! f_ij = (eps/s) u^(alpha-1) r_ij/r = eps (1/s)^2 u^(alpha-1) / rho * r_ij,
-    ! which is exactly zero for pairs out of contact.
-    select case (mode)
-    case (1)                                 ! Hertz: u^(3/2) = u sqrt(u), no pow
-      do k = 1, npairs
-        i = pi(k)
-        j = pj(k)
-        dx = x(i, 1) - x(j, 1) + shx(k)
-        dy = x(i, 2) - x(j, 2) + shy(k)
-        is2 = ivs(k) * ivs(k)
-        rho = sqrt((dx * dx + dy * dy) * is2)
-        u = max(0d0, 1d0 - rho)
-        fr = eps * is2 * u * sqrt(u) / max(rho, tiny_rho)
-        work(k, 1) = fr * dx
-        work(k, 2) = fr * dy
-      end do
-    case (2)                                 ! harmonic: u^1
-      do k = 1, npairs
-        i = pi(k)
-        j = pj(k)
-        dx = x(i, 1) - x(j, 1) + shx(k)
-        dy = x(i, 2) - x(j, 2) + shy(k)
-        is2 = ivs(k) * ivs(k)
-        rho = sqrt((dx * dx + dy * dy) * is2)
-        u = max(0d0, 1d0 - rho)
-        fr = eps * is2 * u / max(rho, tiny_rho)
-        work(k, 1) = fr * dx
-        work(k, 2) = fr * dy
-      end do
-    case default                             ! general alpha > 1
-      do k = 1, npairs
-        i = pi(k)
-        j = pj(k)
-        dx = x(i, 1) - x(j, 1) + shx(k)
-        dy = x(i, 2) - x(j, 2) + shy(k)
-        is2 = ivs(k) * ivs(k)
-        rho = sqrt((dx * dx + dy * dy) * is2)
-        u = max(0d0, 1d0 - rho)
-        fr = eps * is2 * u**am1 / max(rho, tiny_rho)
-        work(k, 1) = fr * dx
-        work(k, 2) = fr * dy
-      end do
-    end select
-    ! scatter, four read-modify-writes per pair (summing the i part in registers
-    ! measured 7% faster at N = 900 but 25% slower at N = 57600: docs/benchmarks.md)
+    ! which is exactly zero for pairs out of contact.  Each disk's sum runs over the
+    ! pairs in the list's order, as in one pass over the whole list.
     nchg = 0
-    if (flags == 0) then
-      do k = 1, npairs
-        i = pi(k)
-        j = pj(k)
-        f(i, 1) = f(i, 1) + work(k, 1)
-        f(i, 2) = f(i, 2) + work(k, 2)
-        f(j, 1) = f(j, 1) - work(k, 1)
-        f(j, 2) = f(j, 2) - work(k, 2)
-      end do
-    else
-      ! the contact flags in the same pass (a pass of their own over work was 3.5% of
-      ! a friction step at N = 14,400; a loop of its own, so that the frictionless
-      ! scatter above stays as it was); each pair is written at kc(nchg + 1) and kept
-      ! by advancing nchg (branch-free: no contact change to mispredict)
-      do k = 1, npairs
-        i = pi(k)
-        j = pj(k)
-        f(i, 1) = f(i, 1) + work(k, 1)
-        f(i, 2) = f(i, 2) + work(k, 2)
-        f(j, 1) = f(j, 1) - work(k, 1)
-        f(j, 2) = f(j, 2) - work(k, 2)
-        c = abs(work(k, 1)) + abs(work(k, 2)) > 0d0    ! (one compare: no branch)
-        kc(nchg + 1) = k
-        nchg = nchg + merge(1, 0, c .neqv. was(k))
-        flag(k) = c
-      end do
-    end if
+    do k0 = 1, npairs, nblk
+      m = min(npairs, k0 + nblk - 1)
+      select case (mode)
+      case (1)                               ! Hertz: u^(3/2) = u sqrt(u), no pow
+        do k = k0, m
+          i = pi(k)
+          j = pj(k)
+          dx = x(i, 1) - x(j, 1) + shx(k)
+          dy = x(i, 2) - x(j, 2)
+          if (ysh /= 0) dy = dy + shy(k)
+          is2 = ivs(k) * ivs(k)
+          rho = sqrt((dx * dx + dy * dy) * is2)
+          u = max(0d0, 1d0 - rho)
+          fr = eps * is2 * u * sqrt(u) / max(rho, tiny_rho)
+          wk(k - k0 + 1, 1) = fr * dx
+          wk(k - k0 + 1, 2) = fr * dy
+        end do
+      case (2)                               ! harmonic: u^1
+        do k = k0, m
+          i = pi(k)
+          j = pj(k)
+          dx = x(i, 1) - x(j, 1) + shx(k)
+          dy = x(i, 2) - x(j, 2)
+          if (ysh /= 0) dy = dy + shy(k)
+          is2 = ivs(k) * ivs(k)
+          rho = sqrt((dx * dx + dy * dy) * is2)
+          u = max(0d0, 1d0 - rho)
+          fr = eps * is2 * u / max(rho, tiny_rho)
+          wk(k - k0 + 1, 1) = fr * dx
+          wk(k - k0 + 1, 2) = fr * dy
+        end do
+      case default                           ! general alpha > 1
+        do k = k0, m
+          i = pi(k)
+          j = pj(k)
+          dx = x(i, 1) - x(j, 1) + shx(k)
+          dy = x(i, 2) - x(j, 2)
+          if (ysh /= 0) dy = dy + shy(k)
+          is2 = ivs(k) * ivs(k)
+          rho = sqrt((dx * dx + dy * dy) * is2)
+          u = max(0d0, 1d0 - rho)
+          fr = eps * is2 * u**am1 / max(rho, tiny_rho)
+          wk(k - k0 + 1, 1) = fr * dx
+          wk(k - k0 + 1, 2) = fr * dy
+        end do
+      end select
+      ! scatter, four read-modify-writes per pair (summing the i part in registers
+      ! measured 7% faster at N = 900 but 25% slower at N = 57600: docs/benchmarks.md)
+      if (flags == 0) then
+        do k = k0, m
+          i = pi(k)
+          j = pj(k)
+          w1 = wk(k - k0 + 1, 1)
+          w2 = wk(k - k0 + 1, 2)
+          a1 = f(i, 1) + w1
+          a2 = f(i, 2) + w2
+          f(i, 1) = a1
+          f(i, 2) = a2
+          a1 = f(j, 1) - w1
+          a2 = f(j, 2) - w2
+          f(j, 1) = a1
+          f(j, 2) = a2
+        end do
+      else
+        ! the contact flags in the same pass (a pass of their own over the forces was
+        ! 3.5% of a friction step at N = 14,400; a loop of its own, so that the
+        ! frictionless scatter above stays as it was); each pair is written at
+        ! kc(nchg + 1) and kept by advancing nchg (branch-free: no contact change to
+        ! mispredict)
+        do k = k0, m
+          i = pi(k)
+          j = pj(k)
+          w1 = wk(k - k0 + 1, 1)
+          w2 = wk(k - k0 + 1, 2)
+          a1 = f(i, 1) + w1
+          a2 = f(i, 2) + w2
+          f(i, 1) = a1
+          f(i, 2) = a2
+          a1 = f(j, 1) - w1
+          a2 = f(j, 2) - w2
+          f(j, 1) = a1
+          f(j, 2) = a2
+          c = abs(w1) + abs(w2) > 0d0        ! (one compare: no branch)
+          kc(nchg + 1) = k
+          nchg = nchg + merge(1, 0, c .neqv. was(k))
+          flag(k) = c
+        end do
+      end if
+      if (measure /= 0) call pair_measure(n, x, npmax, k0, m, pi, pj, shx, shy, ivs, &
+                                          alpha, eps, mode, wk, pm, status, bad)
+    end do
 
     if (measure /= 0) then
-      call pair_measure(n, x, npmax, npairs, pi, pj, shx, shy, ivs, alpha, eps, mode, &
-                        work, meas, status, bad)
       fm2 = 0d0
       do i = 1, n
         fm2 = max(fm2, f(i, 1)**2 + f(i, 2)**2)
       end do
+      meas(m_e_pair) = pm(1)
+      meas(m_w_xx) = pm(2)
+      meas(m_w_xy) = pm(3)
+      meas(m_w_yy) = pm(4)
+      meas(m_contacts) = pm(5)
       meas(m_e_wall) = e_wall
       meas(m_e_obs) = e_obs
       meas(m_drag_x) = dragx
@@ -207,20 +241,21 @@ contains
     end if
   end subroutine compute_forces
 
-  ! Pair energy, virial and contact count from the pair forces in work (meas e_pair,
-  ! W_xx, W_xy, W_yy, contacts).
-  subroutine pair_measure(n, x, npmax, npairs, pi, pj, shx, shy, ivs, alpha, eps, mode, &
-                          work, meas, status, bad)
-    integer, intent(in) :: n, npmax, npairs, mode
+  ! Pair energy, virial and contact count of the pairs k0..k1 from their pair forces
+  ! wk(k - k0 + 1, :), added to pm (e_pair, W_xx, W_xy, W_yy, contacts) in the list's
+  ! order.
+  subroutine pair_measure(n, x, npmax, k0, k1, pi, pj, shx, shy, ivs, alpha, eps, mode, &
+                          wk, pm, status, bad)
+    integer, intent(in) :: n, npmax, k0, k1, mode
     real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax), alpha, eps
-    real(8), intent(in) :: work(npmax, 2)
+    real(8), intent(in) :: wk(:, :)
     integer, intent(in) :: pi(npmax), pj(npmax)
-    real(8), intent(inout) :: meas(nmeas)
+    real(8), intent(inout) :: pm(5)
     integer, intent(inout) :: status, bad
     integer :: i, j, k
     real(8) :: dx, dy, r2, u, e, wxx, wxy, wyy, nc
-    e = 0d0; wxx = 0d0; wxy = 0d0; wyy = 0d0; nc = 0d0
-    do k = 1, npairs
+    e = pm(1); wxx = pm(2); wxy = pm(3); wyy = pm(4); nc = pm(5)
+    do k = k0, k1
       i = pi(k)
       j = pj(k)
       dx = x(i, 1) - x(j, 1) + shx(k)
@@ -240,21 +275,16 @@ contains
       case default
         e = e + eps * u**alpha / alpha
       end select
-      wxx = wxx + dx * work(k, 1)
-      wxy = wxy + dx * work(k, 2)
-      wyy = wyy + dy * work(k, 2)
+      wxx = wxx + dx * wk(k - k0 + 1, 1)
+      wxy = wxy + dx * wk(k - k0 + 1, 2)
+      wyy = wyy + dy * wk(k - k0 + 1, 2)
       nc = nc + 1d0
     end do
-    meas(m_e_pair) = e
-    meas(m_w_xx) = wxx
-    meas(m_w_xy) = wxy
-    meas(m_w_yy) = wyy
-    meas(m_contacts) = nc
+    pm = [e, wxx, wxy, wyy, nc]
   end subroutine pair_measure
 
   ! Forces and measurements of one state: Simulation.forces/energy/... and the step
-  ! loop's sampler (which passes its own scratch work(npmax, 2); from Python the f2py
-  ! wrapper allocates it).
+  ! loop's sampler.
   ! split /= 0 (the seed-code scene, see boundary_substep): energies, virial and
   ! contacts are those of the state x; f returns the effective force of the next
   ! step, zeta (r(t+dt) - r(t)) / dt, and drag and sum f (and max |f_i|) are taken
@@ -263,18 +293,16 @@ contains
   ! meas(:) must have nmeas slots (status 12 otherwise: nothing is computed).
   subroutine sample_state(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                           sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                          split, dtz, work, f, meas, status, bad)
+                          split, dtz, f, meas, status, bad)
     integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, split
     real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, dtz
-    real(8), intent(inout) :: work(npmax, 2)
     real(8), intent(out) :: f(n, 2)
     real(8), intent(inout) :: meas(:)
     integer, intent(out) :: status, bad
 !f2py integer intent(hide), depend(x) :: n = shape(x, 0)
 !f2py integer intent(hide), depend(pi) :: npmax = len(pi)
-!f2py intent(hide) :: work
     real(8), allocatable :: xt(:, :)
     real(8) :: scratch(nmeas), cf(3), fm2
     integer :: i, nok(1), nchg, noi(1, 2)
@@ -286,12 +314,12 @@ contains
       return
     end if
     call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
-                        sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 1, &
-                        work, f, meas, status, bad, 0, nowas, nofl, nok, nchg, all, noi)
+                        sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 1, 1, &
+                        f, meas, status, bad, 0, nowas, nofl, nok, nchg, all, noi)
     if (split == 0 .or. status /= 0) return
     call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
-                        sigma_obs, kw, alpha, eps, f_ext, mode, 0, 0, pery, 0, &
-                        work, f, scratch, status, bad, 0, nowas, nofl, nok, nchg, all, noi)
+                        sigma_obs, kw, alpha, eps, f_ext, mode, 0, 0, pery, 1, 0, &
+                        f, scratch, status, bad, 0, nowas, nofl, nok, nchg, all, noi)
     if (status /= 0) return
     allocate (xt(n, 2))
     xt = x + dtz * f

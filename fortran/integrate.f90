@@ -100,7 +100,7 @@ contains
     real(8) :: cf(3)
     integer :: i, np, perl, wstep, ostep, nsmp, nchg
     logical :: fresh, enlarge, redo, fric, over
-    real(8), allocatable :: work(:, :), xp(:, :), fp(:, :)
+    real(8), allocatable :: xp(:, :), fp(:, :)
     integer, allocatable :: ci(:), cj(:)
     ! the friction solve's contact rows, degrees and diagonal (pyflow_friction
     ! rows_setup), those of the list's contact flags cflag(:, cur): built afresh on
@@ -156,7 +156,6 @@ contains
       status = st_cg
       return
     end if
-    allocate (work(maxpairs, 2))
     if (fric) then
       allocate (ci(maxpairs), cj(maxpairs), cflag(maxpairs, 2), kc(maxpairs), &
                 up(wl, n), dn(wl, n), ous(n + 1), ods(n + 1), ou(maxpairs), &
@@ -215,7 +214,7 @@ contains
 
       if (fric) cur = 3 - cur
       call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, sigma_obs, &
-                          kw, alpha, eps, f_ext, mode, wstep, ostep, pery, 0, work, f, &
+                          kw, alpha, eps, f_ext, mode, wstep, ostep, pery, perl, 0, f, &
                           meas, status, bad, merge(1, 0, fric), cflag(:, 3 - cur), &
                           cflag(:, cur), kc, nchg, nb, bnd)
       if (status /= st_ok) exit
@@ -318,7 +317,7 @@ contains
       end if
       call sample_state(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, &
-                        pery, split, dtz, work, f, meas, status, bad)
+                        pery, split, dtz, f, meas, status, bad)
       if (status /= st_ok) return
       call monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
                    status, bad)
@@ -379,7 +378,7 @@ contains
       if (fric) cur = 3 - cur
       call compute_forces(n, xp, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
                           sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                          0, work, fp, meas, status, bad, merge(1, 0, fric), &
+                          perl, 0, fp, meas, status, bad, merge(1, 0, fric), &
                           cflag(:, 3 - cur), cflag(:, cur), kc, nchg, nb, bnd)
       if (status /= st_ok) return
       if (fric) then
