@@ -27,6 +27,8 @@ contains
   ! in y as well (the bulk box; shy holds the pairs' y offsets).  ysh = 0: the list
   ! has no y offsets (built without y images: every shy is zero), and shy is not read
   ! (1.4 MB a step fewer at N = 57,600; dy + 0 changes no bit of a force).
+  ! init = 0: f holds (f_ext, 0) already on entry (run_steps' Euler move leaves it so:
+  ! one pass over f fewer, 4% of the forces' time at N = 57,600); 1: set here.
   ! nb, bnd: the disks the wall and obstacle terms visit (pyflow_cells boundary_list:
   ! bnd(1:nb(1), 1) and bnd(1:nb(2), 2), built with the list); nb(k) < 0 visits every
   ! disk (sample_state: a state off the step loop's list).
@@ -43,14 +45,15 @@ contains
   subroutine compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                             sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
                             ysh, measure, f, meas, status, bad, flags, was, flag, kc, nchg, &
-                            nb, bnd)
+                            init, nb, bnd)
     integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, ysh, measure
-    integer, intent(in) :: flags
+    integer, intent(in) :: flags, init
     integer, intent(in) :: nb(2), bnd(:, :)
     real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
-    real(8), intent(out) :: f(n, 2), meas(nmeas)
+    real(8), intent(inout) :: f(n, 2)
+    real(8), intent(out) :: meas(nmeas)
     integer, intent(out) :: status, bad
     logical(1), intent(in) :: was(*)
     logical(1), intent(inout) :: flag(*)
@@ -76,10 +79,12 @@ contains
     pm = 0d0
     am1 = alpha - 1d0
 
-    do i = 1, n
-      f(i, 1) = f_ext
-      f(i, 2) = 0d0
-    end do
+    if (init /= 0) then
+      do i = 1, n
+        f(i, 1) = f_ext
+        f(i, 2) = 0d0
+      end do
+    end if
 
     ! walls and obstacle: only the disks of their lists (a test per disk over all of
     ! them was 1/5 of a step's instructions at N = 900); each disk's force as before
@@ -315,11 +320,11 @@ contains
     end if
     call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 1, 1, &
-                        f, meas, status, bad, 0, nowas, nofl, nok, nchg, all, noi)
+                        f, meas, status, bad, 0, nowas, nofl, nok, nchg, 1, all, noi)
     if (split == 0 .or. status /= 0) return
     call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, 0, 0, pery, 1, 0, &
-                        f, scratch, status, bad, 0, nowas, nofl, nok, nchg, all, noi)
+                        f, scratch, status, bad, 0, nowas, nofl, nok, nchg, 1, all, noi)
     if (status /= 0) return
     allocate (xt(n, 2))
     xt = x + dtz * f

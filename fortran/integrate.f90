@@ -100,6 +100,8 @@ contains
     real(8) :: cf(3)
     integer :: i, np, perl, wstep, ostep, nsmp, nchg
     logical :: fresh, enlarge, redo, fric, over
+    ! f holds (f_ext, 0), the start of the next force sum (the Euler move's doing)
+    logical :: fset
     real(8), allocatable :: xp(:, :), fp(:, :)
     integer, allocatable :: ci(:), cj(:)
     ! the friction solve's contact rows, degrees and diagonal (pyflow_friction
@@ -194,6 +196,7 @@ contains
     if (est(e_skin) > 0d0) sk = est(e_skin)
     half2 = (0.5d0 * sk)**2
     fresh = .false.
+    fset = .false.
     enlarge = est(e_pending) /= 0d0
 
     if (ctr(c_rebuild) == 0 .and. nb(1) < 0) &
@@ -206,6 +209,7 @@ contains
       if (sample_every > 0) then
         if (mod(ctr(c_step), sample_every) == 0 .and. ctr(c_step) /= ctr(c_sampled)) then
           call take_sample()
+          fset = .false.                   ! (f: the sample's forces)
           if (status /= st_ok) exit
         end if
       end if
@@ -216,7 +220,8 @@ contains
       call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, sigma_obs, &
                           kw, alpha, eps, f_ext, mode, wstep, ostep, pery, perl, 0, f, &
                           meas, status, bad, merge(1, 0, fric), cflag(:, 3 - cur), &
-                          cflag(:, cur), kc, nchg, nb, bnd)
+                          cflag(:, cur), kc, nchg, merge(0, 1, fset), nb, bnd)
+      fset = .false.
       if (status /= st_ok) exit
       if (fric) then
         call friction_solve(x, f, spare(1), .false.)
@@ -227,7 +232,8 @@ contains
         if (status /= st_ok) exit
         if (redo) cycle                    ! the predictor left the skin: rebuild first
       end if
-      call euler_move(n, dtz, half2, f, xref, x, over, bad)
+      call euler_move(n, dtz, half2, f_ext, f, xref, x, over, bad)
+      fset = .true.
       if (fric) then                       ! the step is taken
         ! the history first made consistent with a change of the contacts, at this
         ! step or at the step before (only now: a Heun step redone for its list keeps
@@ -379,7 +385,7 @@ contains
       call compute_forces(n, xp, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
                           sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
                           perl, 0, fp, meas, status, bad, merge(1, 0, fric), &
-                          cflag(:, 3 - cur), cflag(:, cur), kc, nchg, nb, bnd)
+                          cflag(:, 3 - cur), cflag(:, cur), kc, nchg, 1, nb, bnd)
       if (status /= st_ok) return
       if (fric) then
         call friction_solve(xp, fp, spare(2), .true.)
@@ -446,12 +452,15 @@ contains
   ! d2 that NaN fails as well), not the largest d2 and the particle: a max of d2 and a
   ! conditional store do not vectorise (21 against 11.5 instructions per disk); the
   ! rare step with a flag set looks again (over and bad as the scalar rule gives).
+  ! f is left (f_ext, 0), the next force sum's start (compute_forces with init = 0),
+  ! while its lines are at hand.
   ! Its own routine: inside run_steps' loop, with the friction's state beside it,
   ! gfortran kept the loop's operands on the stack (measured: 30 us per step at N =
   ! 14,400).
-  pure subroutine euler_move(n, dtz, half2, f, xref, x, over, bad)
+  pure subroutine euler_move(n, dtz, half2, f_ext, f, xref, x, over, bad)
     integer, intent(in) :: n
-    real(8), intent(in) :: dtz, half2, f(n, 2), xref(n, 2)
+    real(8), intent(in) :: dtz, half2, f_ext, xref(n, 2)
+    real(8), intent(inout) :: f(n, 2)
     real(8), intent(inout) :: x(n, 2)
     logical, intent(out) :: over
     integer, intent(inout) :: bad
@@ -463,6 +472,8 @@ contains
       x2 = x(i, 2) + dtz * f(i, 2)
       x(i, 1) = x1
       x(i, 2) = x2
+      f(i, 1) = f_ext
+      f(i, 2) = 0d0
       ddx = x1 - xref(i, 1)
       ddy = x2 - xref(i, 2)
       d2 = ddx * ddx + ddy * ddy
