@@ -27,8 +27,11 @@ contains
   ! in y as well (the bulk box; shy holds the pairs' y offsets).  ysh = 0: the list
   ! has no y offsets (built without y images: every shy is zero), and shy is not read
   ! (1.4 MB a step fewer at N = 57,600; dy + 0 changes no bit of a force).
-  ! init = 0: f holds (f_ext, 0) already on entry (run_steps' Euler move leaves it so:
-  ! one pass over f fewer, 4% of the forces' time at N = 57,600); 1: set here.
+  ! fw(2, n): the forces, summed with their two components side by side; tof /= 0
+  ! copies them into f(n, 2) at the end (needed with measure /= 0), else f is not
+  ! touched (run_steps' plain Euler step reads fw).
+  ! init = 0: fw holds (f_ext, 0) already on entry (run_steps' Euler move leaves it
+  ! so: one pass over the forces fewer, 4% of their time at N = 57,600); 1: set here.
   ! nb, bnd: the disks the wall and obstacle terms visit (pyflow_cells boundary_list:
   ! bnd(1:nb(1), 1) and bnd(1:nb(2), 2), built with the list); nb(k) < 0 visits every
   ! disk (sample_state: a state off the step loop's list).
@@ -44,15 +47,15 @@ contains
   ! law outside the loops, so that each loop vectorises.)
   subroutine compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                             sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                            ysh, measure, f, meas, status, bad, flags, was, flag, kc, nchg, &
-                            init, nb, bnd)
+                            ysh, measure, fw, f, tof, meas, status, bad, flags, was, flag, &
+                            kc, nchg, init, nb, bnd)
     integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, ysh, measure
-    integer, intent(in) :: flags, init
+    integer, intent(in) :: flags, init, tof
     integer, intent(in) :: nb(2), bnd(:, :)
     real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
-    real(8), intent(inout) :: f(n, 2)
+    real(8), intent(inout) :: fw(2, n), f(n, 2)
     real(8), intent(out) :: meas(nmeas)
     integer, intent(out) :: status, bad
     logical(1), intent(in) :: was(*)
@@ -81,8 +84,8 @@ contains
 
     if (init /= 0) then
       do i = 1, n
-        f(i, 1) = f_ext
-        f(i, 2) = 0d0
+        fw(1, i) = f_ext
+        fw(2, i) = 0d0
       end do
     end if
 
@@ -96,10 +99,10 @@ contains
         if (nb(1) >= 0) i = bnd(m, 1)
         yi = x(i, 2)
         if (yi < w) then
-          f(i, 2) = f(i, 2) + kw * (w - yi)
+          fw(2, i) = fw(2, i) + kw * (w - yi)
           if (measure /= 0) e_wall = e_wall + 0.5d0 * kw * (w - yi)**2
         else if (yi > ytop) then
-          f(i, 2) = f(i, 2) - kw * (yi - ytop)
+          fw(2, i) = fw(2, i) - kw * (yi - ytop)
           if (measure /= 0) e_wall = e_wall + 0.5d0 * kw * (yi - ytop)**2
         end if
       end do
@@ -117,8 +120,8 @@ contains
           status = st_obstacle_centre
           bad = i
         end if
-        f(i, 1) = f(i, 1) + fx
-        f(i, 2) = f(i, 2) + fy
+        fw(1, i) = fw(1, i) + fx
+        fw(2, i) = fw(2, i) + fy
         if (measure /= 0) then
           e_obs = e_obs + 0.5d0 * kw * gap * gap
           dragx = dragx - fx                ! force of the particles on the obstacle
@@ -180,22 +183,25 @@ contains
           wk(k - k0 + 1, 2) = fr * dy
         end do
       end select
-      ! scatter, four read-modify-writes per pair (summing the i part in registers
-      ! measured 7% faster at N = 900 but 25% slower at N = 57600: docs/benchmarks.md)
+      ! scatter: two 16-byte read-modify-writes per pair, fw's components side by
+      ! side (four 8-byte ones into f(n, 2) before: 2.6 against 3.7 us at N = 900 in
+      ! a loop of its own; one line per disk at large N); summing the i part in
+      ! registers measured 7% faster at N = 900 but 25% slower at N = 57600
+      ! (docs/benchmarks.md)
       if (flags == 0) then
         do k = k0, m
           i = pi(k)
           j = pj(k)
           w1 = wk(k - k0 + 1, 1)
           w2 = wk(k - k0 + 1, 2)
-          a1 = f(i, 1) + w1
-          a2 = f(i, 2) + w2
-          f(i, 1) = a1
-          f(i, 2) = a2
-          a1 = f(j, 1) - w1
-          a2 = f(j, 2) - w2
-          f(j, 1) = a1
-          f(j, 2) = a2
+          a1 = fw(1, i) + w1                 ! (loads before stores: one vector each)
+          a2 = fw(2, i) + w2
+          fw(1, i) = a1
+          fw(2, i) = a2
+          a1 = fw(1, j) - w1
+          a2 = fw(2, j) - w2
+          fw(1, j) = a1
+          fw(2, j) = a2
         end do
       else
         ! the contact flags in the same pass (a pass of their own over the forces was
@@ -208,14 +214,14 @@ contains
           j = pj(k)
           w1 = wk(k - k0 + 1, 1)
           w2 = wk(k - k0 + 1, 2)
-          a1 = f(i, 1) + w1
-          a2 = f(i, 2) + w2
-          f(i, 1) = a1
-          f(i, 2) = a2
-          a1 = f(j, 1) - w1
-          a2 = f(j, 2) - w2
-          f(j, 1) = a1
-          f(j, 2) = a2
+          a1 = fw(1, i) + w1
+          a2 = fw(2, i) + w2
+          fw(1, i) = a1
+          fw(2, i) = a2
+          a1 = fw(1, j) - w1
+          a2 = fw(2, j) - w2
+          fw(1, j) = a1
+          fw(2, j) = a2
           c = abs(w1) + abs(w2) > 0d0        ! (one compare: no branch)
           kc(nchg + 1) = k
           nchg = nchg + merge(1, 0, c .neqv. was(k))
@@ -226,7 +232,14 @@ contains
                                           alpha, eps, mode, wk, pm, status, bad)
     end do
 
-    if (measure /= 0) then
+    if (tof /= 0) then
+      do i = 1, n
+        f(i, 1) = fw(1, i)
+        f(i, 2) = fw(2, i)
+      end do
+    end if
+
+    if (measure /= 0) then                   ! (with tof /= 0)
       fm2 = 0d0
       do i = 1, n
         fm2 = max(fm2, f(i, 1)**2 + f(i, 2)**2)
@@ -289,7 +302,8 @@ contains
   end subroutine pair_measure
 
   ! Forces and measurements of one state: Simulation.forces/energy/... and the step
-  ! loop's sampler.
+  ! loop's sampler (which passes its own scratch work(2, n); from Python the f2py
+  ! wrapper allocates it).
   ! split /= 0 (the seed-code scene, see boundary_substep): energies, virial and
   ! contacts are those of the state x; f returns the effective force of the next
   ! step, zeta (r(t+dt) - r(t)) / dt, and drag and sum f (and max |f_i|) are taken
@@ -298,16 +312,18 @@ contains
   ! meas(:) must have nmeas slots (status 12 otherwise: nothing is computed).
   subroutine sample_state(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                           sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                          split, dtz, f, meas, status, bad)
+                          split, dtz, work, f, meas, status, bad)
     integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, split
     real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, dtz
+    real(8), intent(inout) :: work(2, n)
     real(8), intent(out) :: f(n, 2)
     real(8), intent(inout) :: meas(:)
     integer, intent(out) :: status, bad
 !f2py integer intent(hide), depend(x) :: n = shape(x, 0)
 !f2py integer intent(hide), depend(pi) :: npmax = len(pi)
+!f2py intent(hide) :: work
     real(8), allocatable :: xt(:, :)
     real(8) :: scratch(nmeas), cf(3), fm2
     integer :: i, nok(1), nchg, noi(1, 2)
@@ -320,11 +336,12 @@ contains
     end if
     call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 1, 1, &
-                        f, meas, status, bad, 0, nowas, nofl, nok, nchg, 1, all, noi)
+                        work, f, 1, meas, status, bad, 0, nowas, nofl, nok, nchg, 1, all, noi)
     if (split == 0 .or. status /= 0) return
     call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, 0, 0, pery, 1, 0, &
-                        f, scratch, status, bad, 0, nowas, nofl, nok, nchg, 1, all, noi)
+                        work, f, 1, scratch, status, bad, 0, nowas, nofl, nok, nchg, 1, all, &
+                        noi)
     if (status /= 0) return
     allocate (xt(n, 2))
     xt = x + dtz * f

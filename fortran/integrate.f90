@@ -103,6 +103,11 @@ contains
     ! f holds (f_ext, 0), the start of the next force sum (the Euler move's doing)
     logical :: fset
     real(8), allocatable :: xp(:, :), fp(:, :)
+    ! the forces as compute_forces sums them (components side by side); a plain
+    ! Euler step (no friction, not Heun) moves from them directly, the others from
+    ! their copy in f(n, 2)
+    real(8), allocatable :: fw(:, :)
+    logical :: plain
     integer, allocatable :: ci(:), cj(:)
     ! the friction solve's contact rows, degrees and diagonal (pyflow_friction
     ! rows_setup), those of the list's contact flags cflag(:, cur): built afresh on
@@ -184,6 +189,8 @@ contains
       cur = 1
     end if
     if (method == 2) allocate (xp(n, 2), fp(n, 2))
+    allocate (fw(2, n))
+    plain = .not. fric .and. method == 1
     dtz = dt / zeta
     perl = max(pery, pairy)            ! the list sees the y images
     wstep = walls                      ! walls and obstacle in the force of the step
@@ -218,9 +225,10 @@ contains
 
       if (fric) cur = 3 - cur
       call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, sigma_obs, &
-                          kw, alpha, eps, f_ext, mode, wstep, ostep, pery, perl, 0, f, &
-                          meas, status, bad, merge(1, 0, fric), cflag(:, 3 - cur), &
-                          cflag(:, cur), kc, nchg, merge(0, 1, fset), nb, bnd)
+                          kw, alpha, eps, f_ext, mode, wstep, ostep, pery, perl, 0, fw, f, &
+                          merge(0, 1, plain), meas, status, bad, merge(1, 0, fric), &
+                          cflag(:, 3 - cur), cflag(:, cur), kc, nchg, merge(0, 1, fset), &
+                          nb, bnd)
       fset = .false.
       if (status /= st_ok) exit
       if (fric) then
@@ -232,7 +240,11 @@ contains
         if (status /= st_ok) exit
         if (redo) cycle                    ! the predictor left the skin: rebuild first
       end if
-      call euler_move(n, dtz, half2, f_ext, f, xref, x, over, bad)
+      if (plain) then
+        call euler_move_w(n, dtz, half2, f_ext, fw, xref, x, over, bad)
+      else
+        call euler_move(n, dtz, half2, f_ext, f, fw, xref, x, over, bad)
+      end if
       fset = .true.
       if (fric) then                       ! the step is taken
         ! the history first made consistent with a change of the contacts, at this
@@ -323,7 +335,7 @@ contains
       end if
       call sample_state(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, &
-                        pery, split, dtz, f, meas, status, bad)
+                        pery, split, dtz, fw, f, meas, status, bad)
       if (status /= st_ok) return
       call monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
                    status, bad)
@@ -384,7 +396,7 @@ contains
       if (fric) cur = 3 - cur
       call compute_forces(n, xp, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
                           sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                          perl, 0, fp, meas, status, bad, merge(1, 0, fric), &
+                          perl, 0, fw, fp, 1, meas, status, bad, merge(1, 0, fric), &
                           cflag(:, 3 - cur), cflag(:, cur), kc, nchg, 1, nb, bnd)
       if (status /= st_ok) return
       if (fric) then
@@ -451,17 +463,15 @@ contains
   ! unchanged otherwise).  The pass keeps one flag, the max of 0/1 (a compare of
   ! d2 that NaN fails as well), not the largest d2 and the particle: a max of d2 and a
   ! conditional store do not vectorise (21 against 11.5 instructions per disk); the
-  ! rare step with a flag set looks again (over and bad as the scalar rule gives).
-  ! f is left (f_ext, 0), the next force sum's start (compute_forces with init = 0),
-  ! while its lines are at hand.
-  ! Its own routine: inside run_steps' loop, with the friction's state beside it,
-  ! gfortran kept the loop's operands on the stack (measured: 30 us per step at N =
-  ! 14,400).
-  pure subroutine euler_move(n, dtz, half2, f_ext, f, xref, x, over, bad)
+  ! rare step with a flag set looks again (over and bad as the scalar rule gives,
+  ! move_check).  fw is left (f_ext, 0), the next force sum's start (compute_forces
+  ! with init = 0), while its lines are at hand.  Its own routine: inside run_steps'
+  ! loop, with the friction's state beside it, gfortran kept the loop's operands on
+  ! the stack (measured: 30 us per step at N = 14,400).
+  pure subroutine euler_move(n, dtz, half2, f_ext, f, fw, xref, x, over, bad)
     integer, intent(in) :: n
-    real(8), intent(in) :: dtz, half2, f_ext, xref(n, 2)
-    real(8), intent(inout) :: f(n, 2)
-    real(8), intent(inout) :: x(n, 2)
+    real(8), intent(in) :: dtz, half2, f_ext, f(n, 2), xref(n, 2)
+    real(8), intent(inout) :: fw(2, n), x(n, 2)
     logical, intent(out) :: over
     integer, intent(inout) :: bad
     real(8) :: x1, x2, ddx, ddy, d2, flag
@@ -472,13 +482,50 @@ contains
       x2 = x(i, 2) + dtz * f(i, 2)
       x(i, 1) = x1
       x(i, 2) = x2
-      f(i, 1) = f_ext
-      f(i, 2) = 0d0
+      fw(1, i) = f_ext
+      fw(2, i) = 0d0
       ddx = x1 - xref(i, 1)
       ddy = x2 - xref(i, 2)
       d2 = ddx * ddx + ddy * ddy
       flag = max(flag, merge(1d0, 0d0, .not. (d2 <= half2)))
     end do
+    call move_check(n, half2, flag, xref, x, over, bad)
+  end subroutine euler_move
+
+  ! euler_move from the forces as compute_forces sums them, fw(2, n) (the plain Euler
+  ! step: no copy into f(n, 2))
+  pure subroutine euler_move_w(n, dtz, half2, f_ext, fw, xref, x, over, bad)
+    integer, intent(in) :: n
+    real(8), intent(in) :: dtz, half2, f_ext, xref(n, 2)
+    real(8), intent(inout) :: fw(2, n), x(n, 2)
+    logical, intent(out) :: over
+    integer, intent(inout) :: bad
+    real(8) :: x1, x2, ddx, ddy, d2, flag
+    integer :: i
+    flag = 0d0
+    do i = 1, n
+      x1 = x(i, 1) + dtz * fw(1, i)
+      x2 = x(i, 2) + dtz * fw(2, i)
+      x(i, 1) = x1
+      x(i, 2) = x2
+      fw(1, i) = f_ext
+      fw(2, i) = 0d0
+      ddx = x1 - xref(i, 1)
+      ddy = x2 - xref(i, 2)
+      d2 = ddx * ddx + ddy * ddy
+      flag = max(flag, merge(1d0, 0d0, .not. (d2 <= half2)))
+    end do
+    call move_check(n, half2, flag, xref, x, over, bad)
+  end subroutine euler_move_w
+
+  ! The Euler moves' check when their flag is set: over and bad from the moved x.
+  pure subroutine move_check(n, half2, flag, xref, x, over, bad)
+    integer, intent(in) :: n
+    real(8), intent(in) :: half2, flag, xref(n, 2), x(n, 2)
+    logical, intent(out) :: over
+    integer, intent(inout) :: bad
+    real(8) :: ddx, ddy, d2
+    integer :: i
     over = .false.
     if (flag == 0d0) return
     do i = 1, n                          ! the same d2 from the moved x
@@ -488,7 +535,7 @@ contains
       if (d2 > half2) over = .true.
       if (.not. (d2 <= huge(1d0))) bad = i
     end do
-  end subroutine euler_move
+  end subroutine move_check
 
   ! The run-time monitors, at sampled states (status 8, 9, 10 of run_steps).
   subroutine monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
