@@ -200,22 +200,26 @@ contains
         k0 = cstart(c)
         k1 = cstart(c + 1) - 1
         if (s == 1) k0 = rank(i) + 1       ! own cell: only the members after i
+        ! branch-free: each candidate is written at npairs + 1 and kept by advancing
+        ! npairs (the distance test, kept or not about half the time, was a
+        ! mispredicted branch per candidate: most of a build's time); 1/s_ij after
+        ! the scan, for the kept pairs only
         do k = k0, k1
           dx = xi - cxs(k) + shift
           dy = yi - cys(k) + shiftv
           cut = 0.5d0 * (di + cds(k)) + skin
-          if (dx * dx + dy * dy < cut * cut) then
-            npairs = npairs + 1
-            if (npairs <= maxpairs) then
-              pi(npairs) = i
-              pj(npairs) = perm(k)
-              shx(npairs) = shift
-              shy(npairs) = shiftv
-              ivs(npairs) = 2d0 / (di + cds(k))
-            end if
+          if (npairs < maxpairs) then      ! (taken but at a full list)
+            pi(npairs + 1) = i
+            pj(npairs + 1) = perm(k)
+            shx(npairs + 1) = shift
+            shy(npairs + 1) = shiftv
           end if
+          npairs = npairs + merge(1, 0, dx * dx + dy * dy < cut * cut)
         end do
       end do
+    end do
+    do k = 1, min(npairs, maxpairs)        ! (the same operands as di + cds(k))
+      ivs(k) = 2d0 / (d(pi(k)) + d(pj(k)))
     end do
     if (npairs > maxpairs) status = st_capacity
     deallocate (icell, cstart, perm, rank, cxs, cys, cds)
