@@ -113,8 +113,8 @@ contains
 !f2py integer intent(hide), depend(xb) :: n = shape(xb, 0)
 !f2py integer intent(hide), depend(pi) :: maxpairs = len(pi)
     integer, parameter :: sx(5) = [0, 0, 1, 1, 1], sy(5) = [0, 1, -1, 0, 1]
-    integer :: ncx, ncy, nc, i, j, k, cx, cy, jx, jy, c, s, k0, k1
-    real(8) :: rc, wx, wy, dmax, xi, yi, di, dx, dy, cut, shift, shiftv
+    integer :: ncx, ncy, nc, i, j, k, cx, cy, jx, jy, c, s, r, nr, kr(2, 5)
+    real(8) :: rc, wx, wy, dmax, xi, yi, di, dx, dy, cut, shift, shiftv, sr(2, 5)
     integer, allocatable :: icell(:), cstart(:), perm(:), rank(:)
     real(8), allocatable :: cxs(:), cys(:), cds(:)
 
@@ -142,7 +142,7 @@ contains
       cx = min(ncx - 1, max(0, int(xb(i, 1) / wx)))
       ! particles pushed beyond a wall are binned into the edge row
       cy = min(ncy - 1, max(0, floor(xb(i, 2) / wy)))
-      c = cx + ncx * cy + 1
+      c = cy + ncy * cx + 1                ! (cells numbered along y first)
       icell(i) = c
       cstart(c + 1) = cstart(c + 1) + 1
     end do
@@ -172,12 +172,33 @@ contains
       xi = xb(i, 1)
       yi = xb(i, 2)
       di = d(i)
-      cx = mod(icell(i) - 1, ncx)
-      cy = (icell(i) - 1) / ncx
-      do s = 1, 5
-        jy = cy + sy(s)
-        shiftv = 0d0
-        if (pery /= 0) then
+      cx = (icell(i) - 1) / ncy
+      cy = mod(icell(i) - 1, ncy)
+      ! the stencil's cells as runs r of the sorted disks, kr(1:2, r) with their
+      ! offsets sr(1:2, r), in the order (0,0), (0,+1), (+1,-1), (+1,0), (+1,+1)
+      nr = 0
+      if (pery == 0) then
+        ! walled in y: cells along y are numbered in a row, so the own cell and the
+        ! one above are one run, the three forward ones another (two loop exits a
+        ! disk instead of five, each a mispredicted branch; the same pairs in the
+        ! same order)
+        nr = 2
+        kr(1, 1) = rank(i) + 1             ! own cell: only the members after i
+        kr(2, 1) = cstart(min(cy + 1, ncy - 1) + ncy * cx + 2) - 1
+        sr(:, 1) = 0d0
+        jx = cx + 1
+        sr(1, 2) = 0d0
+        if (jx >= ncx) then
+          jx = jx - ncx
+          sr(1, 2) = -lx
+        end if
+        sr(2, 2) = 0d0
+        kr(1, 2) = cstart(max(cy - 1, 0) + ncy * jx + 1)
+        kr(2, 2) = cstart(min(cy + 1, ncy - 1) + ncy * jx + 2) - 1
+      else
+        do s = 1, 5
+          jy = cy + sy(s)
+          shiftv = 0d0
           if (jy < 0) then
             jy = jy + ncy
             shiftv = ly
@@ -185,26 +206,32 @@ contains
             jy = jy - ncy
             shiftv = -ly
           end if
-        end if
-        if (jy < 0 .or. jy >= ncy) cycle
-        jx = cx + sx(s)
-        shift = 0d0
-        if (jx < 0) then
-          jx = jx + ncx
-          shift = lx                       ! image of j at x_j - lx: x_i - x_j + lx
-        else if (jx >= ncx) then
-          jx = jx - ncx
-          shift = -lx
-        end if
-        c = jx + ncx * jy + 1
-        k0 = cstart(c)
-        k1 = cstart(c + 1) - 1
-        if (s == 1) k0 = rank(i) + 1       ! own cell: only the members after i
+          jx = cx + sx(s)
+          shift = 0d0
+          if (jx < 0) then
+            jx = jx + ncx
+            shift = lx                     ! image of j at x_j - lx: x_i - x_j + lx
+          else if (jx >= ncx) then
+            jx = jx - ncx
+            shift = -lx
+          end if
+          c = jy + ncy * jx + 1
+          nr = nr + 1
+          kr(1, nr) = cstart(c)
+          kr(2, nr) = cstart(c + 1) - 1
+          if (s == 1) kr(1, nr) = rank(i) + 1
+          sr(1, nr) = shift
+          sr(2, nr) = shiftv
+        end do
+      end if
+      do r = 1, nr
+        shift = sr(1, r)
+        shiftv = sr(2, r)
         ! branch-free: each candidate is written at npairs + 1 and kept by advancing
         ! npairs (the distance test, kept or not about half the time, was a
         ! mispredicted branch per candidate: most of a build's time); 1/s_ij after
         ! the scan, for the kept pairs only
-        do k = k0, k1
+        do k = kr(1, r), kr(2, r)
           dx = xi - cxs(k) + shift
           dy = yi - cys(k) + shiftv
           cut = 0.5d0 * (di + cds(k)) + skin
