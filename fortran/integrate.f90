@@ -100,8 +100,9 @@ contains
     real(8) :: cf(3)
     integer :: i, np, perl, wstep, ostep, nsmp, nchg
     logical :: fresh, enlarge, redo, fric, over
-    ! f holds (f_ext, 0), the start of the next force sum (the Euler move's doing)
-    logical :: fset
+    ! f holds (f_ext, 0), the start of the next force sum (the Euler move's doing);
+    ! fw holds the forces at x (a sample's, fsmp)
+    logical :: fset, fsmp
     real(8), allocatable :: xp(:, :), fp(:, :)
     ! the forces as compute_forces sums them (components side by side); a plain
     ! Euler step (no friction, not Heun) moves from them directly, the others from
@@ -204,6 +205,7 @@ contains
     half2 = (0.5d0 * sk)**2
     fresh = .false.
     fset = .false.
+    fsmp = .false.
     enlarge = est(e_pending) /= 0d0
 
     if (ctr(c_rebuild) == 0 .and. nb(1) < 0) &
@@ -217,6 +219,9 @@ contains
         if (mod(ctr(c_step), sample_every) == 0 .and. ctr(c_step) /= ctr(c_sampled)) then
           call take_sample()
           fset = .false.                   ! (f: the sample's forces)
+          ! a plain step takes the sample's forces at this x (its sum over all disks
+          ! for the walls and obstacle is the lists' bit for bit)
+          fsmp = plain .and. split == 0
           if (status /= st_ok) exit
         end if
       end if
@@ -224,12 +229,14 @@ contains
       if (steps_done >= nsteps) exit
 
       if (fric) cur = 3 - cur
-      call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, sigma_obs, &
-                          kw, alpha, eps, f_ext, mode, wstep, ostep, pery, perl, 0, fw, f, &
-                          merge(0, 1, plain), meas, status, bad, merge(1, 0, fric), &
-                          cflag(:, 3 - cur), cflag(:, cur), kc, nchg, merge(0, 1, fset), &
-                          nb, bnd)
+      if (.not. fsmp) &
+        call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, sigma_obs, &
+                            kw, alpha, eps, f_ext, mode, wstep, ostep, pery, perl, 0, fw, f, &
+                            merge(0, 1, plain), meas, status, bad, merge(1, 0, fric), &
+                            cflag(:, 3 - cur), cflag(:, cur), kc, nchg, merge(0, 1, fset), &
+                            nb, bnd)
       fset = .false.
+      fsmp = .false.
       if (status /= st_ok) exit
       if (fric) then
         call friction_solve(x, f, spare(1), .false.)
