@@ -100,8 +100,8 @@ contains
     real(8) :: cf(3)
     integer :: i, np, perl, wstep, ostep, nsmp, nchg
     logical :: fresh, enlarge, redo, fric, over
-    ! f holds (f_ext, 0), the start of the next force sum (the Euler move's doing);
-    ! fw holds the forces at x (a sample's, fsmp)
+    ! fset: fw holds (f_ext, 0), the start of the next force sum (the Euler move's
+    ! doing); fsmp: fw holds the forces at x (a sample's)
     logical :: fset, fsmp
     real(8), allocatable :: xp(:, :), fp(:, :)
     ! the forces as compute_forces sums them (components side by side); a plain
@@ -218,7 +218,7 @@ contains
       if (sample_every > 0) then
         if (mod(ctr(c_step), sample_every) == 0 .and. ctr(c_step) /= ctr(c_sampled)) then
           call take_sample()
-          fset = .false.                   ! (f: the sample's forces)
+          fset = .false.                   ! (fw: the sample's forces)
           ! a plain step takes the sample's forces at this x (its sum over all disks
           ! for the walls and obstacle is the lists' bit for bit)
           fsmp = plain .and. split == 0
