@@ -24,8 +24,17 @@ contains
   ! Total forces f (and, with measure /= 0, the measurements meas).
   ! mode: 1 Hertz (alpha = 5/2), 2 harmonic (alpha = 2), 0 general alpha > 1.
   ! walls, obstacle: 0 leaves that term out (a scene without it); pery /= 0: periodic
-  ! in y as well (the bulk box; shy holds the pairs' y offsets).
-  ! work(npmax, 2): scratch for the pair forces.
+  ! in y as well (the bulk box; shy holds the pairs' y offsets).  ysh = 0: the list
+  ! has no y offsets (built without y images: every shy is zero), and shy is not read
+  ! (1.4 MB a step fewer at N = 57,600; dy + 0 changes no bit of a force).
+  ! fw(2, n): the forces, summed with their two components side by side; tof /= 0
+  ! copies them into f(n, 2) at the end (needed with measure /= 0), else f is not
+  ! touched (run_steps' plain Euler step reads fw).
+  ! init = 0: fw holds (f_ext, 0) already on entry (run_steps' Euler move leaves it
+  ! so: one pass over the forces fewer, 4% of their time at N = 57,600); 1: set here.
+  ! nb, bnd: the disks the wall and obstacle terms visit (pyflow_cells boundary_list:
+  ! bnd(1:nb(1), 1) and bnd(1:nb(2), 2), built with the list); nb(k) < 0 visits every
+  ! disk (sample_state: a state off the step loop's list).
   ! flags /= 0 (the friction solve's contacts, pyflow_integrate): flag(k) whether pair
   ! k of the list is in contact (its force nonzero: the one definition of a contact
   ! in a step, which the friction's rows are built from), nchg the number of pairs
@@ -38,22 +47,31 @@ contains
   ! law outside the loops, so that each loop vectorises.)
   subroutine compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
                             sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                            measure, work, f, meas, status, bad, flags, was, flag, kc, nchg)
-    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, measure, flags
+                            ysh, measure, fw, f, tof, meas, status, bad, flags, was, flag, &
+                            kc, nchg, init, nb, bnd)
+    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, ysh, measure
+    integer, intent(in) :: flags, init, tof
+    integer, intent(in) :: nb(2), bnd(:, :)
     real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
-    real(8), intent(inout) :: work(npmax, 2)
-    real(8), intent(out) :: f(n, 2), meas(nmeas)
+    real(8), intent(inout) :: fw(2, n), f(n, 2)
+    real(8), intent(out) :: meas(nmeas)
     integer, intent(out) :: status, bad
     logical(1), intent(in) :: was(*)
     logical(1), intent(inout) :: flag(*)
     integer, intent(inout) :: kc(*)
     integer, intent(out) :: nchg
+    ! the pairs by blocks of nblk: a block's pair forces wk (4 KB) stay in L1 between
+    ! the two passes, where a work array over the whole list was written and read
+    ! back (2.8 MB at N = 57,600: callgrind's model of a 2 MB L2 counts half the
+    ! misses); 256 took fewer instructions than 64 (the vector loops' set-up per block)
+    integer, parameter :: nblk = 256
+    real(8) :: wk(nblk, 2)
     logical(1) :: c
-    integer :: i, j, k
-    real(8) :: dx, dy, u, fr, fx, fy, is2, rho, am1, fm2
-    real(8) :: e_wall, e_obs, dragx, dragy, ytop, rad, gap, yi
+    integer :: i, j, k, k0, m, nv
+    real(8) :: dx, dy, u, fr, fx, fy, is2, rho, am1, fm2, a1, a2, w1, w2
+    real(8) :: e_wall, e_obs, dragx, dragy, ytop, rad, gap, yi, pm(5)
     integer :: hit
     real(8), parameter :: tiny_rho = 1d-150   ! rho = 0 only for coincident particles
 
@@ -61,22 +79,30 @@ contains
     bad = 0
     meas = 0d0
     e_wall = 0d0; e_obs = 0d0; dragx = 0d0; dragy = 0d0
+    pm = 0d0
     am1 = alpha - 1d0
 
-    do i = 1, n
-      f(i, 1) = f_ext
-      f(i, 2) = 0d0
-    end do
+    if (init /= 0) then
+      do i = 1, n
+        fw(1, i) = f_ext
+        fw(2, i) = 0d0
+      end do
+    end if
 
+    ! walls and obstacle: only the disks of their lists (a test per disk over all of
+    ! them was 1/5 of a step's instructions at N = 900); each disk's force as before
     if (walls /= 0) then
       ytop = ly - w
-      do i = 1, n
+      nv = merge(n, nb(1), nb(1) < 0)
+      do m = 1, nv
+        i = m
+        if (nb(1) >= 0) i = bnd(m, 1)
         yi = x(i, 2)
         if (yi < w) then
-          f(i, 2) = f(i, 2) + kw * (w - yi)
+          fw(2, i) = fw(2, i) + kw * (w - yi)
           if (measure /= 0) e_wall = e_wall + 0.5d0 * kw * (w - yi)**2
         else if (yi > ytop) then
-          f(i, 2) = f(i, 2) - kw * (yi - ytop)
+          fw(2, i) = fw(2, i) - kw * (yi - ytop)
           if (measure /= 0) e_wall = e_wall + 0.5d0 * kw * (yi - ytop)**2
         end if
       end do
@@ -84,15 +110,18 @@ contains
 
     if (obstacle /= 0) then
       rad = 0.5d0 * sigma_obs
-      do i = 1, n
+      nv = merge(n, nb(2), nb(2) < 0)
+      do m = 1, nv
+        i = m
+        if (nb(2) >= 0) i = bnd(m, 2)
         call obstacle_force(x(i, 1), x(i, 2), lx, ly, rad, kw, pery, hit, fx, fy, gap)
         if (hit == 0) cycle
         if (hit == 2) then                 ! at the centre the direction is undefined
           status = st_obstacle_centre
           bad = i
         end if
-        f(i, 1) = f(i, 1) + fx
-        f(i, 2) = f(i, 2) + fy
+        fw(1, i) = fw(1, i) + fx
+        fw(2, i) = fw(2, i) + fy
         if (measure /= 0) then
           e_obs = e_obs + 0.5d0 * kw * gap * gap
           dragx = dragx - fx                ! force of the particles on the obstacle
@@ -101,89 +130,125 @@ contains
       end do
     end if
 
-    ! Pair forces in two passes: a branch-free pass over the flat list that the
-    ! compiler vectorises, then the scatter.  With rho = r/s_ij and u = max(0, 1-rho),
+    ! Pair forces, block by block in two passes: a branch-free pass over the block
+    ! that the compiler vectorises, then the scatter.  With rho = r/s_ij and
+    ! u = max(0, 1-rho),
     ! f_ij = (eps/s) u^(alpha-1) r_ij/r = eps (1/s)^2 u^(alpha-1) / rho * r_ij,
-    ! which is exactly zero for pairs out of contact.
-    select case (mode)
-    case (1)                                 ! Hertz: u^(3/2) = u sqrt(u), no pow
-      do k = 1, npairs
-        i = pi(k)
-        j = pj(k)
-        dx = x(i, 1) - x(j, 1) + shx(k)
-        dy = x(i, 2) - x(j, 2) + shy(k)
-        is2 = ivs(k) * ivs(k)
-        rho = sqrt((dx * dx + dy * dy) * is2)
-        u = max(0d0, 1d0 - rho)
-        fr = eps * is2 * u * sqrt(u) / max(rho, tiny_rho)
-        work(k, 1) = fr * dx
-        work(k, 2) = fr * dy
-      end do
-    case (2)                                 ! harmonic: u^1
-      do k = 1, npairs
-        i = pi(k)
-        j = pj(k)
-        dx = x(i, 1) - x(j, 1) + shx(k)
-        dy = x(i, 2) - x(j, 2) + shy(k)
-        is2 = ivs(k) * ivs(k)
-        rho = sqrt((dx * dx + dy * dy) * is2)
-        u = max(0d0, 1d0 - rho)
-        fr = eps * is2 * u / max(rho, tiny_rho)
-        work(k, 1) = fr * dx
-        work(k, 2) = fr * dy
-      end do
-    case default                             ! general alpha > 1
-      do k = 1, npairs
-        i = pi(k)
-        j = pj(k)
-        dx = x(i, 1) - x(j, 1) + shx(k)
-        dy = x(i, 2) - x(j, 2) + shy(k)
-        is2 = ivs(k) * ivs(k)
-        rho = sqrt((dx * dx + dy * dy) * is2)
-        u = max(0d0, 1d0 - rho)
-        fr = eps * is2 * u**am1 / max(rho, tiny_rho)
-        work(k, 1) = fr * dx
-        work(k, 2) = fr * dy
-      end do
-    end select
-    ! scatter, four read-modify-writes per pair (summing the i part in registers
-    ! measured 7% faster at N = 900 but 25% slower at N = 57600: docs/benchmarks.md)
+    ! which is exactly zero for pairs out of contact.  Each disk's sum runs over the
+    ! pairs in the list's order, as in one pass over the whole list.
     nchg = 0
-    if (flags == 0) then
-      do k = 1, npairs
-        i = pi(k)
-        j = pj(k)
-        f(i, 1) = f(i, 1) + work(k, 1)
-        f(i, 2) = f(i, 2) + work(k, 2)
-        f(j, 1) = f(j, 1) - work(k, 1)
-        f(j, 2) = f(j, 2) - work(k, 2)
-      end do
-    else
-      ! the contact flags in the same pass (a pass of their own over work was 3.5% of
-      ! a friction step at N = 14,400; a loop of its own, so that the frictionless
-      ! scatter above stays as it was); each pair is written at kc(nchg + 1) and kept
-      ! by advancing nchg (branch-free: no contact change to mispredict)
-      do k = 1, npairs
-        i = pi(k)
-        j = pj(k)
-        f(i, 1) = f(i, 1) + work(k, 1)
-        f(i, 2) = f(i, 2) + work(k, 2)
-        f(j, 1) = f(j, 1) - work(k, 1)
-        f(j, 2) = f(j, 2) - work(k, 2)
-        c = abs(work(k, 1)) + abs(work(k, 2)) > 0d0    ! (one compare: no branch)
-        kc(nchg + 1) = k
-        nchg = nchg + merge(1, 0, c .neqv. was(k))
-        flag(k) = c
+    do k0 = 1, npairs, nblk
+      m = min(npairs, k0 + nblk - 1)
+      select case (mode)
+      case (1)                               ! Hertz: u^(3/2) = u sqrt(u), no pow
+        do k = k0, m
+          i = pi(k)
+          j = pj(k)
+          dx = x(i, 1) - x(j, 1) + shx(k)
+          dy = x(i, 2) - x(j, 2)
+          if (ysh /= 0) dy = dy + shy(k)
+          is2 = ivs(k) * ivs(k)
+          rho = sqrt((dx * dx + dy * dy) * is2)
+          u = max(0d0, 1d0 - rho)
+          fr = eps * is2 * u * sqrt(u) / max(rho, tiny_rho)
+          wk(k - k0 + 1, 1) = fr * dx
+          wk(k - k0 + 1, 2) = fr * dy
+        end do
+      case (2)                               ! harmonic: u^1
+        do k = k0, m
+          i = pi(k)
+          j = pj(k)
+          dx = x(i, 1) - x(j, 1) + shx(k)
+          dy = x(i, 2) - x(j, 2)
+          if (ysh /= 0) dy = dy + shy(k)
+          is2 = ivs(k) * ivs(k)
+          rho = sqrt((dx * dx + dy * dy) * is2)
+          u = max(0d0, 1d0 - rho)
+          fr = eps * is2 * u / max(rho, tiny_rho)
+          wk(k - k0 + 1, 1) = fr * dx
+          wk(k - k0 + 1, 2) = fr * dy
+        end do
+      case default                           ! general alpha > 1
+        do k = k0, m
+          i = pi(k)
+          j = pj(k)
+          dx = x(i, 1) - x(j, 1) + shx(k)
+          dy = x(i, 2) - x(j, 2)
+          if (ysh /= 0) dy = dy + shy(k)
+          is2 = ivs(k) * ivs(k)
+          rho = sqrt((dx * dx + dy * dy) * is2)
+          u = max(0d0, 1d0 - rho)
+          fr = eps * is2 * u**am1 / max(rho, tiny_rho)
+          wk(k - k0 + 1, 1) = fr * dx
+          wk(k - k0 + 1, 2) = fr * dy
+        end do
+      end select
+      ! scatter: two 16-byte read-modify-writes per pair, fw's components side by
+      ! side (four 8-byte ones into f(n, 2) before: 2.6 against 3.7 us at N = 900 in
+      ! a loop of its own; one line per disk at large N); summing the i part in
+      ! registers measured 7% faster at N = 900 but 25% slower at N = 57600
+      ! (docs/benchmarks.md)
+      if (flags == 0) then
+        do k = k0, m
+          i = pi(k)
+          j = pj(k)
+          w1 = wk(k - k0 + 1, 1)
+          w2 = wk(k - k0 + 1, 2)
+          a1 = fw(1, i) + w1                 ! (loads before stores: one vector each)
+          a2 = fw(2, i) + w2
+          fw(1, i) = a1
+          fw(2, i) = a2
+          a1 = fw(1, j) - w1
+          a2 = fw(2, j) - w2
+          fw(1, j) = a1
+          fw(2, j) = a2
+        end do
+      else
+        ! the contact flags in the same pass (a pass of their own over the forces was
+        ! 3.5% of a friction step at N = 14,400; a loop of its own, so that the
+        ! frictionless scatter above stays as it was); each pair is written at
+        ! kc(nchg + 1) and kept by advancing nchg (branch-free: no contact change to
+        ! mispredict)
+        do k = k0, m
+          i = pi(k)
+          j = pj(k)
+          w1 = wk(k - k0 + 1, 1)
+          w2 = wk(k - k0 + 1, 2)
+          a1 = fw(1, i) + w1
+          a2 = fw(2, i) + w2
+          fw(1, i) = a1
+          fw(2, i) = a2
+          a1 = fw(1, j) - w1
+          a2 = fw(2, j) - w2
+          fw(1, j) = a1
+          fw(2, j) = a2
+          c = abs(w1) + abs(w2) > 0d0        ! (one compare: no branch)
+          kc(nchg + 1) = k
+          nchg = nchg + merge(1, 0, c .neqv. was(k))
+          flag(k) = c
+        end do
+      end if
+      if (measure /= 0) call pair_measure(n, x, npmax, k0, m, pi, pj, shx, shy, ivs, &
+                                          alpha, eps, mode, wk, pm, status, bad)
+    end do
+
+    if (tof /= 0) then
+      do i = 1, n
+        f(i, 1) = fw(1, i)
+        f(i, 2) = fw(2, i)
       end do
     end if
 
-    if (measure /= 0) then
-      call pair_measure(n, x, npmax, npairs, pi, pj, shx, shy, ivs, alpha, eps, mode, &
-                        work, meas, status, bad)
+    if (measure /= 0) then                   ! (with tof /= 0)
       fm2 = 0d0
       do i = 1, n
         fm2 = max(fm2, f(i, 1)**2 + f(i, 2)**2)
       end do
+      meas(m_e_pair) = pm(1)
+      meas(m_w_xx) = pm(2)
+      meas(m_w_xy) = pm(3)
+      meas(m_w_yy) = pm(4)
+      meas(m_contacts) = pm(5)
       meas(m_e_wall) = e_wall
       meas(m_e_obs) = e_obs
       meas(m_drag_x) = dragx
@@ -194,20 +259,21 @@ contains
     end if
   end subroutine compute_forces
 
-  ! Pair energy, virial and contact count from the pair forces in work (meas e_pair,
-  ! W_xx, W_xy, W_yy, contacts).
-  subroutine pair_measure(n, x, npmax, npairs, pi, pj, shx, shy, ivs, alpha, eps, mode, &
-                          work, meas, status, bad)
-    integer, intent(in) :: n, npmax, npairs, mode
+  ! Pair energy, virial and contact count of the pairs k0..k1 from their pair forces
+  ! wk(k - k0 + 1, :), added to pm (e_pair, W_xx, W_xy, W_yy, contacts) in the list's
+  ! order.
+  subroutine pair_measure(n, x, npmax, k0, k1, pi, pj, shx, shy, ivs, alpha, eps, mode, &
+                          wk, pm, status, bad)
+    integer, intent(in) :: n, npmax, k0, k1, mode
     real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax), alpha, eps
-    real(8), intent(in) :: work(npmax, 2)
+    real(8), intent(in) :: wk(:, :)
     integer, intent(in) :: pi(npmax), pj(npmax)
-    real(8), intent(inout) :: meas(nmeas)
+    real(8), intent(inout) :: pm(5)
     integer, intent(inout) :: status, bad
     integer :: i, j, k
     real(8) :: dx, dy, r2, u, e, wxx, wxy, wyy, nc
-    e = 0d0; wxx = 0d0; wxy = 0d0; wyy = 0d0; nc = 0d0
-    do k = 1, npairs
+    e = pm(1); wxx = pm(2); wxy = pm(3); wyy = pm(4); nc = pm(5)
+    do k = k0, k1
       i = pi(k)
       j = pj(k)
       dx = x(i, 1) - x(j, 1) + shx(k)
@@ -227,20 +293,16 @@ contains
       case default
         e = e + eps * u**alpha / alpha
       end select
-      wxx = wxx + dx * work(k, 1)
-      wxy = wxy + dx * work(k, 2)
-      wyy = wyy + dy * work(k, 2)
+      wxx = wxx + dx * wk(k - k0 + 1, 1)
+      wxy = wxy + dx * wk(k - k0 + 1, 2)
+      wyy = wyy + dy * wk(k - k0 + 1, 2)
       nc = nc + 1d0
     end do
-    meas(m_e_pair) = e
-    meas(m_w_xx) = wxx
-    meas(m_w_xy) = wxy
-    meas(m_w_yy) = wyy
-    meas(m_contacts) = nc
+    pm = [e, wxx, wxy, wyy, nc]
   end subroutine pair_measure
 
   ! Forces and measurements of one state: Simulation.forces/energy/... and the step
-  ! loop's sampler (which passes its own scratch work(npmax, 2); from Python the f2py
+  ! loop's sampler (which passes its own scratch work(2, n); from Python the f2py
   ! wrapper allocates it).
   ! split /= 0 (the seed-code scene, see boundary_substep): energies, virial and
   ! contacts are those of the state x; f returns the effective force of the next
@@ -255,7 +317,7 @@ contains
     real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, dtz
-    real(8), intent(inout) :: work(npmax, 2)
+    real(8), intent(inout) :: work(2, n)
     real(8), intent(out) :: f(n, 2)
     real(8), intent(inout) :: meas(:)
     integer, intent(out) :: status, bad
@@ -264,7 +326,8 @@ contains
 !f2py intent(hide) :: work
     real(8), allocatable :: xt(:, :)
     real(8) :: scratch(nmeas), cf(3), fm2
-    integer :: i, nok(1), nchg
+    integer :: i, nok(1), nchg, noi(1, 2)
+    integer, parameter :: all(2) = [-1, -1]   ! walls and obstacle over every disk
     logical(1) :: nowas(1), nofl(1)      ! (no contact flags here)
     if (size(meas) /= nmeas) then
       status = st_layout
@@ -272,12 +335,13 @@ contains
       return
     end if
     call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
-                        sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 1, &
-                        work, f, meas, status, bad, 0, nowas, nofl, nok, nchg)
+                        sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 1, 1, &
+                        work, f, 1, meas, status, bad, 0, nowas, nofl, nok, nchg, 1, all, noi)
     if (split == 0 .or. status /= 0) return
     call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
-                        sigma_obs, kw, alpha, eps, f_ext, mode, 0, 0, pery, 0, &
-                        work, f, scratch, status, bad, 0, nowas, nofl, nok, nchg)
+                        sigma_obs, kw, alpha, eps, f_ext, mode, 0, 0, pery, 1, 0, &
+                        work, f, 1, scratch, status, bad, 0, nowas, nofl, nok, nchg, 1, all, &
+                        noi)
     if (status /= 0) return
     allocate (xt(n, 2))
     xt = x + dtz * f

@@ -28,7 +28,7 @@
 ! the update is the frictionless one, bit for bit.
 module pyflow_integrate
   use pyflow_layout
-  use pyflow_cells, only: wrap_x, build_list
+  use pyflow_cells, only: wrap_x, build_list, boundary_list
   use pyflow_forces, only: compute_forces, sample_state, boundary_substep
   use pyflow_friction, only: contacts_from_flags, rows_setup, rows_update, solve_rows, &
                              sweep_order, extrapolate_levels, level_shift, &
@@ -69,8 +69,8 @@ contains
   subroutine run_steps(n, x, img, xref, xs, d, lx, ly, w, sigma_obs, kw, alpha, eps, &
                        f_ext, zeta, dt, skin, mode, walls, obstacle, pery, pairy, split, &
                        method, b, cg_tol, cg_maxit, v, mon, est, maxpairs, pi, pj, shx, &
-                       shy, ivs, ctr, nsteps, sample_every, f, samples, nsampled, &
-                       steps_done, npairs, status, bad)
+                       shy, ivs, nb, bnd, ctr, nsteps, sample_every, f, samples, &
+                       nsampled, steps_done, npairs, status, bad)
     integer, intent(in) :: n, maxpairs, mode, walls, obstacle, pery, pairy, split, method
     integer, intent(in) :: cg_maxit
     real(8), intent(in) :: b, cg_tol
@@ -82,6 +82,10 @@ contains
     real(8), intent(inout) :: est(:)
     integer, intent(inout) :: pi(maxpairs), pj(maxpairs)
     real(8), intent(inout) :: shx(maxpairs), shy(maxpairs), ivs(maxpairs)
+    ! the disks within reach of the walls and of the obstacle (pyflow_cells
+    ! boundary_list), built with the list from xref; nb(1) < 0 (a restored state, whose
+    ! list the caller rebuilt from xref): built from xref here, first
+    integer, intent(inout) :: nb(2), bnd(n, 2)
     integer(8), intent(inout) :: ctr(:)
     integer(8), intent(in) :: nsteps, sample_every
     real(8), intent(inout) :: f(n, 2)
@@ -92,11 +96,19 @@ contains
     integer(8), intent(out) :: steps_done
 !f2py integer intent(hide), depend(x) :: n = shape(x, 0)
 !f2py integer intent(hide), depend(pi) :: maxpairs = len(pi)
-    real(8) :: meas(nmeas), dtz, half2, dmax2, d2, sk
+    real(8) :: meas(nmeas), dtz, half2, d2, sk
     real(8) :: cf(3)
     integer :: i, np, perl, wstep, ostep, nsmp, nchg
-    logical :: fresh, enlarge, redo, fric
-    real(8), allocatable :: work(:, :), xp(:, :), fp(:, :)
+    logical :: fresh, enlarge, redo, fric, over
+    ! fset: fw holds (f_ext, 0), the start of the next force sum (the Euler move's
+    ! doing); fsmp: fw holds the forces at x (a sample's)
+    logical :: fset, fsmp
+    real(8), allocatable :: xp(:, :), fp(:, :)
+    ! the forces as compute_forces sums them (components side by side); a plain
+    ! Euler step (no friction, not Heun) moves from them directly, the others from
+    ! their copy in f(n, 2)
+    real(8), allocatable :: fw(:, :)
+    logical :: plain
     integer, allocatable :: ci(:), cj(:)
     ! the friction solve's contact rows, degrees and diagonal (pyflow_friction
     ! rows_setup), those of the list's contact flags cflag(:, cur): built afresh on
@@ -152,7 +164,6 @@ contains
       status = st_cg
       return
     end if
-    allocate (work(maxpairs, 2))
     if (fric) then
       allocate (ci(maxpairs), cj(maxpairs), cflag(maxpairs, 2), kc(maxpairs), &
                 up(wl, n), dn(wl, n), ous(n + 1), ods(n + 1), ou(maxpairs), &
@@ -179,6 +190,8 @@ contains
       cur = 1
     end if
     if (method == 2) allocate (xp(n, 2), fp(n, 2))
+    allocate (fw(2, n))
+    plain = .not. fric .and. method == 1
     dtz = dt / zeta
     perl = max(pery, pairy)            ! the list sees the y images
     wstep = walls                      ! walls and obstacle in the force of the step
@@ -191,8 +204,12 @@ contains
     if (est(e_skin) > 0d0) sk = est(e_skin)
     half2 = (0.5d0 * sk)**2
     fresh = .false.
+    fset = .false.
+    fsmp = .false.
     enlarge = est(e_pending) /= 0d0
 
+    if (ctr(c_rebuild) == 0 .and. nb(1) < 0) &
+      call boundary_list(n, xref, lx, ly, w, sigma_obs, sk, wstep, ostep, pery, nb, bnd)
     do
       if (ctr(c_rebuild) /= 0) then
         call rebuild()
@@ -201,6 +218,10 @@ contains
       if (sample_every > 0) then
         if (mod(ctr(c_step), sample_every) == 0 .and. ctr(c_step) /= ctr(c_sampled)) then
           call take_sample()
+          fset = .false.                   ! (fw: the sample's forces)
+          ! a plain step takes the sample's forces at this x (its sum over all disks
+          ! for the walls and obstacle is the lists' bit for bit)
+          fsmp = plain .and. split == 0
           if (status /= st_ok) exit
         end if
       end if
@@ -208,10 +229,14 @@ contains
       if (steps_done >= nsteps) exit
 
       if (fric) cur = 3 - cur
-      call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, sigma_obs, &
-                          kw, alpha, eps, f_ext, mode, wstep, ostep, pery, 0, work, f, &
-                          meas, status, bad, merge(1, 0, fric), cflag(:, 3 - cur), &
-                          cflag(:, cur), kc, nchg)
+      if (.not. fsmp) &
+        call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, sigma_obs, &
+                            kw, alpha, eps, f_ext, mode, wstep, ostep, pery, perl, 0, fw, f, &
+                            merge(0, 1, plain), meas, status, bad, merge(1, 0, fric), &
+                            cflag(:, 3 - cur), cflag(:, cur), kc, nchg, merge(0, 1, fset), &
+                            nb, bnd)
+      fset = .false.
+      fsmp = .false.
       if (status /= st_ok) exit
       if (fric) then
         call friction_solve(x, f, spare(1), .false.)
@@ -222,7 +247,12 @@ contains
         if (status /= st_ok) exit
         if (redo) cycle                    ! the predictor left the skin: rebuild first
       end if
-      call euler_move(n, dtz, f, xref, x, dmax2, bad)
+      if (plain) then
+        call euler_move_w(n, dtz, half2, f_ext, fw, xref, x, over, bad)
+      else
+        call euler_move(n, dtz, half2, f_ext, f, fw, xref, x, over, bad)
+      end if
+      fset = .true.
       if (fric) then                       ! the step is taken
         ! the history first made consistent with a change of the contacts, at this
         ! step or at the step before (only now: a Heun step redone for its list keeps
@@ -252,10 +282,10 @@ contains
         call boundary_substep(n, x, lx, ly, w, sigma_obs, kw, dtz, walls, obstacle, cf, &
                               status, bad)
         if (status /= st_ok) exit
-        dmax2 = 0d0
+        over = .false.
         do i = 1, n
           d2 = (x(i, 1) - xref(i, 1))**2 + (x(i, 2) - xref(i, 2))**2
-          if (d2 > dmax2) dmax2 = d2
+          if (d2 > half2) over = .true.
         end do
       end if
       ctr(c_step) = ctr(c_step) + 1
@@ -265,7 +295,7 @@ contains
         status = st_nonfinite
         exit
       end if
-      if (dmax2 > half2) ctr(c_rebuild) = 1
+      if (over) ctr(c_rebuild) = 1
     end do
     if (fric) then                         ! the history back, in the disks' order
       do k = 1, 3
@@ -291,6 +321,7 @@ contains
       call build_list(n, xref, d, lx, ly, sk, perl, maxpairs, pi, pj, shx, shy, ivs, &
                       npairs, status, bad)
       if (status /= st_ok) return
+      call boundary_list(n, xref, lx, ly, w, sigma_obs, sk, wstep, ostep, pery, nb, bnd)
       enlarge = .false.
       est(e_pending) = 0d0
       np = npairs
@@ -311,7 +342,7 @@ contains
       end if
       call sample_state(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
                         sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, &
-                        pery, split, dtz, work, f, meas, status, bad)
+                        pery, split, dtz, fw, f, meas, status, bad)
       if (status /= st_ok) return
       call monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
                    status, bad)
@@ -372,8 +403,8 @@ contains
       if (fric) cur = 3 - cur
       call compute_forces(n, xp, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
                           sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                          0, work, fp, meas, status, bad, merge(1, 0, fric), &
-                          cflag(:, 3 - cur), cflag(:, cur), kc, nchg)
+                          perl, 0, fw, fp, 1, meas, status, bad, merge(1, 0, fric), &
+                          cflag(:, 3 - cur), cflag(:, cur), kc, nchg, 1, nb, bnd)
       if (status /= st_ok) return
       if (fric) then
         call friction_solve(xp, fp, spare(2), .true.)
@@ -432,32 +463,86 @@ contains
 
   end subroutine run_steps
 
-  ! The step x += dtz f (Eq. overdamped_dynamics, explicit Euler), with the largest
-  ! squared displacement from xref in dmax2 and bad = a particle whose displacement is
-  ! not finite (NaN or Inf: caught, never carried on; bad unchanged otherwise).  Its
-  ! own routine: inside run_steps' loop, with the friction's state beside it, gfortran
-  ! kept the loop's operands on the stack (measured: 30 us per step at N = 14,400).
-  pure subroutine euler_move(n, dtz, f, xref, x, dmax2, bad)
+  ! The step x += dtz f (Eq. overdamped_dynamics, explicit Euler), with the list's
+  ! check in the same pass: over whether a disk has moved more than sqrt(half2) from
+  ! xref (the rebuild rule of pyflow_cells), bad = a particle whose displacement is
+  ! not finite (NaN or Inf: caught, never carried on; the last such one; bad
+  ! unchanged otherwise).  The pass keeps one flag, the max of 0/1 (a compare of
+  ! d2 that NaN fails as well), not the largest d2 and the particle: a max of d2 and a
+  ! conditional store do not vectorise (21 against 11.5 instructions per disk); the
+  ! rare step with a flag set looks again (over and bad as the scalar rule gives,
+  ! move_check).  fw is left (f_ext, 0), the next force sum's start (compute_forces
+  ! with init = 0), while its lines are at hand.  Its own routine: inside run_steps'
+  ! loop, with the friction's state beside it, gfortran kept the loop's operands on
+  ! the stack (measured: 30 us per step at N = 14,400).
+  pure subroutine euler_move(n, dtz, half2, f_ext, f, fw, xref, x, over, bad)
     integer, intent(in) :: n
-    real(8), intent(in) :: dtz, f(n, 2), xref(n, 2)
-    real(8), intent(inout) :: x(n, 2)
-    real(8), intent(out) :: dmax2
+    real(8), intent(in) :: dtz, half2, f_ext, f(n, 2), xref(n, 2)
+    real(8), intent(inout) :: fw(2, n), x(n, 2)
+    logical, intent(out) :: over
     integer, intent(inout) :: bad
-    real(8) :: x1, x2, ddx, ddy, d2
+    real(8) :: x1, x2, ddx, ddy, d2, flag
     integer :: i
-    dmax2 = 0d0
+    flag = 0d0
     do i = 1, n
       x1 = x(i, 1) + dtz * f(i, 1)
       x2 = x(i, 2) + dtz * f(i, 2)
       x(i, 1) = x1
       x(i, 2) = x2
+      fw(1, i) = f_ext
+      fw(2, i) = 0d0
       ddx = x1 - xref(i, 1)
       ddy = x2 - xref(i, 2)
       d2 = ddx * ddx + ddy * ddy
-      if (d2 > dmax2) dmax2 = d2
+      flag = max(flag, merge(1d0, 0d0, .not. (d2 <= half2)))
+    end do
+    call move_check(n, half2, flag, xref, x, over, bad)
+  end subroutine euler_move
+
+  ! euler_move from the forces as compute_forces sums them, fw(2, n) (the plain Euler
+  ! step: no copy into f(n, 2))
+  pure subroutine euler_move_w(n, dtz, half2, f_ext, fw, xref, x, over, bad)
+    integer, intent(in) :: n
+    real(8), intent(in) :: dtz, half2, f_ext, xref(n, 2)
+    real(8), intent(inout) :: fw(2, n), x(n, 2)
+    logical, intent(out) :: over
+    integer, intent(inout) :: bad
+    real(8) :: x1, x2, ddx, ddy, d2, flag
+    integer :: i
+    flag = 0d0
+    do i = 1, n
+      x1 = x(i, 1) + dtz * fw(1, i)
+      x2 = x(i, 2) + dtz * fw(2, i)
+      x(i, 1) = x1
+      x(i, 2) = x2
+      fw(1, i) = f_ext
+      fw(2, i) = 0d0
+      ddx = x1 - xref(i, 1)
+      ddy = x2 - xref(i, 2)
+      d2 = ddx * ddx + ddy * ddy
+      flag = max(flag, merge(1d0, 0d0, .not. (d2 <= half2)))
+    end do
+    call move_check(n, half2, flag, xref, x, over, bad)
+  end subroutine euler_move_w
+
+  ! The Euler moves' check when their flag is set: over and bad from the moved x.
+  pure subroutine move_check(n, half2, flag, xref, x, over, bad)
+    integer, intent(in) :: n
+    real(8), intent(in) :: half2, flag, xref(n, 2), x(n, 2)
+    logical, intent(out) :: over
+    integer, intent(inout) :: bad
+    real(8) :: ddx, ddy, d2
+    integer :: i
+    over = .false.
+    if (flag == 0d0) return
+    do i = 1, n                          ! the same d2 from the moved x
+      ddx = x(i, 1) - xref(i, 1)
+      ddy = x(i, 2) - xref(i, 2)
+      d2 = ddx * ddx + ddy * ddy
+      if (d2 > half2) over = .true.
       if (.not. (d2 <= huge(1d0))) bad = i
     end do
-  end subroutine euler_move
+  end subroutine move_check
 
   ! The run-time monitors, at sampled states (status 8, 9, 10 of run_steps).
   subroutine monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
