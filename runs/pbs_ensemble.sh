@@ -60,16 +60,8 @@ say() { echo "pyflow batch [job ${PBS_JOBID:-?}, #$CHAIN_INDEX]: $*" >&2; }
 [ -x "$PY" ] || { say "error: no python in VENV=$VENV"; exit 2; }
 
 # finished and total tasks of OUT ("0 0" before the first run has created it)
-count_tasks() {
-  "$PY" -m pyflow.ensemble summary "$OUT" --json 2>/dev/null | "$PY" -c '
-import json, sys
-d = json.load(sys.stdin)
-if isinstance(d, dict):     # a drive search: complete when every line has stopped
-    done = sum(r["finished"] for r in d["rows"])
-    print(done, done + (0 if all(s["stopped"] for s in d["searches"]) else 1))
-else:
-    print(sum(r["finished"] for r in d), sum(r["realizations"] for r in d))' \
-    2>/dev/null || echo "0 0"
+count_tasks() {     # "FINISHED TOTAL" (a search's total: FINISHED + 1 until it ends)
+  "$PY" -m pyflow.ensemble summary "$OUT" --counts 2>/dev/null || echo "0 0"
 }
 
 hms() { local h m s; IFS=: read -r h m s <<< "$1"; echo $(( 10#$h * 3600 + 10#$m * 60 + 10#$s )); }

@@ -308,6 +308,7 @@ def test_signal_checkpoints_and_resume_is_bit_identical(long_reference, sig, nam
     assert 1 <= n_done < 6
     r = run_cli(["summary", out], cwd=d)            # a stopped store says so
     assert r.returncode == 0 and f"incomplete: {n_done} of 6 tasks finished" in r.stdout
+    assert run_cli(["summary", out, "--counts"], cwd=d).stdout.split() == [str(n_done), "6"]
     r = run_cli(["long.toml", "-o", out], np_=2, cwd=d)
     assert r.returncode == 0, r.stderr
     assert f"{n_done} already finished" in r.stderr
@@ -409,11 +410,12 @@ def test_an_obstacle_that_leaves_less_than_a_disk_to_the_walls_is_warned_of():
     narrow = TINY.replace("N = 80", "N = 400").replace("sigma_obs = 3.0", "sigma_obs = 10.0")
     with pytest.warns(ConfigWarning, match=r"sigma_obs = 10.0 at N = 400.*leaves 0\.\d\d "
                       "mean diameters to each wall"):
-        parse_config(narrow)
+        parse_config(narrow, warn=True)
     import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        parse_config(TINY.replace("N = 80", "N = 400"))   # 2.6 diameters each side
+        parse_config(TINY.replace("N = 80", "N = 400"), warn=True)   # 2.6 diameters a side
+        parse_config(narrow)               # reading a stored config: quiet
 
 
 def test_stored_images_match_stored_positions(tiny_runs):

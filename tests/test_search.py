@@ -424,10 +424,15 @@ def test_killed_and_resumed_search_is_bit_for_bit(searched, after):
     with store.open(d / "one.h5") as ens:
         n_total = len(ens)
     assert after <= n_killed < n_total
+    # what the batch scripts read: a search's total is one more until it ends
+    counts = run_cli(["summary", out, "--counts"], cwd=d).stdout.split()
+    assert counts == [str(n_killed), str(n_killed + 1)]
+    assert "incomplete" in run_cli(["summary", out], cwd=d).stdout
     r = run_cli(["s.toml", "-o", out], np_=1, cwd=d)
     assert r.returncode == 0, r.stderr
     assert_same(task_arrays(d / "one.h5"), task_arrays(d / out))
     assert _record(d / "one.h5") == _record(d / out)
+    assert run_cli(["summary", out, "--counts"], cwd=d).stdout.split() == [str(n_total)] * 2
 
 
 def test_a_searched_store_cannot_be_extended(searched, tmp_path):

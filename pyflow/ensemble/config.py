@@ -239,7 +239,10 @@ def _multiple_of_dt(key: str, t: float, cells, allow_zero=False) -> None:
 
 # Long on purpose: one block per table and key, read top to bottom as the config's
 # specification (every check names its key); splitting it would hide that order.
-def parse_config(text: str) -> EnsembleConfig:
+def parse_config(text: str, warn: bool = False) -> EnsembleConfig:
+    """The config of `text` (ConfigError naming the key if it is invalid); warn: emit a
+    ConfigWarning for a valid config that is probably not what the user means (a run
+    about to start; reading a stored config stays quiet)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -327,7 +330,7 @@ def parse_config(text: str) -> EnsembleConfig:
         except ValueError as exc:
             raise ConfigError(f"[model] {exc}") from None
         gap = 0.5 * (box[1] - 2.0 * (p.w if p.walls else 0.0) - p.sigma_obs)
-        if p.sigma_obs > 0 and p.walls and gap < 1.0:
+        if warn and p.sigma_obs > 0 and p.walls and gap < 1.0:
             import warnings
             warnings.warn(ConfigWarning(
                 f"[model] sigma_obs = {p.sigma_obs!r} at N = {p.N}, phi = {p.phi!r}: the "
@@ -488,12 +491,13 @@ def _parse_search(data) -> SearchSpec | None:
     return spec
 
 
-def load_config(path: str | None) -> EnsembleConfig:
+def load_config(path: str | None, warn: bool = True) -> EnsembleConfig:
+    """The config of the file `path` (None: the default), as a run reads it."""
     if path is None:
-        return parse_config(DEFAULT_CONFIG)
+        return parse_config(DEFAULT_CONFIG, warn)
     try:
         with open(path, encoding="utf-8") as fh:
             text = fh.read()
     except OSError as exc:
         raise ConfigError(f"cannot read config {path}: {exc.strerror}") from None
-    return parse_config(text)
+    return parse_config(text, warn)

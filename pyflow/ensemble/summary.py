@@ -22,7 +22,7 @@ from .config import ConfigError, parse_config
 from .reading_time import check_reading_time, check_rule, records_at
 
 __all__ = ["cell_summaries", "summary_table", "summary_rows", "critical_forces", "format_table",
-           "fmt_value", "summary_command", "summary_parser", "store_estimator", "search_lines", "search_report"]
+           "fmt_value", "summary_command", "summary_parser", "store_estimator", "search_lines", "search_report", "task_counts"]
 
 _HEAD = {"realizations": "real", "finished": "fin", "flowing": "flow", "arrested": "arr",
          "undecided": "und", "unstable": "unst", "failed": "fail",
@@ -186,6 +186,19 @@ TABLE_KEY = ("key: real = realizations, fin = finished, flow / arr / und = flowi
              "cell's runs\n     (docs/ensemble.md, \"Summary\")")
 
 
+def task_counts(path) -> tuple[int, int]:
+    """(finished, total) tasks of a store, for the batch scripts: a fixed scan's total is
+    its task count; a drive search's is the finished count when every line has stopped,
+    one more otherwise (its total is not known before it ends)."""
+    with store.open(path) as ens:
+        cfg = parse_config(ens.config_text)
+        done = len(ens)
+        if cfg.search is None:
+            return done, len(cfg.tasks())
+        lines = ens.searches or []
+        return done, done + (0 if lines and all(x.stopped for x in lines) else 1)
+
+
 def completeness(path) -> str | None:
     """A line saying that the store is not complete (tasks or searches still to run),
     or None when it is."""
@@ -243,6 +256,9 @@ def summary_parser() -> argparse.ArgumentParser:
                         "stricter than the stored rule: pyflow/ensemble/reading_time.py)")
     ap.add_argument("--strict", action="store_true",
                     help="f_c with undecided runs counted as not flowing")
+    ap.add_argument("--counts", action="store_true",
+                    help="print 'FINISHED TOTAL' tasks only (for batch scripts; a "
+                    "search's total is FINISHED + 1 until every line has stopped)")
     return ap
 
 
@@ -252,6 +268,9 @@ def _summary(a) -> int:
     try:
         if a.config:
             print(store.stored_config(a.store))
+            return 0
+        if a.counts:
+            print(*task_counts(a.store))
             return 0
         cells = cell_summaries(a.store, at=a.at, rule=rule)
         rows = summary_rows(*cells)
