@@ -1,4 +1,4 @@
-"""The docs against the code (issue 25, point 7): what can be read off the code is
+"""The docs against the code: what can be read off the code is
 checked here, so that a renamed option, a new trace or provenance key, or a cut
 description shows up as a failing test instead of a drifted page."""
 import re

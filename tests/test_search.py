@@ -1,7 +1,7 @@
-"""The drive search (issue 23): the [search] table's checks, the estimator against a
-brute-force likelihood, the interval's coverage on a synthetic oracle, and a searched
-store end to end (1 rank = 2 ranks = killed and resumed, bit for bit; the record; the
-summary and the figures)."""
+"""The drive search (f_c to a stated precision): the [search] table's checks, the
+estimator against a brute-force likelihood, the interval's coverage on a synthetic
+oracle, and a searched store end to end (1 rank = 2 ranks = killed and resumed, bit for
+bit; the record; the summary and the figures)."""
 import json
 import math
 import os
@@ -550,7 +550,7 @@ def test_search_cost_agrees_with_the_summary(searched):
 
 @pytest.mark.parametrize("estimator", ["interpolation", "likelihood"])
 def test_no_f_c_from_cells_without_a_decided_run(estimator):
-    """A line whose runs all failed says nothing: no 'f_c > max' (issue 25, point 3)."""
+    """A line whose runs all failed says nothing: no 'f_c > max' from empty counts."""
     from pyflow import Params
     cells = [cell_summary(Params(f_ext=f), []) for f in (1e-4, 1e-3)]
     for c in cells:

@@ -1,5 +1,5 @@
 """The step loop's lists of the disks within reach of the walls and of the obstacle
-(pyflow_cells boundary_list, issue 23): every disk a wall or the obstacle pushes is on
+(pyflow_cells boundary_list): every disk a wall or the obstacle pushes is on
 them at every step, and a restored state rebuilds them from xref as the run had them."""
 import numpy as np
 
