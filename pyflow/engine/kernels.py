@@ -1,4 +1,4 @@
-"""The kernel interface, defined once on the Python side (issue 10).
+"""The kernel interface, defined once on the Python side.
 
 fortran/layout.f90 defines the same constants once on the Fortran side.  When this
 module is imported it compares the two, name by name, through the kernels' own listing

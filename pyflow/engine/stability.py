@@ -4,7 +4,7 @@ exact rate of a given state.
 Explicit Euler on zeta dr/dt = -grad V is linearly stable while dt lambda_max < 2,
 lambda_max the largest eigenvalue of A^-1 H: H the Hessian of V, A = zeta I without
 friction (so dt lambda_H < 2 zeta), A = zeta I + b L with bubble-bubble friction
-(L the contact graph's Laplacian, both components alike; issue 13).  Heun: the same
+(L the contact graph's Laplacian, both components alike).  Heun: the same
 bound.  The linearised step is dr' = (I - dt A^-1 H) dr.
 - Walls and obstacle: harmonic of stiffness K, so lambda = K / zeta: dt < 2 zeta / K.
   This bound is exact for a particle inside a wall, and friction does not relax it: a

@@ -199,6 +199,19 @@ def _delta_max(N: int, p_fail: float) -> float:
     return 1.0 / float(ndtri((1.0 - p_fail) ** (1.0 / N)))
 
 
+def _table(data: dict, name: str, allowed) -> dict:
+    """An optional table of the config ({} when absent); ConfigError when it is not a
+    table or has a key outside `allowed` (the message names the key)."""
+    t = data.get(name, {})
+    if not isinstance(t, dict):
+        raise ConfigError(f"[{name}] must be a table")
+    for key in t:
+        if key not in allowed:
+            raise ConfigError(f"[{name}] {key}: unknown key; allowed keys are "
+                              f"{sorted(allowed)}")
+    return t
+
+
 def _typed(table: str, key: str, value, kind):
     where = f"[{table}] {key}"
     if kind is int:
@@ -401,26 +414,15 @@ def parse_config(text: str, warn: bool = False) -> EnsembleConfig:
                     f"harmonic walls and obstacle 2 zeta / K = {bound:.4g} (K = {p.K!r}); a "
                     f"safe value is {0.5 * bound:.3g} ([run] stability = 'off' to run anyway)")
 
-    mon = data.get("monitor", {})
-    if not isinstance(mon, dict):
-        raise ConfigError("[monitor] must be a table")
+    mon = _table(data, "monitor", _MONITOR_KEYS)
     for key, value in mon.items():
-        if key not in _MONITOR_KEYS:
-            raise ConfigError(f"[monitor] {key}: unknown key; allowed keys are "
-                              f"{sorted(_MONITOR_KEYS)}")
         v = _typed("monitor", key, value, float)
         if v < 0:
             raise ConfigError(f"[monitor] {key} = {v!r}: allowed range >= 0 (0: off)")
         mon[key] = v
 
     # [arrest]
-    a = data.get("arrest", {})
-    if not isinstance(a, dict):
-        raise ConfigError("[arrest] must be a table")
-    for key in a:
-        if key not in _ARREST_KEYS:
-            raise ConfigError(f"[arrest] {key}: unknown key; allowed keys are "
-                              f"{sorted(_ARREST_KEYS)}")
+    a = _table(data, "arrest", _ARREST_KEYS)
     a = {k: _typed("arrest", k, v, float) for k, v in a.items()}
     try:
         rule = ArrestRule(**a)
@@ -452,13 +454,7 @@ def _parse_search(data) -> SearchSpec | None:
     """The [search] table (None without one); errors name the key and the range."""
     if "search" not in data:
         return None
-    t = data["search"]
-    if not isinstance(t, dict):
-        raise ConfigError("[search] must be a table")
-    for key in t:
-        if key not in _SEARCH_KEYS:
-            raise ConfigError(f"[search] {key}: unknown key; allowed keys are "
-                              f"{sorted(_SEARCH_KEYS)}")
+    t = _table(data, "search", _SEARCH_KEYS)
     if "f_ext" not in t:
         raise ConfigError("[search] f_ext: missing (required): the bracket [low, high] of "
                           "drives to search, e.g. f_ext = [1e-6, 1e-2]")

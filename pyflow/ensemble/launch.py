@@ -1,4 +1,5 @@
-"""What the launcher promised against what MPI delivered (issue 11: no silent singletons).
+"""What the launcher promised against what MPI delivered: no silent singletons (a
+one-rank world under a launcher of several processes is refused).
 
 A launcher that starts P processes tells each of them so in its environment.  If
 COMM_WORLD nevertheless has one rank (mpi4py built against another MPI than the

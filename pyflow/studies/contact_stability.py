@@ -1,6 +1,6 @@
 """Where does Euler really go unstable at the contacts?  ``python -m
 pyflow.studies.contact_stability [--quick]`` (docs/stability.md, "The contact warning
-against measurement"; issue 12, point 5).
+against measurement": the contact warning's estimate checked against runs).
 
 Per cell (alpha, phi, delta), the paper's N = 900 system, one seed (the first whose
 diameters are all positive):

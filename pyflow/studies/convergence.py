@@ -1,5 +1,5 @@
 """Is the yield drag converged?  ``python -m pyflow.studies.convergence STORE.h5 ...
-[--long LONG.h5] [--size SIZE.h5 ...] [--size-long SIZE_LONG.h5] [--figures DIR]`` prints docs/convergence.md's tables (issue 12).
+[--long LONG.h5] [--size SIZE.h5 ...] [--size-long SIZE_LONG.h5] [--figures DIR]`` prints docs/convergence.md's tables.
 
 The stores are those of runs/convergence_*.toml: the same drives and realizations (the
 same initial states: a cell's seed does not depend on dt or the method) under every
