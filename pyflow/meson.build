@@ -87,6 +87,7 @@ py.install_sources(
     'studies/accuracy_friction.py',
     'studies/bench.py',
     'studies/bench_friction.py',
+    'studies/bench_seed.py',
     'studies/bench_store.py',
     'studies/contact_stability.py',
     'studies/convergence.py',

@@ -64,6 +64,9 @@ def _edit(old, new):
     (_edit("runs = 3", "runs = 0"), "[search] runs"),
     (_edit("runs = 3", "runs = 2.5"), "[search] runs"),
     (_edit("max_drives = 5", "max_drives = 1"), "[search] max_drives"),
+    (_edit("runs = 3", "runs = 3\nscreen = 0"), "[search] screen"),
+    (_edit("runs = 3", "runs = 3\nscreen = 4"), "[search] screen"),
+    (_edit("runs = 3", "runs = 3\nscreen = 1.5"), "[search] screen"),
     (_edit("max_drives = 5", "max_dirves = 5"), "[search] max_dirves"),
     (_edit("sigma_obs = 3.0", "sigma_obs = 3.0\nf_ext = 1e-3"), "[model] f_ext and [search]"),
     (_edit("t_max = 6000.0", "t_max = 6000.0\nrealizations = 4"),
@@ -197,6 +200,48 @@ def test_a_revisited_drive_takes_new_realizations():
     assert sum(seen.values()) == 2 * len(done) and max(seen.values()) > 2
 
 
+def test_a_screen_stands_far_from_f_c_and_is_topped_up_near_it_or_when_mixed():
+    """screen = 4 of runs = 12 on a step: the ends and the far bisections keep their 4
+    unanimous runs; a drive within (1 + rel_width)^2 of the estimate after its screen
+    gets the other 8 at once; a mixed screen is topped up before anything else; the
+    top-ups do not count toward max_drives."""
+    from pyflow.ensemble.search import Probe
+    spec = SearchSpec(1e-6, 1e-2, 0.1, 12, 12, screen=4)
+    fc = 3.3e-4
+    done, ds = [], []
+    while True:
+        d = decide(spec, done)
+        ds.append(d)
+        if d.done:
+            break
+        done.append((d.next, d.next.runs if spec.drive(d.next.i) > fc else 0, d.next.runs))
+    assert d.stopped == "converged" and d.low <= fc <= d.high
+    assert [p.runs for p, _, _ in done[:2]] == [4, 4]
+    for j, (p, k, n) in enumerate(done):
+        if p.r0 == 0:
+            assert p.runs == 4
+            near = ds[j + 1].next is not None and ds[j + 1].next == Probe(p.i, 4, 8)
+            m = ds[j + 1].f_c
+            if j >= 2 and not math.isnan(m):
+                assert near == (abs(math.log10(spec.drive(p.i) / m)) <= 2 * math.log10(1.1))
+        else:                                 # a top-up: the same drive, right after
+            assert p == Probe(done[j - 1][0].i, 4, 8) and done[j - 1][0].r0 == 0
+    tops = sum(p.r0 == 4 for p, _, _ in done)
+    assert 0 < tops < len(done) - 2 and d.probes == len(done) - tops
+    runs = sum(p.runs for p, _, _ in done)
+    assert runs < 12 * (len(done) - tops)            # fewer runs than without a screen
+    # a mixed screen: topped up first, and the budget counts drives, not top-ups
+    spec = SearchSpec(1e-6, 1e-2, 0.1, 12, 3, screen=4)
+    done = [(Probe(0, 0, 4), 0, 4), (Probe(spec.top, 0, 4), 4, 4)]
+    d = decide(spec, done)
+    done.append((d.next, 2, 4))
+    d = decide(spec, done)
+    assert d.next == Probe(done[-1][0].i, 4, 8) and d.probes == 3
+    done.append((d.next, 3, 8))
+    d = decide(spec, done)
+    assert d.stopped == "budget" and d.probes == 3 and len(done) == 4
+
+
 def test_undecided_counts_as_flowing_and_failures_are_left_out():
     st = ["flowing", "undecided", "arrested", "failed", "unstable"]
     assert verdict_counts(st) == (2, 3)
@@ -205,14 +250,17 @@ def test_undecided_counts_as_flowing_and_failures_are_left_out():
 
 # ---- the interval is honest ---------------------------------------------------------
 
-@pytest.mark.parametrize("width,lapse,searches", [(0.0, 0.0, 1000), (0.05, 0.0, 1000),
-                                                   (0.0, 0.03, 300)])
-def test_the_interval_covers_the_true_f_c_in_at_least_93_percent(width, lapse, searches):
+@pytest.mark.parametrize("width,lapse,searches,screen", [
+    (0.0, 0.0, 1000, None), (0.05, 0.0, 1000, None), (0.0, 0.03, 300, None),
+    (0.0, 0.0, 1000, 4), (0.05, 0.0, 1000, 4), (0.0, 0.03, 300, 4)])
+def test_the_interval_covers_the_true_f_c_in_at_least_93_percent(width, lapse, searches,
+                                                                 screen):
     """Seeded searches on an oracle (no kernel): a probit in log10 f_ext of known centre
     and width (decades), the step (width 0), and the step with a lapse (a run flows
     with probability `lapse` whatever the drive: the odd creeping run); the true f_c (a
-    flow probability of 1/2) is drawn over 0.6 decades."""
-    spec = SearchSpec(1e-6, 1e-2, 0.1, 12, 12)
+    flow probability of 1/2) is drawn over 0.6 decades.  With and without a screen of
+    4 runs (measured: median runs 96, 96, 108 without; 48, 60, 48 with)."""
+    spec = SearchSpec(1e-6, 1e-2, 0.1, 12, 12, screen)
     rng = np.random.default_rng(20261220 + int(width * 1000) + int(lapse * 1e4))
     covered, runs, stopped = 0, [], {}
     for _ in range(searches):
@@ -227,11 +275,11 @@ def test_the_interval_covers_the_true_f_c_in_at_least_93_percent(width, lapse, s
         lo = 0.0 if math.isnan(d.low) else d.low
         hi = math.inf if math.isnan(d.high) else d.high
         covered += lo <= fc <= hi
-    print(f"width {width}, lapse {lapse}: coverage {covered / searches:.3f}, median runs "
-          f"{np.median(runs):g}, stopped {stopped}")
+    print(f"width {width}, lapse {lapse}, screen {screen}: coverage "
+          f"{covered / searches:.3f}, median runs {np.median(runs):g}, stopped {stopped}")
     assert covered >= 0.93 * searches
     assert stopped.get("converged", 0) >= 0.9 * searches
-    assert np.median(runs) <= 120
+    assert np.median(runs) <= (120 if screen is None else 72)
 
 
 # ---- a searched store end to end ----------------------------------------------------
@@ -435,6 +483,35 @@ def test_killed_and_resumed_search_is_bit_for_bit(searched, after):
     assert run_cli(["summary", out, "--counts"], cwd=d).stdout.split() == [str(n_total)] * 2
 
 
+def test_a_screened_search_is_bit_for_bit_on_one_and_two_ranks_and_after_a_kill(tmp_path):
+    """[search] screen: the drives, the top-ups, f_c and every array are the same with
+    1 and 2 ranks and after a SIGKILL and a resume; the record shows the screens."""
+    (tmp_path / "s.toml").write_text(ONE_LINE.replace("runs = 3", "runs = 4\nscreen = 2"))
+    r = run_cli(["s.toml", "-o", "one.h5"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    rec = _record(tmp_path / "one.h5")
+    probes = [(p.r0, p.runs) for p in rec[0]["probes"]]
+    assert {q[1] for q in probes} == {2} and (2, 2) in probes, probes     # with a top-up
+    r = run_cli(["s.toml", "-o", "two.h5"], np_=2, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert_same(task_arrays(tmp_path / "one.h5"), task_arrays(tmp_path / "two.h5"))
+    assert _record(tmp_path / "two.h5") == rec
+    p = _start(tmp_path, "kill.h5")
+    parts = store.parts_dir(tmp_path / "kill.h5")
+    t0 = time.time()
+    while time.time() - t0 < 300 and p.poll() is None:
+        if parts.exists() and len(list(parts.glob("task_*.h5"))) >= 3:
+            break
+        time.sleep(0.01)
+    assert p.poll() is None, "the run ended before it could be killed"
+    os.killpg(p.pid, signal.SIGKILL)
+    p.communicate(timeout=60)
+    r = run_cli(["s.toml", "-o", "kill.h5"], cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert_same(task_arrays(tmp_path / "one.h5"), task_arrays(tmp_path / "kill.h5"))
+    assert _record(tmp_path / "kill.h5") == rec
+
+
 def test_a_searched_store_cannot_be_extended(searched, tmp_path):
     d, _, _ = searched
     (d / "s2.toml").write_text(SEARCH.replace("t_max = 6000.0", "t_max = 12000.0"))
@@ -481,11 +558,12 @@ def _scheduled(cfg, verdict_of, rng, ranks, monkeypatch):
     return searching.search_record(cfg, work.lines, [0.0] * len(work.lines)), written, work
 
 
-@pytest.mark.parametrize("width", [0.0, 0.1])
-def test_any_order_of_verdicts_gives_the_same_search(width, monkeypatch):
+@pytest.mark.parametrize("width,screen", [(0.0, ""), (0.1, ""), (0.0, "\nscreen = 2"),
+                                          (0.1, "\nscreen = 2")])
+def test_any_order_of_verdicts_gives_the_same_search(width, screen, monkeypatch):
     cfg = parse_config(ONE_LINE.replace("rel_width = 0.3", "rel_width = 0.1")
-                       .replace("runs = 3", "runs = 4").replace("max_drives = 5",
-                                                                  "max_drives = 10"))
+                       .replace("runs = 3", "runs = 4" + screen)
+                       .replace("max_drives = 5", "max_drives = 10"))
     fc = 2.2e-3
 
     def verdict_of(t):             # a fixed verdict per task identity (seed key)

@@ -1,18 +1,19 @@
 #!/usr/bin/env bash
 # Install everything pyflow needs into ./.venv on a fresh Debian 12 machine (as root):
-# Debian's gfortran, then a venv with the build tools, MPICH and mpi4py from PyPI, and
+# Debian's gfortran (and g++, for the side-by-side benchmark of the seed authors' C++
+# code, pyflow.studies.bench_seed), then a venv with the build tools, MPICH and mpi4py from PyPI, and
 # pyflow itself as an editable meson-python install (rebuilt on import when the
 # Fortran or Python sources change).  Safe to run again: it only adds what is missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-if ! command -v gfortran >/dev/null 2>&1; then
+if ! command -v gfortran >/dev/null 2>&1 || ! command -v g++ >/dev/null 2>&1; then
   if [ "$(id -u)" != 0 ]; then
-    echo "install.sh: gfortran is missing; as root run: apt-get install -y gfortran" >&2
+    echo "install.sh: gfortran or g++ is missing; as root run: apt-get install -y gfortran g++" >&2
     exit 1
   fi
   apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq gfortran >/dev/null
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq gfortran g++ >/dev/null
 fi
 
 PY=${PYTHON:-python3}

@@ -13,7 +13,8 @@ import numpy as np
 
 from .params import Params
 
-__all__ = ["Geometry", "diameters", "channel_box", "accessible_area", "poisson_positions"]
+__all__ = ["Geometry", "diameters", "channel_box", "accessible_area", "poisson_positions",
+           "disks_for_width"]
 
 
 @dataclass(frozen=True)
@@ -118,6 +119,21 @@ def channel_box(p: Params, sigma: np.ndarray) -> tuple[float, float]:
             f"L_y - 2w = {free_y:.4g} and L_x = {L_x:.4g}; allowed range 0 <= "
             f"sigma_obs_force < {min(free_y, L_x):.4g}")
     return L_x, L_y
+
+
+def disks_for_width(p: Params, L_y: float) -> int:
+    """The N whose channel (packing fraction p.phi, the rest of p) is closest to the
+    width L_y: the inverse of channel_box, with sum sigma^2 = N (1 + delta^2) (the
+    rescaled sample of diameters() has that sum for every seed),
+        N = phi (gamma L_y (L_y - 2 w) - pi sigma_obs^2 / 4) / (pi (1 + delta^2) / 4).
+    A scan of sigma_obs at a fixed channel width pairs each sigma_obs with this N
+    ([scan] together in CONFIG.toml); the width then varies by < 1 / (2 dN/dL_y)."""
+    w = p.w if p.walls else 0.0
+    if not (math.isfinite(L_y) and L_y > 2.0 * w + p.sigma_obs):
+        raise ValueError(f"L_y = {L_y!r}: allowed range L_y > 2 w + sigma_obs = "
+                         f"{2.0 * w + p.sigma_obs:g} (the obstacle must fit the channel)")
+    area = p.gamma * L_y * (L_y - 2.0 * w) - math.pi * p.sigma_obs**2 / 4.0
+    return max(1, round(p.phi * area / (math.pi * (1.0 + p.delta**2) / 4.0)))
 
 
 def poisson_positions(p: Params, box: tuple[float, float],

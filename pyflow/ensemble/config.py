@@ -12,9 +12,12 @@
           (the friction solve's iteration bound, b > 0 only; default 1000).
 [arrest]  window, energy_rtol, disp_tol, flow_vfrac (see pyflow/ensemble/arrest.py).
 [monitor] wall_tol, obstacle_tol, energy_jump (run-time monitors, pyflow/engine/simulation.py).
-[search]  f_ext = [low, high] (the bracket), rel_width, runs, max_drives: a drive search
+[search]  f_ext = [low, high] (the bracket), rel_width, runs, max_drives, screen: a drive search
           for f_c on every line of the [model] scan instead of a fixed [model] f_ext
           (pyflow/ensemble/search.py); [run] realizations is then [search] runs.
+[scan]    together = ["N", "sigma_obs"] (or a list of such groups): the [model] lists of
+          a group are stepped together, value i with value i, instead of crossed (an
+          obstacle-size scan at a fixed channel width pairs each sigma_obs with its N).
 
 Unknown keys, wrong types and invalid values raise ConfigError naming the key; the
 check runs before anything is written.
@@ -85,7 +88,8 @@ _RUN_DEFAULTS = {"snapshot_times": None, "snapshot_every": None, "skin": 0.3,
                  "method": "euler", "stability": "error", "cg_maxiter": CG_MAXITER}
 _MONITOR_KEYS = {"wall_tol": float, "obstacle_tol": float, "energy_jump": float}
 _ARREST_KEYS = {"window": float, "energy_rtol": float, "disp_tol": float, "flow_vfrac": float}
-_SEARCH_KEYS = {"f_ext": list, "rel_width": float, "runs": int, "max_drives": int}
+_SEARCH_KEYS = {"f_ext": list, "rel_width": float, "runs": int, "max_drives": int,
+                "screen": int}
 _SEARCH_DEFAULTS = {"rel_width": 0.1, "runs": 12, "max_drives": 12}
 
 
@@ -199,6 +203,48 @@ def _delta_max(N: int, p_fail: float) -> float:
     return 1.0 / float(ndtri((1.0 - p_fail) ** (1.0 / N)))
 
 
+def _together(data: dict, scan: dict) -> list[list[str]]:
+    """The groups of [scan] together (ConfigError naming the key): each a list of at
+    least two [model] keys that are scanned (lists) of one length; no key twice."""
+    t = _table(data, "scan", {"together"})
+    groups = t.get("together", [])
+    if isinstance(groups, list) and groups and all(isinstance(g, str) for g in groups):
+        groups = [groups]                       # one group written as a flat list
+    if not isinstance(groups, list) or not all(
+            isinstance(g, list) and all(isinstance(k, str) for k in g) for g in groups):
+        raise ConfigError(f"[scan] together = {t.get('together')!r}: allowed a list of "
+                          "[model] key names, or a list of such lists")
+    seen = set()
+    for g in groups:
+        if len(g) < 2:
+            raise ConfigError(f"[scan] together: the group {g!r} needs at least two keys")
+        for k in g:
+            if k not in scan:
+                raise ConfigError(f"[scan] together: {k!r} is not a scanned [model] key "
+                                  f"(a list); scanned keys are {sorted(scan)}")
+            if k in seen:
+                raise ConfigError(f"[scan] together: {k!r} is in more than one group")
+            seen.add(k)
+        lengths = {k: len(scan[k]) for k in g}
+        if len(set(lengths.values())) > 1:
+            raise ConfigError(f"[scan] together = {g!r}: the lists must have one length "
+                              f"(value i goes with value i); their lengths are {lengths}")
+    return groups
+
+
+def _scan_combos(scan: dict, groups: list[list[str]]):
+    """The cells' scanned values, {key: value}: the Cartesian product over the axes, an
+    axis being a key alone or a [scan] together group (stepped as one), in the order
+    the keys are written, the last varying fastest."""
+    axes, grouped = [], {k: g for g in groups for k in g}
+    for k in scan:                       # a group sits where its first-written key is
+        g = grouped.get(k, [k])
+        if g not in axes:
+            axes.append(g)
+    for idx in itertools.product(*(range(len(scan[g[0]])) for g in axes)):
+        yield {k: scan[k][i] for g, i in zip(axes, idx) for k in g}
+
+
 def _table(data: dict, name: str, allowed) -> dict:
     """An optional table of the config ({} when absent); ConfigError when it is not a
     table or has a key outside `allowed` (the message names the key)."""
@@ -260,10 +306,10 @@ def parse_config(text: str, warn: bool = False) -> EnsembleConfig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config is not valid TOML: {exc}") from None
-    unknown = sorted(set(data) - {"model", "run", "arrest", "monitor", "search"})
+    unknown = sorted(set(data) - {"model", "run", "arrest", "monitor", "search", "scan"})
     if unknown:
         raise ConfigError(f"unknown table(s) {unknown}: allowed [model], [run], [arrest], "
-                          "[monitor], [search]")
+                          "[monitor], [search], [scan]")
     for t in ("model", "run"):
         if not isinstance(data.get(t), dict):
             raise ConfigError(f"the config needs a [{t}] table")
@@ -307,8 +353,8 @@ def parse_config(text: str, warn: bool = False) -> EnsembleConfig:
         else:
             fixed[key] = value
     cells = []
-    for combo in itertools.product(*scan.values()):
-        values = {**fixed, **dict(zip(scan, combo))}
+    for combo in _scan_combos(scan, _together(data, scan)):
+        values = {**fixed, **combo}
         if "scene" in values:
             values.update(SCENES[values.pop("scene")])
         try:
@@ -479,7 +525,12 @@ def _parse_search(data) -> SearchSpec | None:
     if v["max_drives"] < 2:
         raise ConfigError(f"[search] max_drives = {v['max_drives']!r}: allowed range >= 2 "
                           "(the bracket's two ends)")
-    spec = SearchSpec(float(lo), float(hi), v["rel_width"], v["runs"], v["max_drives"])
+    screen = v.get("screen")
+    if screen is not None and not 1 <= screen <= v["runs"]:
+        raise ConfigError(f"[search] screen = {screen!r}: allowed range 1 <= screen <= runs "
+                          f"= {v['runs']!r} (the runs a new drive gets first)")
+    spec = SearchSpec(float(lo), float(hi), v["rel_width"], v["runs"], v["max_drives"],
+                      screen)
     if spec.top > 99_999:
         raise ConfigError(f"[search] f_ext = {t['f_ext']!r} with rel_width = "
                           f"{v['rel_width']!r}: {spec.top + 1} drive grid points; allowed "

@@ -17,6 +17,13 @@ anchored at the bracket's low end (so revisited drives are the same numbers):
    the gap's midpoint (bisection); otherwise the midpoint of the wider half of the
    interval, [low, f_c] or [f_c, high] (an open end: the bracket's).  A drive probed
    before gets `runs` more realizations.
+With `screen` < runs (optional), a new drive is probed first with `screen` runs.  If they
+all flow or all arrest and the drive lies beyond a factor (1 + rel_width)^2 of the fit's
+f_c (or no fit exists yet: the bracket's ends), the probe stands as it is: far from f_c
+more runs would say the same.  Otherwise (mixed verdicts, or a drive near f_c) the same
+drive gets the other runs - screen realizations before anything else is decided (a
+top-up: it completes the probe and does not count toward max_drives).  On the oracle
+(tests/test_search.py) screen = 4 of runs = 12 halves the runs at the same coverage.
 Undecided runs count as flowing (as the fixed scan counts them); failed and unstable
 runs are left out of the counts.
 """
@@ -30,18 +37,28 @@ import numpy as np
 from ..analysis.ensemble import FLOWING
 from ..analysis.flow import likelihood_critical_force
 
+#: a unanimous screen within a factor (1 + rel_width)^NEAR of the estimate is topped up
+NEAR = 2.0
+
 __all__ = ["SearchSpec", "Probe", "Decision", "LineSearch", "decide", "oracle_search"]
 
 
 @dataclass(frozen=True)
 class SearchSpec:
-    """The `[search]` table: the bracket (f_lo, f_hi), rel_width, runs, max_drives."""
+    """The `[search]` table: the bracket (f_lo, f_hi), rel_width, runs, max_drives and
+    screen (None: every probe runs `runs` realizations at once)."""
 
     f_lo: float
     f_hi: float
     rel_width: float = 0.1
     runs: int = 12
     max_drives: int = 12
+    screen: int | None = None
+
+    @property
+    def first_runs(self) -> int:
+        """The realizations of a new drive's first probe."""
+        return self.runs if self.screen is None else min(self.screen, self.runs)
 
     @property
     def step(self) -> float:
@@ -90,7 +107,7 @@ class Decision:
     """The state after a completed probe (or before the first): the estimate and the
     next probe, or why the search stopped ('converged', 'budget', 'below', 'above')."""
 
-    probes: int                   # completed probes
+    probes: int                   # completed probes (a screen's top-up not counted)
     f_c: float
     low: float
     high: float
@@ -120,10 +137,17 @@ def decide(spec: SearchSpec, done: list[tuple[Probe, int, int]]) -> Decision:
     used = {i: 0 for i in counts}
     for p, _, _ in done:
         used[p.i] = max(used[p.i], p.r0 + p.runs)
+    first = spec.first_runs
 
     def probe(i):
-        return Probe(i, used.get(i, 0), spec.runs)
-    n_done = len(done)
+        return Probe(i, used[i], spec.runs) if i in used else Probe(i, 0, first)
+    n_top = sum(_is_top_up(spec, done, j) for j in range(len(done)))
+    if done and first < spec.runs:
+        p, k, n = done[-1]
+        if p == Probe(p.i, 0, first) and 0 < k < n:        # a mixed screen: top it up
+            return Decision(len(done) - n_top, nan, nan, nan,
+                            Probe(p.i, first, spec.runs - first))
+    n_done = len(done) - n_top                             # probes toward max_drives
     if 0 not in counts or counts[0][1] == 0:
         if n_done >= spec.max_drives:
             return Decision(n_done, nan, nan, nan, None, "budget")
@@ -144,6 +168,12 @@ def decide(spec: SearchSpec, done: list[tuple[Probe, int, int]]) -> Decision:
     n = [counts[i][1] for i in idx]
     fc = likelihood_critical_force(f, k, n)
     m, low, high = fc["f_c"], fc["low"], fc["high"]
+    last = done[-1][0]
+    if first < spec.runs and last == Probe(last.i, 0, first):
+        # a unanimous screen near the estimate could be where f_c is: top it up
+        f_i = spec.drive(last.i)
+        if abs(math.log10(f_i / m)) <= NEAR * math.log10(1 + spec.rel_width):
+            return Decision(n_done, m, low, high, Probe(last.i, first, spec.runs - first))
     r = spec.rel_width
     if (not math.isnan(low) and not math.isnan(high) and high <= m * (1 + r) * (1 + 1e-12)
             and low >= m * (1 - r) * (1 - 1e-12)):
@@ -166,6 +196,15 @@ def decide(spec: SearchSpec, done: list[tuple[Probe, int, int]]) -> Decision:
     else:
         x = 0.5 * (xm + xh)
     return Decision(n_done, m, low, high, probe(spec.index(x)))
+
+
+def _is_top_up(spec: SearchSpec, done: list, j: int) -> bool:
+    """Whether completed probe j tops up the mixed screen just before it."""
+    first = spec.first_runs
+    if j == 0 or first >= spec.runs:
+        return False
+    p, q = done[j][0], done[j - 1][0]
+    return q == Probe(p.i, 0, first) and p == Probe(p.i, first, spec.runs - first)
 
 
 def verdict_counts(statuses, strict: bool = False) -> tuple[int, int]:

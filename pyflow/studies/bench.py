@@ -1,5 +1,5 @@
 """Benchmarks: ``python -m pyflow.bench [--quick] [--memory N] [--ensemble] [--analysis]
-[--scenes] [--store DIR] [--friction]``.
+[--scenes] [--store DIR] [--friction] [--seed-code CPP]``.
 
 Prints microseconds per step and nanoseconds per particle-step for the paper's case
 (N = 900, phi = 1.2, delta = 0.15, f_ext = 1e-3, energy sampled every 100 steps) and
@@ -245,8 +245,14 @@ def main(argv=None) -> int:
     ap.add_argument("--friction", action="store_true",
                     help="the cost of bubble-bubble friction against the frictionless "
                          "step (pyflow.studies.bench_friction; with --quick N = 900 only)")
+    ap.add_argument("--seed-code", metavar="CPP",
+                    help="the seed authors' Foam_Dollet_2D.cpp: build it and time its "
+                         "step against pyflow's, alternated (pyflow.studies.bench_seed)")
     ap.add_argument("--_child", nargs=2, type=int, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.seed_code:
+        from .bench_seed import main as seed_main
+        return seed_main(args.seed_code, quick=args.quick)
     if args.friction:
         from .bench_friction import main as friction_main
         return friction_main(quick=args.quick)
