@@ -96,6 +96,7 @@ py.install_sources(
     'studies/results.py',
     'studies/search_cost.py',
     'studies/stability.py',
+    'studies/yield_drag_scaling.py',
     'studies/wake.py',
   ],
   subdir: 'pyflow/studies',

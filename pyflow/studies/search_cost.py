@@ -18,7 +18,7 @@ import sys
 from .. import store
 from ..analysis.ensemble import cells_of, line_critical_force, line_label, lines
 
-__all__ = ["cost_rows", "main"]
+__all__ = ["cost_rows", "line_key", "main"]
 
 
 def cost_rows(path) -> list[dict]:
@@ -26,12 +26,10 @@ def cost_rows(path) -> list[dict]:
     f_c, low, high (NaN where open or not estimable), and how a search stopped."""
     with store.open(path) as ens:
         cells = cells_of(ens)
-        stopped = {s.params.phi: s.stopped for s in (ens.searches or [])}
+        stopped = {line_key(s.params): s.stopped for s in (ens.searches or [])}
         cost: dict = {}
         for rec in ens:
-            key = tuple(sorted((k, v) for k, v in rec.params.identity().items()
-                               if k != "f_ext"))
-            c = cost.setdefault(key, [0.0, 0, 0])
+            c = cost.setdefault(line_key(rec.params), [0.0, 0, 0])
             c[0] += rec.wall_seconds
             c[1] += rec.steps
             c[2] += 1
@@ -39,14 +37,19 @@ def cost_rows(path) -> list[dict]:
     for key, cs in lines(cells, "f_ext").items():
         fc = line_critical_force(cs, estimator="likelihood")
         p = cs[0].params
-        ident = tuple(sorted((k, v) for k, v in p.identity().items() if k != "f_ext"))
+        ident = line_key(p)
         secs, steps, runs = cost.get(ident, (math.nan, 0, 0))
-        rows.append({"store": str(path), "line": line_label(key, tex=False) or
+        rows.append({"store": str(path), "key": ident, "line": line_label(key, tex=False) or
                      f"phi = {p.phi:g}", "N": p.N, "drives": len(cs), "runs": runs,
                      "particle_steps": steps * p.N, "core_hours": secs / 3600.0,
                      "f_c": fc["f_c"], "low": fc["low"], "high": fc["high"],
-                     "resolved": fc["resolved"], "stopped": stopped.get(p.phi, "")})
+                     "resolved": fc["resolved"], "stopped": stopped.get(ident, "")})
     return rows
+
+
+def line_key(p) -> tuple:
+    """A line's parameters: every identity key but the drive."""
+    return tuple(sorted((k, v) for k, v in p.identity().items() if k != "f_ext"))
 
 
 def _pct(fc, end) -> str:
