@@ -111,6 +111,25 @@ def tiny_runs(tmp_path_factory):
     return d, r1, r2
 
 
+def test_the_realizations_of_a_stored_cell_are_different_samples(tiny_runs):
+    """Each realization of a cell ran its own sample: the stored diameters and start
+    positions (snapshot 0) differ between realizations: the seed that reached the
+    kernel, read back from the store."""
+    d, _, _ = tiny_runs
+    with store.open(d / "one.h5") as ens:
+        by = {(r.cell, r.realization): (r.final.diameters, r.snapshots.positions[0])
+              for r in ens}
+    cells = sorted({c for c, _ in by})
+    reals = sorted({r for _, r in by})
+    assert len(cells) == 2 and len(reals) == 3
+    for c in cells:
+        for a in reals:
+            for b in reals:
+                if a < b:
+                    assert not np.array_equal(by[(c, a)][0], by[(c, b)][0])
+                    assert not np.array_equal(by[(c, a)][1], by[(c, b)][1])
+
+
 def test_one_and_two_ranks_give_identical_tasks(tiny_runs):
     d, r1, r2 = tiny_runs
     assert r1.returncode == 0, r1.stderr
@@ -461,3 +480,43 @@ def test_every_shipped_config_is_valid(path):
     written for a study nobody has run yet fails here, not on a cluster."""
     cfg = parse_config(path.read_text())
     assert len(cfg.cells) * cfg.realizations >= 1
+
+
+def test_numerics_stay_out_of_the_seed_and_every_realization_has_its_own():
+    """A scan of cg_tol and dt starts every cell of one realization from the same
+    diameters and positions (the seed follows the physics only), and the realizations
+    of one cell start from different ones: checked on the samples Simulation draws
+    from each task's seed, not only on the seed keys."""
+    import warnings
+    from pyflow.engine.simulation import Simulation
+    cfg = parse_config("""
+[model]
+N = 60
+phi = 1.2
+sigma_obs = 2.5
+b = 1.0
+f_ext = 1e-3
+dt = [0.05, 0.1]
+cg_tol = [1e-6, 1e-10]
+[run]
+realizations = 3
+t_max = 100.0
+seed = 7
+energy_every = 10.0
+checkpoint_every = 50.0
+""")
+    tasks = cfg.tasks()
+    assert len(tasks) == 12
+    start = {}
+    for t in tasks:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            sim = Simulation(t.params, seed=t.seed_sequence(), stability="off")
+        start.setdefault(t.realization, []).append(
+            np.concatenate([sim.diameters, sim.positions.ravel()]))
+    for r, samples in start.items():
+        assert len(samples) == 4 and all(np.array_equal(s, samples[0]) for s in samples)
+    firsts = [start[r][0] for r in sorted(start)]
+    for a in range(3):
+        for b in range(a + 1, 3):
+            assert not np.allclose(firsts[a], firsts[b])

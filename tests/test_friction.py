@@ -954,3 +954,21 @@ def test_the_friction_benchmark_records():
     for b in bf.B_OVER_ZETA:
         its = [r["cg_iters_per_step"] for r in recs if r["b_over_zeta"] == b]
         assert its == sorted(its), (b, its)
+
+
+def test_the_params_cg_tol_reaches_the_solve():
+    """Params.cg_tol is the tolerance the step loop solves to: from one state, 200
+    steps at b = 1 take several times the iterations at 1e-12 that they take at 1e-3
+    (measured 2.3 against 14.3 per step), and the looser solve moves the disks
+    differently (a fixed tolerance inside the kernel call would give equal counts and
+    equal positions)."""
+    base = compressed(b=1.0, steps=400)
+    state = base.get_state()
+    its, pos = {}, {}
+    for tol in (1e-3, 1e-12):
+        sim = Simulation(base.params.replace(cg_tol=tol), seed=3, stability="off")
+        sim.set_state(state)
+        its[tol] = sim.run(200, sample_every=10).cg_iters[1:].mean()
+        pos[tol] = sim.positions.copy()
+    assert its[1e-3] >= 1 and its[1e-12] > 3 * its[1e-3], its
+    assert not np.array_equal(pos[1e-3], pos[1e-12])

@@ -167,6 +167,35 @@ def test_second_acquire_in_one_process_is_refused_and_keeps_the_first(tmp_path):
     store_lock.acquire(out).release()
 
 
+def test_a_lock_file_replaced_between_open_and_lock_is_noticed(tmp_path, monkeypatch):
+    """Someone replaces the lock file after this run opened it and before it locked it,
+    and another run holds the new file: locking the orphaned old file must not let this
+    run in (the lock is on what the path names after locking)."""
+    out = tmp_path / "z.h5"
+    path = store_lock.lock_path(out)
+    real_open = store_lock._open
+    holders = []
+
+    def open_then_replaced(p):
+        fd = real_open(p)
+        if not holders:                 # once: the file is replaced and locked by another
+            new = p.with_name(p.name + ".new")
+            new.write_text("")
+            os.replace(new, p)
+            holders.append(_holder(out))
+        return fd
+    monkeypatch.setattr(store_lock, "_open", open_then_replaced)
+    try:
+        with pytest.raises(store_lock.StoreLocked) as exc:
+            store_lock.acquire(out)
+        assert f"pid {holders[0].pid}" in str(exc.value)
+    finally:
+        for h in holders:
+            h.kill()
+            h.wait(timeout=30)
+    assert path.exists()
+
+
 def test_lock_file_that_cannot_be_created_is_a_clear_error(tmp_path):
     (tmp_path / "file").write_text("not a folder")
     with pytest.raises(store_lock.LockUnavailable, match="cannot create the lock file"):
