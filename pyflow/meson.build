@@ -43,6 +43,7 @@ py.install_sources(
     'ensemble/__init__.py',
     'ensemble/__main__.py',
     'ensemble/arrest.py',
+    'ensemble/checking.py',
     'ensemble/config.py',
     'ensemble/driver.py',
     'ensemble/extend.py',
@@ -74,6 +75,7 @@ py.install_sources(
   [
     'store/__init__.py',
     'store/layout.py',
+    'store/integrity.py',
     'store/lock.py',
     'store/reader.py',
     'store/writer.py',

@@ -94,6 +94,7 @@ def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int,
     parts = store.parts_dir(out)
     if out.exists():
         new_prov = None
+        pass
         try:
             with store.open(out) as ens:
                 stored = str(ens.provenance.get("config_canonical", ""))
@@ -117,6 +118,11 @@ def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int,
                     finished = {r.task_id for r in recs} - pend
                 else:
                     pend, finished = set(), set(ens.task_ids)
+        except store.DamagedFile as exc:
+            raise ConfigError(f"{exc}: the index of the store cannot be trusted. Its tasks "
+                              f"are in {parts} (python -m pyflow.ensemble check {out} "
+                              "lists them); restore the index from a copy, or use --force "
+                              "to start over") from None
         except (OSError, store.StoreError) as exc:
             raise ConfigError(f"{out} exists but is not a readable pyflow ensemble ({exc}); "
                               "use --force to overwrite it or choose another -o") from None
@@ -133,6 +139,18 @@ def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int,
     prov["config_canonical"] = canonical(cfg)
     store.create(out, cfg.text, prov)
     return set(), set()
+
+
+def _set_aside_damaged(out: Path) -> None:
+    """The resume's integrity check (pyflow.store.integrity): damaged task files and
+    checkpoint segments are set aside and said so; their tasks run again."""
+    for c in store.set_aside_damaged(out):
+        what = {"task": "the task runs again from its start",
+                "checkpoint": "the task runs again from its last intact checkpoint (or "
+                              "its start)",
+                "search": "the search's record is rebuilt from the task files"}[c.kind]
+        print(f"pyflow.ensemble: {c.file.name} is damaged ({c.problem}); set aside as "
+              f"{c.file.name}.damaged: {what}", file=sys.stderr, flush=True)
 
 
 def _refusal(out: Path, old, cfg: EnsembleConfig, why) -> str:
@@ -546,6 +564,9 @@ def main(argv=None) -> int:
     if argv and argv[0] == "tasks":
         from .listing import tasks_command
         return tasks_command(argv[1:])
+    if argv and argv[0] == "check":
+        from .checking import check_command
+        return check_command(argv[1:])
     ap = argparse.ArgumentParser(
         prog="python -m pyflow.ensemble", description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -555,7 +576,9 @@ def main(argv=None) -> int:
                "      [--window W] [--energy-rtol R] [--disp-tol D] [--flow-vfrac F]\n"
                "      the flow-fraction table, f_c per line, a search's decisions\n"
                "  python -m pyflow.ensemble tasks OUT.h5 [--status S ...] [--json]\n"
-               "      every task with its parameters and status")
+               "      every task with its parameters and status\n"
+               "  python -m pyflow.ensemble check OUT.h5 [--set-aside] [--json]\n"
+               "      is every file of the store intact (checksums)")
     ap.add_argument("config", nargs="?", help="CONFIG.toml (default: the embedded small "
                     "yield-drag scan; print it with --print-default)")
     ap.add_argument("-o", "--output", default="ensemble.h5", help="OUT.h5 (default %(default)s)")

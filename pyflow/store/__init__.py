@@ -1,5 +1,5 @@
 """The ensemble store: the HDF5 layout (layout), its writer (writer) and its typed
-reader (reader), the one-writer lock (lock).  No other module knows an HDF5 path.
+reader (reader), the one-writer lock (lock), the integrity check (integrity).  No other module knows an HDF5 path.
 
     from pyflow import store
     with store.open("OUT.h5") as ens:
@@ -7,14 +7,17 @@ reader (reader), the one-writer lock (lock).  No other module knows an HDF5 path
 
 docs/store.md describes the layout and the API.
 """
-from .layout import (H5PY_VERSION, READABLE_VERSIONS, SCHEMA, SCHEMA_VERSION, StoreError, parts_dir,
-                     task_id)
+from .integrity import FileCheck, check_file, check_store, set_aside, set_aside_damaged
+from .layout import (H5PY_VERSION, READABLE_VERSIONS, SCHEMA, SCHEMA_VERSION, DamagedFile,
+                     StoreError, parts_dir, task_id)
 from .reader import (Ensemble, FinalState, SearchLine, SearchProbe, Snapshots, TaskRecord,
                      TRACE_NAMES, open)
 from .writer import (create, drop_checkpoint, merge, read_checkpoint, remove, write_checkpoint,
                      write_search, write_task)
 
-__all__ = ["H5PY_VERSION", "SCHEMA", "SCHEMA_VERSION", "READABLE_VERSIONS", "StoreError", "task_id",
+__all__ = ["H5PY_VERSION", "SCHEMA", "SCHEMA_VERSION", "READABLE_VERSIONS", "StoreError",
+           "DamagedFile", "FileCheck", "check_file", "check_store", "set_aside",
+           "set_aside_damaged", "task_id",
            "parts_dir", "open", "open_ensemble", "Ensemble", "TaskRecord", "Snapshots",
            "FinalState", "SearchLine", "SearchProbe", "TRACE_NAMES", "create", "write_task",
            "write_checkpoint", "write_search",

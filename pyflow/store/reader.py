@@ -23,7 +23,8 @@ import numpy as np
 from ..engine.geometry import Geometry
 from ..engine.observables import total_energy
 from ..engine.params import SCENE_DEFAULTS, Params
-from .layout import READABLE_VERSIONS, SCHEMA, StoreError, parts_dir, search_file, text
+from .layout import (READABLE_VERSIONS, SCHEMA, DamagedFile, StoreError, parts_dir,
+                     search_file, text, verify_attrs)
 
 __all__ = ["Ensemble", "TaskRecord", "Snapshots", "FinalState", "SearchLine", "SearchProbe",
            "open"]
@@ -43,11 +44,17 @@ class _Source:
         self.index, self.name, self.file = index, name, file
 
     def read(self, fn):
-        """fn(group) with the task's group open."""
+        """fn(group) with the task's group open; DamagedFile naming the task when its
+        file is truncated, fails a checksum or lacks its group."""
         if self.file is None:
             return fn(self.index["tasks"][self.name])
-        with h5py.File(self.file, "r") as fh:
-            return fn(fh["task"])
+        try:
+            with h5py.File(self.file, "r") as fh:
+                if "task" not in fh:
+                    raise DamagedFile(self.file, f"task {self.name}: no /task group")
+                return fn(fh["task"])
+        except OSError as exc:
+            raise DamagedFile(self.file, f"task {self.name}: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -124,7 +131,10 @@ class TaskRecord:
     def __init__(self, source: _Source, default_method: str = "euler"):
         self._src = source
         self._traces = None
-        a, self.has_state = source.read(lambda g: (dict(g.attrs), "state" in g))
+        def head(g):
+            verify_attrs(g, source.file or "the index")
+            return dict(g.attrs), "state" in g
+        a, self.has_state = source.read(head)
         self.task_id = source.name
         self.status = text(a["status"])
         self.error = text(a["error"])
@@ -254,6 +264,8 @@ class Ensemble:
         self.schema_version = int(v)
         self.provenance = {k: (text(x) if isinstance(x, (bytes, str)) else x)
                            for k, x in fh.attrs.items()}
+        verify_attrs(fh, self.path)
+        verify_attrs(fh["config"], self.path)
         self.config_text = text(fh["config"][()])
         self._method = _config_method(self.config_text)
         self._sources: dict[str, _Source] = {}
@@ -278,9 +290,10 @@ class Ensemble:
             return None
         try:
             with h5py.File(f, "r") as fh:
+                verify_attrs(fh["lines"], f)
                 lines = json.loads(text(fh["lines"][()]))
         except (OSError, KeyError, ValueError) as exc:
-            raise StoreError(f"{f}: the search record is not readable ({exc})") from None
+            raise DamagedFile(f, f"the search record is not readable: {exc}") from None
         return [SearchLine(
             line=int(d["line"]),
             params=Params.from_dict({**SCENE_DEFAULTS, **d["params"]}),

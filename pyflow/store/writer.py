@@ -15,8 +15,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .layout import (SCHEMA, SCHEMA_VERSION, StoreError, atomic, parts_dir, search_file,
-                     segment_file, task_file, text)
+from .layout import (DIGEST, SCHEMA, SCHEMA_VERSION, DamagedFile, StoreError, atomic,
+                     checksum_options, parts_dir, seal, search_file, segment_file, task_file,
+                     text, verify_attrs)
 
 __all__ = ["create", "write_task", "write_search", "write_checkpoint", "read_checkpoint", "drop_checkpoint",
            "merge", "remove"]
@@ -24,17 +25,19 @@ __all__ = ["create", "write_task", "write_search", "write_checkpoint", "read_che
 
 def _write_header(fh, config_text: str, attrs: dict) -> None:
     for k, v in attrs.items():
-        fh.attrs[k] = v
+        if k != DIGEST:
+            fh.attrs[k] = v
     fh.attrs["schema"] = SCHEMA
     fh.attrs["schema_version"] = SCHEMA_VERSION
-    fh.create_dataset("config", data=config_text, dtype=h5py.string_dtype())
+    seal(fh.create_dataset("config", data=config_text, dtype=h5py.string_dtype()))
+    seal(fh)
 
 
 def _write_arrays(parent, name: str, arrays: dict) -> None:
     """A group `name` of `parent` with one dataset per entry of `arrays`."""
     g = parent.create_group(name)
     for k, v in arrays.items():
-        g.create_dataset(k, data=v)
+        g.create_dataset(k, data=v, **checksum_options(v))
 
 
 def create(path, config_text: str, provenance: dict) -> None:
@@ -68,6 +71,7 @@ def _write_task_group(g, task, result) -> None:
         _write_arrays(g, part, result[part])
     if result.get("state") is not None:          # the full state, to extend t_max from
         _write_arrays(g, "state", result["state"])
+    seal(g)
 
 
 def write_task(path, task, result) -> None:
@@ -84,7 +88,7 @@ def write_search(path, lines: list[dict]) -> None:
     whole and atomically: it is small (one entry per probe)."""
     parts_dir(path).mkdir(exist_ok=True)
     with atomic(search_file(path)) as fh:
-        fh.create_dataset("lines", data=json.dumps(lines), dtype=h5py.string_dtype())
+        seal(fh.create_dataset("lines", data=json.dumps(lines), dtype=h5py.string_dtype()))
 
 
 def write_checkpoint(path, task, ck: dict) -> None:
@@ -96,15 +100,16 @@ def write_checkpoint(path, task, ck: dict) -> None:
     with atomic(segment_file(path, task.task_id, int(ck["seq"]))) as fh:
         _write_arrays(fh, "state", ck["state"])
         _write_arrays(fh, "traces", ck["traces"])
-        fh.create_dataset("snap_t", data=np.asarray(ck["snap_t"], dtype=np.float64))
-        fh.create_dataset("snap_pos", data=np.asarray(ck["snap_pos"], np.float64).reshape(-1, n, 2))
-        fh.create_dataset("snap_img", data=np.asarray(ck["snap_img"], np.int32).reshape(-1, n))
-        fh.create_dataset("snap_img_y",
-                          data=np.asarray(ck["snap_img_y"], np.int32).reshape(-1, n))
+        for k, a in (("snap_t", np.asarray(ck["snap_t"], dtype=np.float64)),
+                     ("snap_pos", np.asarray(ck["snap_pos"], np.float64).reshape(-1, n, 2)),
+                     ("snap_img", np.asarray(ck["snap_img"], np.int32).reshape(-1, n)),
+                     ("snap_img_y", np.asarray(ck["snap_img_y"], np.int32).reshape(-1, n))):
+            fh.create_dataset(k, data=a, **checksum_options(a))
         for k in ("seq", "trace_start", "snap_start", "checked"):
             fh.attrs[k] = int(ck[k])
         fh.attrs["wall_seconds"] = float(ck["wall_seconds"])
         fh.attrs["params"] = _identity(task)
+        seal(fh)
 
 
 def _segments(path, tid: str) -> list[Path]:
@@ -123,26 +128,38 @@ def read_checkpoint(path, task) -> dict | None:
     ident = _identity(task)
     traces: dict = {}
     snaps = {"snap_t": [], "snap_pos": [], "snap_img": [], "snap_img_y": []}
-    out = None
     for f in segs:
-        with h5py.File(f, "r") as fh:
-            if text(fh.attrs["params"]) != ident:
-                raise StoreError(f"checkpoint {f} belongs to other parameters")
-            have = sum(len(a) for a in traces.get("t", ()))
-            start = int(fh.attrs.get("trace_start", 0))
-            if start != have or int(fh.attrs.get("snap_start", 0)) != len(snaps["snap_t"]):
-                raise StoreError(f"checkpoint {f} starts at sample {start}, the segments "
-                                 f"before it end at {have}: the checkpoint is incomplete")
-            for k, v in fh["traces"].items():
-                traces.setdefault(k, []).append(v[()])
-            for k in snaps:
-                snaps[k].extend(fh[k][()])
-            out = {"state": {k: v[()] for k, v in fh["state"].items()},
-                   "checked": int(fh.attrs["checked"]),
-                   "wall_seconds": float(fh.attrs["wall_seconds"]),
-                   "seq": int(fh.attrs.get("seq", -1)) + 1}
+        try:
+            out = _read_segment(f, ident, traces, snaps)
+        except OSError as exc:
+            raise DamagedFile(f, str(exc)) from None
     out["traces"] = {k: np.concatenate(v) for k, v in traces.items()}
     out.update(snaps)
+    return out
+
+
+def _read_segment(f, ident, traces, snaps) -> dict:
+    """One segment appended to traces and snaps (only once all of it was read); its
+    state and counters."""
+    with h5py.File(f, "r") as fh:
+        verify_attrs(fh, f)
+        if text(fh.attrs["params"]) != ident:
+            raise StoreError(f"checkpoint {f} belongs to other parameters")
+        have = sum(len(a) for a in traces.get("t", ()))
+        start = int(fh.attrs.get("trace_start", 0))
+        if start != have or int(fh.attrs.get("snap_start", 0)) != len(snaps["snap_t"]):
+            raise StoreError(f"checkpoint {f} starts at sample {start}, the segments "
+                             f"before it end at {have}: the checkpoint is incomplete")
+        tr = {k: v[()] for k, v in fh["traces"].items()}
+        sn = {k: fh[k][()] for k in snaps}
+        out = {"state": {k: v[()] for k, v in fh["state"].items()},
+               "checked": int(fh.attrs["checked"]),
+               "wall_seconds": float(fh.attrs["wall_seconds"]),
+               "seq": int(fh.attrs.get("seq", -1)) + 1}
+    for k, v in tr.items():
+        traces.setdefault(k, []).append(v)
+    for k, v in sn.items():
+        snaps[k].extend(v)
     return out
 
 
@@ -158,17 +175,19 @@ def _finished_files(path) -> dict[str, Path]:
     return {f.name[len("task_"):-len(".h5")]: f for f in sorted(d.glob("task_*.h5"))}
 
 
-def merge(path, provenance_update: dict | None = None, config_text: str | None = None) -> int:
+def merge(path, provenance_update: dict | None = None, config_text: str | None = None,
+          rewrite: bool = False) -> int:
     """Rewrite the index OUT.h5 (atomically) so that it links every finished task;
     returns the number of tasks newly linked.  Task data is never copied, except the
     embedded groups of a schema-1 index, which are carried over once as they are.
-    config_text replaces the stored config (an extension of t_max: --extend)."""
+    config_text replaces the stored config (an extension of t_max: --extend); rewrite:
+    even when nothing is new (a task file was set aside: its link goes)."""
     path = Path(path)
     files = _finished_files(path)
     with h5py.File(path, "r") as src:
         linked = set(src["tasks"])
         new = [t for t in files if t not in linked]
-        if not new and not provenance_update and config_text is None:
+        if not new and not provenance_update and config_text is None and not rewrite:
             return 0
         with atomic(path) as dst:
             _write_header(dst, text(src["config"][()]) if config_text is None else config_text,
