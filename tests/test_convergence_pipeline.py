@@ -444,8 +444,9 @@ def test_single_method_string_and_stores_made_before(pair, tmp_path):
     old = tmp_path / "old.h5"
     copy_store(short, old)
     for f in store.parts_dir(old).glob("task_*.h5"):
-        with h5py.File(f, "a") as fh:
+        with h5py.File(f, "a") as fh:            # (and no digest: written before them)
             del fh["task"].attrs["method"]
+            del fh["task"].attrs[store.layout.DIGEST]
     with store.open(old) as ens:
         assert {r.method for r in ens} == {"euler"}
     assert summary_table(old) == summary_table(short)

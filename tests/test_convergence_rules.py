@@ -213,6 +213,7 @@ def test_a_store_seeded_by_another_rule_is_not_resumed(tmp_path, capsys):
         while "seed_spawn_key" not in g.attrs:
             g = next(iter(g.values()))
         g.attrs["seed_spawn_key"] = np.asarray([123, 0], dtype=np.int64)
+        store.layout.seal(g)               # as that version would have written it
     files = [path] + sorted(store.parts_dir(path).glob("*"))
     before = {f: f.read_bytes() for f in files}
     assert run_ensemble(str(tmp_path / "a.toml"), str(path), quiet=True) == 2

@@ -93,6 +93,11 @@ def scaling_rows(path) -> list[dict]:
     return out
 
 
+def _strict(r) -> str:
+    """The strict f_c, or what the strict reading resolves of it."""
+    return _fmt(r["f_c_strict"]) if not math.isnan(r["f_c_strict"]) else r["strict"]
+
+
 def _fmt(v, spec=".3g") -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
 
@@ -121,7 +126,7 @@ def main(argv=None) -> int:
         for r in rows:
             print(f"| {r['line']} | {r['N']} | {r['sigma_obs']:g} | {r['L_y']:.2f} | "
                   f"{r['gap']:.2f} | {r['resolved']} | {_fmt(r['F_y'])} ({_fmt(r['F_y_low'])}"
-                  f" to {_fmt(r['F_y_high'])}) | {_fmt(r['f_c_strict'])} | "
+                  f" to {_fmt(r['F_y_high'])}) | {_strict(r)} | "
                   f"{r['near_undecided']} of {r['near_runs']} | "
                   f"{_fmt(r['latest_arrest'] / r['t_max'], '.2f')} | "
                   f"{_fmt(r['travel_to_arrest_median'], '.2f')}, "
