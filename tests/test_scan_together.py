@@ -35,7 +35,10 @@ checkpoint_every = 2000.0
 window = 100.0
 """
 
-SEARCHED = PAIRED.replace("f_ext = [1e-5, 3e-3]\n", "").replace("realizations = 2\n", "") + """
+# sigma_obs written first: the labels still name N first (one order for every label)
+SEARCHED = PAIRED.replace("N = [150, 200]\n", "").replace(
+    "sigma_obs = [2.5, 3.0]\n", "sigma_obs = [2.5, 3.0]\nN = [150, 200]\n").replace(
+    "f_ext = [1e-5, 3e-3]\n", "").replace("realizations = 2\n", "") + """
 [search]
 f_ext = [1e-5, 3e-3]
 rel_width = 0.5
@@ -137,6 +140,11 @@ def test_a_paired_search_has_one_line_per_pair(paired):
         assert {(r.params.N, r.params.sigma_obs) for r in ens} == {(150, 2.5), (200, 3.0)}
     fc = critical_forces(path)
     assert len(fc) == 2
+    # the f_c lines and the search lines name each line the same way
+    from pyflow.ensemble.summary import search_lines
+    labels = [ln.split("[", 1)[1].split("]", 1)[0] for ln in fc]
+    assert [s["line"] for s in search_lines(path)] == labels == \
+        ["N = 150, sigma_obs = 2.5", "N = 200, sigma_obs = 3"]
     fig = plot.draw("flow-fraction", path)
     assert len(fig.axes[0].containers) == 2
 

@@ -28,7 +28,7 @@ from .flow import critical_force, likelihood_critical_force, wilson_interval
 from .steady import steady_window
 
 __all__ = ["STATUSES", "FLOWING", "DECIDED", "RunMeans", "CellSummary", "run_means",
-           "cell_summary", "cell_key", "ESTIMATORS", "PAPER_LAGS", "default_lags", "duplicate_realization", "group_cells", "cells_of", "other_varying", "varying_keys", "lines", "line_critical_force",
+           "cell_summary", "cell_key", "ESTIMATORS", "PAPER_LAGS", "default_lags", "duplicate_realization", "group_cells", "cells_of", "other_varying", "varying_keys", "line_order", "lines", "line_critical_force",
            "abar_table", "steady_snapshots", "fmt_value", "line_label"]
 
 STATUSES = ("flowing", "arrested", "undecided", "unstable", "failed")
@@ -180,6 +180,12 @@ def varying_keys(params, but: str = "") -> list[str]:
                   len({json.dumps(d[k]) for d in dicts}) > 1)
 
 
+def line_order(keys) -> list[str]:
+    """The order in which a line's label names its keys: phi first, then by name (one
+    order for the f_c lines, the search lines and the figures' legends)."""
+    return sorted(keys, key=lambda k: (k != "phi", k))
+
+
 def lines(cells: list[CellSummary], along: str = "f_ext") -> dict[tuple, list]:
     """{((key, value), ...): [CellSummary sorted by `along`]}: one line per combination
     of every parameter but `along` that differs between the cells (phi first), and of
@@ -187,7 +193,7 @@ def lines(cells: list[CellSummary], along: str = "f_ext") -> dict[tuple, list]:
     other = varying_keys([c.params for c in cells], along)
     if len({c.method for c in cells}) > 1:
         other.append("method")
-    other.sort(key=lambda k: (k != "phi", k))
+    other = line_order(other)
 
     def value(c, k):
         return c.method if k == "method" else getattr(c.params, k)

@@ -41,7 +41,7 @@ __all__ = ["main", "run_ensemble", "summary_table", "wilson_interval"]
 
 TAG_READY, TAG_CKPT, TAG_RESULT, TAG_STOPPED, TAG_TASK, TAG_STOP, TAG_DONE, TAG_CANCEL = \
     range(1, 9)
-EXIT_CONFIG, EXIT_FAILED, EXIT_SIGINT, EXIT_SIGTERM = 2, 3, 130, 143
+EXIT_CONFIG, EXIT_FAILED, EXIT_STORE, EXIT_SIGINT, EXIT_SIGTERM = 2, 3, 4, 130, 143
 
 _stop_signal = {"sig": 0}
 
@@ -94,7 +94,7 @@ def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int,
     parts = store.parts_dir(out)
     if out.exists():
         new_prov = None
-        pass
+        _set_aside_damaged(out)
         try:
             with store.open(out) as ens:
                 stored = str(ens.provenance.get("config_canonical", ""))
@@ -421,6 +421,11 @@ def _guard(comm, size, fn, *args):
     leaving the other ranks waiting forever (the file stays consistent: see store)."""
     try:
         return fn(*args)
+    except store.StoreFull as exc:            # one clear line, no traceback: not a bug
+        print(f"pyflow.ensemble: error: {exc}", file=sys.stderr, flush=True)
+        if size > 1:
+            comm.Abort(EXIT_STORE)
+        return EXIT_STORE
     except Exception:
         import traceback
         traceback.print_exc()
@@ -464,7 +469,7 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
                 lock = store_lock.acquire(out)
                 finished, pend = _prepare(cfg, out, force, MPI, size, extend)
                 work = _work(cfg, out, finished)
-            except (ConfigError, store_lock.StoreLocked) as exc:
+            except (ConfigError, store_lock.StoreLocked, store.StoreFull) as exc:
                 err = str(exc)
             except Exception as exc:         # noqa: BLE001 - a bug: every rank must hear it
                 import traceback
@@ -553,6 +558,8 @@ def _closing_report(out: Path) -> None:
         print(f"flow-fraction plot: {png}")
     except PlotError as exc:
         print(f"no flow-fraction plot: {exc}")
+    except OSError as exc:                    # a full disk, say: the store is complete
+        print(f"no flow-fraction plot: {exc.strerror or exc} (the store is complete)")
 
 
 # ---- command line -------------------------------------------------------------------

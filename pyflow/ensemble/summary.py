@@ -17,7 +17,7 @@ import sys
 
 from .. import store
 from ..analysis.ensemble import (cell_summary, fmt_value, line_critical_force, line_label,
-                                 lines)
+                                 line_order, lines)
 from .config import ConfigError, parse_config
 from .reading_time import check_reading_time, check_rule, records_at
 
@@ -142,7 +142,7 @@ def search_lines(path) -> list[dict] | None:
             line = rec.cell // cfg.search.max_drives
             secs[line] = secs.get(line, 0.0) + rec.wall_seconds
         searches = ens.searches or []
-    vary = list(cfg.scan) + (["method"] if cfg.method_scan else [])
+    vary = line_order(list(cfg.scan) + (["method"] if cfg.method_scan else []))
     out = []
     for s in searches:
         label = line_label(tuple((k, s.method if k == "method" else getattr(s.params, k))

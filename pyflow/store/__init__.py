@@ -9,14 +9,14 @@ docs/store.md describes the layout and the API.
 """
 from .integrity import FileCheck, check_file, check_store, set_aside, set_aside_damaged
 from .layout import (H5PY_VERSION, READABLE_VERSIONS, SCHEMA, SCHEMA_VERSION, DamagedFile,
-                     StoreError, parts_dir, task_id)
+                     StoreError, StoreFull, parts_dir, task_id)
 from .reader import (Ensemble, FinalState, SearchLine, SearchProbe, Snapshots, TaskRecord,
                      TRACE_NAMES, open)
 from .writer import (create, drop_checkpoint, merge, read_checkpoint, remove, write_checkpoint,
                      write_search, write_task)
 
 __all__ = ["H5PY_VERSION", "SCHEMA", "SCHEMA_VERSION", "READABLE_VERSIONS", "StoreError",
-           "DamagedFile", "FileCheck", "check_file", "check_store", "set_aside",
+           "DamagedFile", "StoreFull", "FileCheck", "check_file", "check_store", "set_aside",
            "set_aside_damaged", "task_id",
            "parts_dir", "open", "open_ensemble", "Ensemble", "TaskRecord", "Snapshots",
            "FinalState", "SearchLine", "SearchProbe", "TRACE_NAMES", "create", "write_task",

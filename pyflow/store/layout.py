@@ -29,9 +29,11 @@ whole store (`python -m pyflow.ensemble check OUT.h5`).
 """
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import os
+import shutil
 import re
 from contextlib import contextmanager
 from pathlib import Path
@@ -46,6 +48,7 @@ H5PY_VERSION = h5py.__version__          # for the provenance of every store
 TASK_ID = re.compile(r"^c(\d{4,})_r(\d{4,})$")
 
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "READABLE_VERSIONS", "StoreError", "DamagedFile",
+           "StoreFull", "no_space",
            "task_id", "parts_dir", "task_file", "segment_file", "search_file", "atomic",
            "text", "DIGEST", "digest_of", "seal", "verify_attrs", "checksum_options"]
 
@@ -65,6 +68,34 @@ class DamagedFile(StoreError):
     def __init__(self, file, why: str):
         self.file = Path(file)
         super().__init__(f"{file} is damaged ({why})")
+
+
+class StoreFull(StoreError):
+    """The file system of the store ran out of space while a file was written: that
+    file was not written (its temporary is removed), every other file is intact."""
+
+    def __init__(self, path, need: int | None = None):
+        path = Path(path)
+        try:
+            free = shutil.disk_usage(path.parent).free
+        except OSError:
+            free = None
+        need_s = f"it needs {need / 1e6:.3g} MB, " if need else ""
+        free_s = f"{free / 1e6:.3g} MB free" if free is not None else "free space unknown"
+        super().__init__(
+            f"no space left on the file system of {path.parent} while writing {path.name} "
+            f"({need_s}{free_s}); it was not written, and every file already in the store "
+            "is intact: free space and rerun the same command to resume")
+
+
+def no_space(exc: BaseException) -> bool:
+    """Whether an OS or HDF5 error is a full file system (HDF5 reports it in the text
+    of a RuntimeError or OSError: 'errno = 28', 'No space left on device')."""
+    if getattr(exc, "errno", None) in (errno.ENOSPC, errno.EDQUOT):
+        return True
+    t = str(exc)
+    return ("No space left on device" in t or "errno = 28" in t or "Disk quota exceeded" in t
+            or "errno = 122" in t)
 
 
 def _plain(v):
@@ -108,7 +139,7 @@ def checksum_options(data) -> dict:
     """create_dataset options: fletcher32 (chunked) for arrays of one or more numbers."""
     a = np.asarray(data)
     if a.ndim >= 1 and a.size > 0 and a.dtype.kind in "biuf":
-        return {}
+        return {"fletcher32": True, "chunks": True}
     return {}
 
 
@@ -147,17 +178,38 @@ def _fsync_path(path: Path) -> None:
 
 
 @contextmanager
-def atomic(path):
-    """Open an HDF5 file for writing under a temporary name; fsync and rename into
-    place on success (the rename made durable too); remove the temporary on failure."""
+def atomic(path, need: int | None = None):
+    """Build an HDF5 file in memory (HDF5's core driver), then write its image under a
+    temporary name, fsync and rename it into place (the rename made durable too); the
+    temporary is removed on failure.  HDF5 itself never writes to the disk, so a full
+    file system is a plain OSError from os.write, raised as StoreFull (HDF5 left to
+    meet it in its own writes cannot close the file and its library state breaks)."""
     path = Path(path)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    fh = h5py.File(f"{tmp}.image", "w", driver="core", backing_store=False)
     try:
-        with h5py.File(tmp, "w") as fh:
-            yield fh
-        _fsync_path(tmp)
+        yield fh
+        fh.flush()
+        image = fh.id.get_file_image()
+    finally:
+        fh.close()
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            view = memoryview(image)
+            while view:
+                view = view[os.write(fd, view):]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
         _fsync_path(path.parent)
+    except OSError as exc:
+        if no_space(exc):
+            if tmp.exists():
+                tmp.unlink()                  # first: the message says what is free
+            raise StoreFull(path, len(image)) from None
+        raise
     finally:
         if tmp.exists():
             tmp.unlink()

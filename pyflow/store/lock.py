@@ -229,9 +229,16 @@ def acquire(out) -> StoreLock:
             continue
         record = holder_record()
         text = (json.dumps(record) + "\n").encode()
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, text, 0)
-        os.fsync(fd)                 # other hosts (NFS) read the record from the server
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, text, 0)
+            os.fsync(fd)             # other hosts (NFS) read the record from the server
+        except OSError as exc:
+            fcntl.lockf(fd, fcntl.LOCK_UN)
+            os.close(fd)
+            raise LockUnavailable(f"cannot write the lock file {path}: {exc.strerror}; "
+                                  "nothing was changed: free space (or make the folder "
+                                  "writable) and rerun the same command") from None
         _HELD[key] = record
         warning = mount_warning(path)
         if warning:

@@ -48,6 +48,15 @@ def create(path, config_text: str, provenance: dict) -> None:
     parts_dir(path).mkdir(exist_ok=True)
 
 
+def _nbytes(tree) -> int:
+    """The bytes of the arrays in a (nested) dict or list: what a file of them holds."""
+    if isinstance(tree, dict):
+        return sum(_nbytes(v) for v in tree.values())
+    if isinstance(tree, (list, tuple)):
+        return sum(_nbytes(v) for v in tree)
+    return int(getattr(tree, "nbytes", 0))
+
+
 def _identity(task) -> str:
     return json.dumps(task.params.identity(), sort_keys=True)
 
@@ -78,7 +87,7 @@ def write_task(path, task, result) -> None:
     """Record a finished task as its own file (atomically, fsynced); its checkpoint
     segments are then dropped."""
     parts_dir(path).mkdir(exist_ok=True)
-    with atomic(task_file(path, task.task_id)) as fh:
+    with atomic(task_file(path, task.task_id), _nbytes(result)) as fh:
         _write_task_group(fh.create_group("task"), task, result)
     drop_checkpoint(path, task)
 
@@ -97,7 +106,7 @@ def write_checkpoint(path, task, ck: dict) -> None:
     and the state to continue from (pyflow.ensemble.task.TaskRun.checkpoint)."""
     parts_dir(path).mkdir(exist_ok=True)
     n = task.params.N
-    with atomic(segment_file(path, task.task_id, int(ck["seq"]))) as fh:
+    with atomic(segment_file(path, task.task_id, int(ck["seq"])), _nbytes(ck)) as fh:
         _write_arrays(fh, "state", ck["state"])
         _write_arrays(fh, "traces", ck["traces"])
         for k, a in (("snap_t", np.asarray(ck["snap_t"], dtype=np.float64)),
