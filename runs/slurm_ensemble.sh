@@ -71,9 +71,12 @@ budget() {
 }
 
 read -r before total < <(count_tasks)
+# --kill-on-bad-exit=1: a rank that dies (its node lost, killed) ends the whole step at
+# once instead of leaving the others waiting for it until the time limit; the next job
+# names the task it held and continues from the checkpoints.
 case "$SRUN_MPI" in
-  default) run=(srun) ;;
-  *)       run=(srun --mpi="$SRUN_MPI") ;;
+  default) run=(srun --kill-on-bad-exit=1) ;;
+  *)       run=(srun --kill-on-bad-exit=1 --mpi="$SRUN_MPI") ;;
 esac
 run+=("$PY" -m pyflow.ensemble "$CONFIG" -o "$OUT" --log-every "$LOG_EVERY")
 # The job's own clock: SIGTERM to every rank at STOP_MARGIN before the end, as

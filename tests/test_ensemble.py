@@ -1,5 +1,6 @@
 """The ensemble driver end to end (issue 3): MPI ranks, resume after SIGTERM and
 SIGKILL, config errors, and the pieces (arrest rule, Wilson interval, store)."""
+import json
 import os
 import re
 import shutil
@@ -520,3 +521,43 @@ checkpoint_every = 50.0
     for a in range(3):
         for b in range(a + 1, 3):
             assert not np.allclose(firsts[a], firsts[b])
+
+
+def _rank_pid(launcher_pid: int, rank: int) -> int | None:
+    """The pid of MPI rank `rank` under a launcher (its PMI_RANK), or None."""
+    for p in Path("/proc").iterdir():
+        if not p.name.isdigit():
+            continue
+        try:
+            env = (p / "environ").read_bytes().split(b"\0")
+            cmd = (p / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if b"pyflow.ensemble" in cmd and f"PMI_RANK={rank}".encode() in env and \
+                b"long.toml" in cmd:
+            return int(p.name)
+    return None
+
+
+def test_one_rank_lost_ends_the_job_and_the_resume_names_its_task(long_reference):
+    """SIGKILL to rank 1 alone (not the group) while it holds a task: the job ends
+    within a bounded time (the launcher ends the others), the next run of the same
+    command names the task rank 1 held and completes the store bit for bit."""
+    d, ref = long_reference
+    p = _start_and_wait_for_checkpoint(d, "lost.h5")
+    pid = _rank_pid(p.pid, 1)
+    assert pid is not None, "rank 1 not found"
+    running = store.layout.running_file(d / "lost.h5")
+    held = json.loads(running.read_text())["ranks"]
+    assert "1" in held
+    os.kill(pid, signal.SIGKILL)
+    t0 = time.time()
+    p.communicate(timeout=120)                       # bounded: not a hang
+    assert p.returncode != 0 and time.time() - t0 < 120
+    held = json.loads(running.read_text())["ranks"]  # what rank 1 held when it died
+    r = run_cli(["long.toml", "-o", "lost.h5"], np_=2, cwd=d)
+    assert r.returncode == 0, r.stderr
+    assert f"rank 1 held task {held['1']}" in r.stderr and "ended without a clean stop" \
+        in r.stderr, r.stderr
+    assert not running.exists()
+    assert_same(ref, task_arrays(d / "lost.h5"))

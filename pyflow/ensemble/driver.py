@@ -17,6 +17,8 @@ from __future__ import annotations
 from .. import _threads  # noqa: F401  (before numpy: one core per process)
 
 import argparse
+import os
+import platform
 import signal
 import warnings
 import sys
@@ -94,6 +96,7 @@ def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int,
     parts = store.parts_dir(out)
     if out.exists():
         new_prov = None
+        _report_lost(out)
         _set_aside_damaged(out)
         try:
             with store.open(out) as ens:
@@ -139,6 +142,24 @@ def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int,
     prov["config_canonical"] = canonical(cfg)
     store.create(out, cfg.text, prov)
     return set(), set()
+
+
+def _report_lost(out: Path) -> None:
+    """Say what the previous run held when it died without a clean stop (its in-flight
+    record is still there), then drop the record."""
+    rec = store.read_running(out)
+    if rec is None:
+        if store.layout.running_file(out).exists():
+            store.clear_running(out)
+        return
+    ranks = rec.get("ranks", {})
+    held = "; ".join(f"rank {r} held task {t}" for r, t in
+                     sorted(ranks.items(), key=lambda kv: int(kv[0]))) or "no rank held a task"
+    print(f"pyflow.ensemble: the previous run of {out} (pid {rec.get('pid')} on "
+          f"{rec.get('host')}, last update {rec.get('updated')}) ended without a clean "
+          f"stop (a rank or node lost, a kill): {held}; those tasks continue from their "
+          "last checkpoints", file=sys.stderr, flush=True)
+    store.clear_running(out)
 
 
 def _set_aside_damaged(out: Path) -> None:
@@ -254,6 +275,18 @@ def _root(comm, MPI, cfg, out, work, log_every, pend=frozenset()) -> int:
     status = MPI.Status() if MPI is not None else None
     t_start, idle = time.perf_counter(), [0.0]
     serial, handed = [0], {}                   # hand-outs: a cancel names one, not a task
+    held = [None]                              # the in-flight record as last written
+
+    def note_holders():
+        """Which rank holds which task, on disk (the next run names them if this one
+        dies without a clean stop: a lost rank, a node gone)."""
+        now_held = {str(r): t.task_id for r, t in busy.items()}
+        if own is not None:
+            now_held["0"] = own.task.task_id
+        if now_held != held[0]:
+            store.write_running(out, {"host": platform.node(), "pid": os.getpid(),
+                                      "updated": now(), "ranks": now_held})
+            held[0] = now_held
 
     def give(dest):
         if dest in released:
@@ -313,6 +346,7 @@ def _root(comm, MPI, cfg, out, work, log_every, pend=frozenset()) -> int:
 
     while True:
         serve()
+        note_holders()
         if _stop_signal["sig"] and not stopping:
             stopping = True
         if stopping:
@@ -361,6 +395,7 @@ def _root(comm, MPI, cfg, out, work, log_every, pend=frozenset()) -> int:
     idle_fraction = idle[0] / (size * wall) if wall > 0 else 0.0
     store.merge(out, {"finished": now() if not stopping else "",
                       "idle_fraction": float(idle_fraction)})
+    store.clear_running(out)                   # a clean end: nothing was lost
     if cfg.search is not None:
         print(f"pyflow.ensemble: the ranks were idle {100 * idle_fraction:.1f}% of the "
               f"run's {wall:.1f} s x {size} rank(s); runs chosen ahead of a decision: "

@@ -12,8 +12,9 @@ from .layout import (H5PY_VERSION, READABLE_VERSIONS, SCHEMA, SCHEMA_VERSION, Da
                      StoreError, StoreFull, parts_dir, task_id)
 from .reader import (Ensemble, FinalState, SearchLine, SearchProbe, Snapshots, TaskRecord,
                      TRACE_NAMES, open)
-from .writer import (create, drop_checkpoint, merge, read_checkpoint, remove, write_checkpoint,
-                     write_search, write_task)
+from .writer import (clear_running, create, drop_checkpoint, merge, read_checkpoint,
+                     read_running, remove, write_checkpoint, write_running, write_search,
+                     write_task)
 
 __all__ = ["H5PY_VERSION", "SCHEMA", "SCHEMA_VERSION", "READABLE_VERSIONS", "StoreError",
            "DamagedFile", "StoreFull", "FileCheck", "check_file", "check_store", "set_aside",
@@ -21,7 +22,8 @@ __all__ = ["H5PY_VERSION", "SCHEMA", "SCHEMA_VERSION", "READABLE_VERSIONS", "Sto
            "parts_dir", "open", "open_ensemble", "Ensemble", "TaskRecord", "Snapshots",
            "FinalState", "SearchLine", "SearchProbe", "TRACE_NAMES", "create", "write_task",
            "write_checkpoint", "write_search",
-           "read_checkpoint", "drop_checkpoint", "merge", "remove", "stored_config"]
+           "read_checkpoint", "drop_checkpoint", "merge", "remove", "stored_config",
+           "write_running", "read_running", "clear_running"]
 
 
 def open_ensemble(path) -> Ensemble:

@@ -49,7 +49,8 @@ TASK_ID = re.compile(r"^c(\d{4,})_r(\d{4,})$")
 
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "READABLE_VERSIONS", "StoreError", "DamagedFile",
            "StoreFull", "no_space",
-           "task_id", "parts_dir", "task_file", "segment_file", "search_file", "atomic",
+           "task_id", "parts_dir", "task_file", "segment_file", "search_file",
+           "running_file", "atomic",
            "text", "DIGEST", "digest_of", "seal", "verify_attrs", "checksum_options"]
 
 #: the attribute that holds the SHA-256 digest of an object's other attributes (or of a
@@ -158,6 +159,11 @@ def task_file(path, tid: str) -> Path:
 
 def search_file(path) -> Path:
     return parts_dir(path) / "search.h5"
+
+
+def running_file(path) -> Path:
+    """Which rank holds which task while a run goes on (JSON; removed at a clean end)."""
+    return parts_dir(path) / "running.json"
 
 
 def segment_file(path, tid: str, seq: int) -> Path:

@@ -15,12 +15,12 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .layout import (DIGEST, SCHEMA, SCHEMA_VERSION, DamagedFile, StoreError, atomic,
-                     checksum_options, parts_dir, seal, search_file, segment_file, task_file,
-                     text, verify_attrs)
+from .layout import (DIGEST, SCHEMA, SCHEMA_VERSION, DamagedFile, StoreError, StoreFull,
+                     atomic, checksum_options, no_space, parts_dir, running_file, seal,
+                     search_file, segment_file, task_file, text, verify_attrs)
 
 __all__ = ["create", "write_task", "write_search", "write_checkpoint", "read_checkpoint", "drop_checkpoint",
-           "merge", "remove"]
+           "merge", "remove", "write_running", "read_running", "clear_running"]
 
 
 def _write_header(fh, config_text: str, attrs: dict) -> None:
@@ -209,6 +209,39 @@ def merge(path, provenance_update: dict | None = None, config_text: str | None =
             for name, f in files.items():
                 tasks[name] = h5py.ExternalLink(os.path.relpath(f, path.parent), "/task")
     return len(new)
+
+
+def write_running(path, record: dict) -> None:
+    """The run's in-flight record (which rank holds which task), replaced atomically:
+    if the run dies without a clean stop, the next one says what was lost."""
+    f = running_file(path)
+    tmp = f.with_name(f.name + f".tmp{os.getpid()}")
+    try:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(record, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, f)
+    except OSError as exc:
+        if tmp.exists():
+            tmp.unlink()
+        if no_space(exc):
+            raise StoreFull(f) from None
+        raise
+
+
+def read_running(path) -> dict | None:
+    """The in-flight record a run left (None: none, or not readable)."""
+    try:
+        return json.loads(running_file(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def clear_running(path) -> None:
+    f = running_file(path)
+    if f.exists():
+        f.unlink()
 
 
 def remove(path) -> None:
