@@ -20,3 +20,16 @@ def test_meson_installs_every_python_module_and_nothing_else():
     tree = {str(p.relative_to(ROOT / "pyflow")) for p in (ROOT / "pyflow").rglob("*.py")}
     assert tree - listed == set(), f"not installed: {sorted(tree - listed)}"
     assert listed - tree == set(), f"listed but missing: {sorted(listed - tree)}"
+
+
+def test_license_and_citation_are_there_and_agree_with_pyproject():
+    import tomllib
+    meta = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    lic = (ROOT / "LICENSE").read_text()
+    assert meta["license"]["text"] == "MIT" and lic.startswith("MIT License")
+    cff = (ROOT / "CITATION.cff").read_text()
+    assert "cff-version: 1.2.0" in cff and f"version: {meta['version']}" in cff
+    assert "license: MIT" in cff
+    # the seed study it reproduces, with its four authors
+    for name in ("Mazloum", "Stepanetz", "Dollet", "Ozawa"):
+        assert f"family-names: {name}" in cff
