@@ -49,3 +49,13 @@ for c in 4 6 7; do
   plot displacement "$D/results_friction_anisotropy.h5" --task $t --lag 900 --scale 2 -o "$O/friction_disp_$t.png"
   plot d2min "$D/results_friction_anisotropy.h5" --task $t --lag 900 -o "$O/friction_d2min_$t.png"
 done
+
+# 6. yield drag against obstacle size (L_y = 20) and channel width (sigma_obs = 10), and
+# 7. against phi (the stores of runs/search_*.toml)
+"$PY" -m pyflow.studies.yield_drag_scaling "$D/search_obstacle_size.h5" --along sigma_obs \
+    --figure "$O/yield_drag_sigma_obs.png" > /dev/null
+"$PY" -m pyflow.studies.yield_drag_scaling "$D/search_channel_width.h5" \
+    "$D/search_obstacle_size.h5" --select sigma_obs=10 --along L_y \
+    --figure "$O/yield_drag_width.png" > /dev/null
+"$PY" -m pyflow.studies.yield_drag_scaling "$D/search_jamming.h5" "$D/search_yield_drag.h5" \
+    --along phi --figure "$O/yield_drag_phi.png" > /dev/null

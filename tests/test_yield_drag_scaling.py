@@ -97,5 +97,9 @@ def test_the_command_prints_the_table_the_json_and_draws(paired, tmp_path, capsy
     assert yds.main([str(paired), "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     assert [r["N"] for r in rows] == [150, 200]
+    assert yds.main([str(paired), "--json", "--select", "N=200"]) == 0
+    assert [r["N"] for r in json.loads(capsys.readouterr().out)] == [200]
+    assert yds.main([str(paired), "--select", "nokey=1"]) == 2
+    assert "--select nokey=1: expected KEY=V1,V2" in capsys.readouterr().err
     assert yds.main([str(tmp_path / "none.h5")]) == 2
     assert "no such file" in capsys.readouterr().err

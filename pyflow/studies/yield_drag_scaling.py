@@ -1,6 +1,6 @@
 """The yield drag against obstacle size, channel width and packing fraction
-(``python -m pyflow.studies.yield_drag_scaling STORE.h5 ... [--json] [--figure OUT.png
---along sigma_obs|L_y|phi]``; docs/results.md, "Yield drag against obstacle size and
+(``python -m pyflow.studies.yield_drag_scaling STORE.h5 ... [--select KEY=V1,V2] [--json]
+[--figure OUT.png --along sigma_obs|L_y|phi]``; docs/results.md, "Yield drag against obstacle size and
 channel width" and "Towards jamming").
 
 For every line of every store (searched or fixed): the channel (L_y from phi, N and
@@ -109,12 +109,27 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="the rows as JSON")
     ap.add_argument("--figure", metavar="PNG", help="draw F_y against --along")
     ap.add_argument("--along", choices=("sigma_obs", "L_y", "phi"), default="sigma_obs")
+    ap.add_argument("--select", metavar="KEY=V1,V2",
+                    help="only the lines whose KEY (N, sigma_obs, phi, ...) is one of these")
     a = ap.parse_args(argv)
     try:
         rows = [r for path in a.stores for r in scaling_rows(path)]
     except (OSError, store.StoreError) as exc:
         print(f"yield_drag_scaling: error: {exc}", file=sys.stderr)
         return 2
+    if a.select:
+        key, _, vals = a.select.partition("=")
+        try:
+            want = [float(v) for v in vals.split(",")]
+        except ValueError:
+            want = []
+        if not want or not rows or key not in rows[0]:
+            print(f"yield_drag_scaling: error: --select {a.select}: expected KEY=V1,V2 "
+                  f"with KEY one of {sorted(k for k in (rows[0] if rows else {}))} and "
+                  "numbers", file=sys.stderr)
+            return 2
+        rows = [r for r in rows if any(math.isclose(float(r[key]), v, rel_tol=1e-9)
+                                       for v in want)]
     if a.json:
         print(json.dumps([{k: v for k, v in r.items() if k != "key"} for r in rows],
                          indent=1, default=lambda v: None))
