@@ -561,3 +561,29 @@ def test_one_rank_lost_ends_the_job_and_the_resume_names_its_task(long_reference
         in r.stderr, r.stderr
     assert not running.exists()
     assert_same(ref, task_arrays(d / "lost.h5"))
+
+
+def test_a_second_term_during_the_clean_stop_and_a_stopped_rank_lose_nothing(long_reference):
+    """Two SIGTERMs 20 ms apart (the second arrives during the clean stop: checkpoints
+    and the index being written), then a resume; and a rank SIGSTOPped for 2 s and
+    continued: both stores equal the uninterrupted one bit for bit, no temporary left."""
+    d, ref = long_reference
+    p = _start_and_wait_for_checkpoint(d, "term2.h5")
+    os.killpg(p.pid, signal.SIGTERM)
+    time.sleep(0.02)
+    os.killpg(p.pid, signal.SIGTERM)
+    p.communicate(timeout=120)
+    assert p.returncode == 143, p.returncode
+    assert not list(store.parts_dir(d / "term2.h5").glob("*.tmp*"))
+    r = run_cli(["long.toml", "-o", "term2.h5"], np_=2, cwd=d)
+    assert r.returncode == 0, r.stderr
+    assert_same(ref, task_arrays(d / "term2.h5"))
+    p = _start_and_wait_for_checkpoint(d, "sigstop.h5")
+    pid = _rank_pid(p.pid, 1)
+    assert pid is not None
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(2.0)
+    os.kill(pid, signal.SIGCONT)
+    out, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err
+    assert_same(ref, task_arrays(d / "sigstop.h5"))
