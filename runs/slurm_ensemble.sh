@@ -114,9 +114,27 @@ if [ "$rc" = 0 ] || { [ "$total" -gt 0 ] && [ "$after" -ge "$total" ]; }; then
   fi
   say "the study is complete"; exit 0
 fi
-[ "$RESUBMIT" = 1 ] || exit "$rc"
+# every other way out says that the study is not complete and what to do
+[ "$rc" = 0 ] && rc=1
 if [ "$rc" = 2 ]; then
-  say "not resubmitting: the run was refused (see the error above)"; exit 2
+  say "the study is not complete: the run was refused (see the error above); fix what it \
+names, then submit this script again"
+  exit 2
+fi
+if [ "$total" = 0 ]; then
+  say "the study is not complete: the run stopped before it had made $OUT (a signal or an \
+error before the ranks started, see above); nothing was lost: submit this script again"
+  exit "$rc"
+fi
+if [ "$rc" = 4 ]; then
+  say "the study is not complete ($after of $total tasks): the store's file system is full \
+(see the error above); free space, then submit this script again to resume"
+  exit 4
+fi
+if [ "$RESUBMIT" != 1 ]; then
+  say "the study is not complete ($after of $total tasks): submit this script again to \
+resume (RESUBMIT=1 chains the jobs)"
+  exit "$rc"
 fi
 if [ "$after" -le "$before" ]; then
   say "not resubmitting: this job finished no task (a task longer than a job? raise --time)"
