@@ -93,6 +93,7 @@ py.install_sources(
     'studies/bench_store.py',
     'studies/contact_stability.py',
     'studies/convergence.py',
+    'studies/fault_storm.py',
     'studies/friction.py',
     'studies/friction_starts.py',
     'studies/results.py',

@@ -6,6 +6,7 @@ every file already in the store stays intact (check), and after space is freed t
 command completes the store bit for bit as an uninterrupted run made it."""
 import shutil
 import subprocess
+import time
 
 import pytest
 
@@ -40,7 +41,11 @@ def tmpfs(tmp_path):
     m.mkdir()
     subprocess.run(["mount", "-t", "tmpfs", "-o", "size=2m", "tmpfs", str(m)], check=True)
     yield m
-    subprocess.run(["umount", str(m)], check=True)
+    for _ in range(50):              # the ranks of an aborted run may hold it a moment
+        if subprocess.run(["umount", str(m)], capture_output=True).returncode == 0:
+            return
+        time.sleep(0.2)
+    subprocess.run(["umount", "-l", str(m)], check=True)
 
 
 def _leave(m, room: int) -> None:

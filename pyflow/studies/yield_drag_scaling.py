@@ -9,7 +9,8 @@ between obstacle and wall), f_c with its 95% interval and the cost (one definiti
 pyflow.studies.search_cost.cost_rows), the yield drag F_y = N f_c (at an arrested state
 the obstacle carries the whole drive N f_ext: the walls push along y only), f_c read
 strictly (undecided runs as not flowing), and what tells whether t_max resolves the
-verdict near f_c: the runs at the drives within the interval that are undecided (neither
+verdict near f_c: the runs at the drives near f_c (inside its interval or within a factor
+1.2 of it, NEAR_FACTOR) that are undecided (neither
 arrested nor flowing at 5% of the free speed by t_max), the latest arrest time there
 against t_max, and the distance the packing travelled before arresting (the mean of
 v_x over time, integrated) against the free travel f_c t_max / zeta.
@@ -51,10 +52,15 @@ def travel(rec, since: float = 0.0) -> float:
     return float(np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(t)))
 
 
+#: the drives whose runs tell whether t_max resolves the verdict: within this factor of
+#: f_c, or inside its interval (a clean step leaves no probed drive inside it)
+NEAR_FACTOR = 1.2
+
+
 def _near(rec_f, low, high, f_c) -> bool:
-    """A drive inside the interval (an open end: within a factor 1.5 of f_c)."""
-    lo = f_c / 1.5 if math.isnan(low) else low
-    hi = f_c * 1.5 if math.isnan(high) else high
+    """A drive inside the interval or within NEAR_FACTOR of f_c."""
+    lo = min(f_c / NEAR_FACTOR, f_c if math.isnan(low) else low)
+    hi = max(f_c * NEAR_FACTOR, f_c if math.isnan(high) else high)
     return lo * (1 - 1e-12) <= rec_f <= hi * (1 + 1e-12)
 
 
