@@ -61,7 +61,8 @@ def test_a_full_disk_stops_cleanly_and_the_rerun_completes_bit_for_bit(reference
     name = "ckpt" if where == "checkpoint" else "plain"
     ref, index_size, task_sizes = reference[name]
     (tmpfs / "c.toml").write_text(TINY if name == "ckpt" else NO_CKPT)
-    base = PAGE + _pages(index_size)                       # the lock file and the index
+    # the lock file, the index, and the in-flight record (with its replacement's page)
+    base = PAGE + _pages(index_size) + 2 * PAGE
     room = {"task file": base + _pages(task_sizes[0]) + PAGE,       # one task file fits
             "checkpoint": base + PAGE,                              # no segment fits
             "index": base + sum(_pages(s) for s in task_sizes) + PAGE}[where]
