@@ -76,6 +76,27 @@ def mpi_world():
     return MPI.COMM_WORLD, MPI
 
 
+#: seconds MPI_Finalize may take once the store is final before the process exits anyway
+FINALIZE_DEADLINE = 60.0
+
+
+def finalize_within(finalize, code: int, seconds: float = FINALIZE_DEADLINE) -> int:
+    """Call `finalize` (MPI.Finalize) with a deadline: if it has not returned after
+    `seconds`, the process exits with `code` at once.  The store is final before this
+    runs, so an MPI runtime that hangs at exit (seen under srun --mpi=pmi2) cannot keep
+    the job alive, and the exit code still says whether the study completed."""
+    import threading
+    timer = threading.Timer(seconds, lambda: (sys.stdout.flush(), sys.stderr.flush(),
+                                              os._exit(code)))
+    timer.daemon = True
+    timer.start()
+    try:
+        finalize()
+    finally:
+        timer.cancel()
+    return code
+
+
 def _prepare(cfg: EnsembleConfig, out: Path, force: bool, MPI, size: int,
              extend: bool = False):
     """Create or check OUT.h5 (rank 0); returns (finished task ids, pending task ids:
@@ -637,8 +658,12 @@ def main(argv=None) -> int:
         from .config import DEFAULT_CONFIG
         print(DEFAULT_CONFIG, end="")
         return 0
-    return run_ensemble(a.config, a.output, force=a.force, log_every=a.log_every,
+    code = run_ensemble(a.config, a.output, force=a.force, log_every=a.log_every,
                         extend=a.extend)
+    _, MPI = mpi_world()
+    if MPI is not None and MPI.Is_initialized() and not MPI.Is_finalized():
+        return finalize_within(MPI.Finalize, code)   # here, not at exit: bounded
+    return code
 
 
 if __name__ == "__main__":
