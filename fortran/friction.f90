@@ -1,5 +1,5 @@
 ! Bubble-bubble viscous friction (Durian's contact dissipation; the paper's stated
-! perspective, issue 13): for every disk i, with contacts j at the step's positions
+! perspective): for every disk i, with contacts j at the step's positions
 ! (r_ij < s_ij),
 !     zeta v_i + b sum_j (v_i - v_j) = F_i,
 ! i.e. (zeta I + b L) v = F, L the Laplacian of the contact graph, both components

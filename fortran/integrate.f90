@@ -22,7 +22,7 @@
 ! The trajectory does not depend on how the steps are split into calls nor on the
 ! sampling: measurements use their own force evaluation and never feed the update.
 !
-! Bubble-bubble friction (b > 0, issue 13): each step solves
+! Bubble-bubble friction (b > 0, the paper's perspective): each step solves
 ! (zeta I + b L) v = f at the step's positions (pyflow_friction) and moves
 ! r(t + dt) = r(t) + dt v; Heun solves again at the predictor.  b = 0 skips the solve:
 ! the update is the frictionless one, bit for bit.

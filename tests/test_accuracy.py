@@ -1,4 +1,4 @@
-"""The accuracy study (pyflow/studies/accuracy.py, issue 10 point 4): every (method, dt)
+"""The accuracy study (pyflow/studies/accuracy.py): every (method, dt)
 run starts from the relaxed state of the same system, and the reference is found by
 its (method, dt), wherever it sits in the list."""
 import random

@@ -1,4 +1,4 @@
-"""Plasticity analysis against brute force and analytic cases (issue 4)."""
+"""Plasticity analysis against brute force and analytic cases."""
 import math
 
 import numpy as np

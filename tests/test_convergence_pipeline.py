@@ -1,4 +1,4 @@
-"""Issue 12, "What the pipeline must offer": the verdicts and f_c read at a time T from
+"""The verdicts and f_c read at a time T from
 the stored traces (summary --at T), a resumable extension of t_max (--extend), and a
 scan over the integrator ([run] method = [...]).  Each check compares against an
 independent computation: a run stopped at T, a run made at the longer t_max from the

@@ -1,4 +1,4 @@
-"""Issue 12, the pieces docs/convergence.md stands on besides the reading time: the
+"""The pieces docs/convergence.md stands on besides the reading time: the
 verdicts under another arrest rule read from the traces (studies 3), and the same
 initial states under every dt (study 1's paired verdicts).  Each check compares with
 an independent computation: a store run with that rule from the start, a Simulation
@@ -349,7 +349,7 @@ def test_quick_far_from_f_c_no_verdict_changes_with_dt(tmp_path):
     assert all((tmp_path / n).stat().st_size > 0 for n in ("fc.png", "ff.png", "rt.png"))
 
 
-# ---- the contact warning (issue 12, point 5; docs/stability.md) ------------------------
+# ---- the contact warning (docs/stability.md) ------------------------
 
 import warnings  # noqa: E402
 

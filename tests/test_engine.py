@@ -1,5 +1,5 @@
 """The engine against independent computations: brute force, finite differences,
-analytic cases (issue 2)."""
+analytic cases."""
 import math
 
 import numpy as np
@@ -345,7 +345,7 @@ def test_checkpoint_state_continues_bit_for_bit(method, at):
     assert a.n_builds == b.n_builds
 
 
-# ---- integrators, stability bound, monitors (issue 5) -------------------------------
+# ---- integrators, stability bound, monitors -------------------------------
 
 def heun_reference(pos, sigma, box, p, nsteps):
     for _ in range(nsteps):
@@ -462,7 +462,7 @@ def test_accuracy_quick_study_shows_first_and_second_order(tmp_path):
     assert {v["agreement"] for v in verdicts} <= {0.0, 0.5, 1.0}
 
 
-# ---- the bulk box periodic in y (a scene, issue 5) ----------------------------------
+# ---- the bulk box periodic in y (a scene) ----------------------------------
 
 def bulk(**kw):
     return pyflow.Params(**{"N": 200, "phi": 1.2, "sigma_obs": 3.0, "walls": False,

@@ -1,7 +1,7 @@
 """Guards: invalid parameters, states and positions are refused with a clear error,
 in Python before any kernel call, and the kernels' wrap never takes floor() of a
-non-finite or overflowing coordinate (issue 10, point 9).  Then direct tests of the
-ensemble rules that had none (point 11): every realization its own seed, the arrest
+non-finite or overflowing coordinate.  Then direct tests of the
+ensemble rules that had none: every realization its own seed, the arrest
 rule end to end, the Wilson bands of f_c."""
 import math
 import types
@@ -204,7 +204,7 @@ def test_a_nonfinite_state_inside_the_run_is_a_clear_error():
     assert e.value.cause == "nonfinite" and e.value.step == 0
 
 
-# ---- direct tests of the ensemble's rules (issue 10, point 11) -------------------------
+# ---- direct tests of the ensemble's rules -------------------------
 # (they sit here for now: the ensemble and analysis test files are being rewritten)
 
 SEED_CONFIG = """

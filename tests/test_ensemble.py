@@ -1,4 +1,4 @@
-"""The ensemble driver end to end (issue 3): MPI ranks, resume after SIGTERM and
+"""The ensemble driver end to end: MPI ranks, resume after SIGTERM and
 SIGKILL, config errors, and the pieces (arrest rule, Wilson interval, store)."""
 import json
 import os

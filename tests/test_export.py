@@ -1,4 +1,4 @@
-"""Extended XYZ export of the bulk box (issue 10 point 5): periodic in x and y, so pbc
+"""Extended XYZ export of the bulk box: periodic in x and y, so pbc
 "T T F" and image counts in both directions. The XYZ is parsed here by its own header
 (Properties), independently of the writer."""
 import shlex

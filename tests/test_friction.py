@@ -1,4 +1,4 @@
-"""Bubble-bubble viscous friction (issue 13): zeta v_i + b sum_j (v_i - v_j) = F_i over
+"""Bubble-bubble viscous friction: zeta v_i + b sum_j (v_i - v_j) = F_i over
 the contacts j of disk i, solved by the kernels' conjugate gradients.
 
 Every check compares with an independent computation: numpy's Euler step from the

@@ -1,4 +1,4 @@
-"""The kernel interface defined once (issue 10): the Python tables against the
+"""The kernel interface defined once: the Python tables against the
 compiled kernels, the hidden sizes and scratch arrays, the named packed arrays, and
 every sample column against an independent computation."""
 import numpy as np

@@ -1,4 +1,4 @@
-"""One writer per store and no silent singletons (issue 11): pyflow.store.lock and
+"""One writer per store and no silent singletons: pyflow.store.lock and
 pyflow.ensemble.launch, alone and through `python -m pyflow.ensemble`."""
 import os
 import platform

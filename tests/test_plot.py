@@ -1,4 +1,4 @@
-"""Figures and export from a tiny ensemble file (issue 4)."""
+"""Figures and export from a tiny ensemble file."""
 import subprocess
 import sys
 

@@ -1,5 +1,5 @@
-"""Issue 10: one definition per number, the typed reader, and the defects they let in.
-Each test names the point of the issue it guards and fails on the code before it."""
+"""One definition per number, the typed reader, and the defects they let in.
+Each test fails on the code before the fix it guards."""
 import ast
 import json
 import math
@@ -67,7 +67,7 @@ def _by_hand(path):
 
 
 def test_summary_figures_and_results_agree(scan):
-    """Point 1: the summary table, the drag and flow-fraction figures' data and
+    """The summary table, the drag and flow-fraction figures' data and
     pyflow.results give the same numbers, and they are the documented ones."""
     hand = _by_hand(scan)
     with store.open(scan) as ens:                # both per-run policies are exercised
@@ -103,7 +103,7 @@ def _imports(path):
 
 
 def test_layering_only_the_store_knows_hdf5_and_no_private_imports():
-    """Point 2: h5py only under pyflow/store; no module imports another's private
+    """Only pyflow/store uses h5py; no module imports another's private
     names; every import points down the layers."""
     layer = {"engine": 0, "store": 1, "analysis": 2, "ensemble": 3, "plot": 4, "studies": 5}
     for f in sorted((ROOT / "pyflow").rglob("*.py")):
@@ -126,7 +126,7 @@ def test_layering_only_the_store_knows_hdf5_and_no_private_imports():
     ("scene", '["paper", "seed_code"]', ("scene = paper", "scene = seed-code")),
     ("walls", "[true, false]", ("walls = true", "walls = false"))])
 def test_scan_over_strings_and_booleans_summarises(tmp_path, key, values, shown):
-    """Point 3: a scan over scene (strings) or a boolean, with f_ext, prints the values
+    """A scan over scene (strings) or a boolean, with f_ext, prints the values
     as written; the closing summary and `summary` do not crash."""
     cfg = SCAN.replace("f_ext = [1e-5, 3e-3]", f"{key} = {values}\nf_ext = [1e-3, 1e-2]"
                        ).replace("realizations = 3", "realizations = 1").replace(
@@ -153,7 +153,7 @@ def test_scan_over_strings_and_booleans_summarises(tmp_path, key, values, shown)
 
 
 def test_rdf_of_the_seed_code_scene_excludes_the_force_disk():
-    """Point 6: g(r) normalises by the area the obstacle's force leaves open."""
+    """The g(r) normalises by the area the obstacle's force leaves open."""
     from pyflow.engine.geometry import Geometry
     from pyflow.engine.params import Params
     p = Params(N=100, sigma_obs=8.0, sigma_obs_force=4.0)
@@ -170,7 +170,7 @@ def test_rdf_of_the_seed_code_scene_excludes_the_force_disk():
 
 
 def test_signal_handlers_are_restored_and_a_stop_is_not_inherited(tmp_path):
-    """Point 7: after an in-process run the caller's handlers are back, and a stop
+    """After an in-process run the caller's handlers are back, and a stop
     requested in one run does not stop the next."""
     from pyflow.ensemble import driver
     cfg = SCAN.replace("realizations = 3", "realizations = 1").replace(
@@ -189,7 +189,7 @@ def test_signal_handlers_are_restored_and_a_stop_is_not_inherited(tmp_path):
 
 
 def test_plot_leaves_the_matplotlib_backend_alone(scan, tmp_path):
-    """Point 8: drawing a figure does not switch a notebook's backend."""
+    """Drawing a figure does not switch a notebook's backend."""
     code = ("import matplotlib; matplotlib.use('svg'); from pyflow import plot; "
             f"plot.render('energy', {str(scan)!r}, {str(tmp_path / 'e.png')!r}); "
             "print(matplotlib.get_backend())")
@@ -199,7 +199,7 @@ def test_plot_leaves_the_matplotlib_backend_alone(scan, tmp_path):
 
 
 def test_programming_errors_are_not_reported_as_missing_data(scan, monkeypatch, tmp_path):
-    """Point 9: render lets a KeyError through; the reader checks schema_version."""
+    """The render lets a KeyError through; the reader checks schema_version."""
     def broken(ens, opt, ax=None):
         raise KeyError("a bug")
     monkeypatch.setitem(plot.FIGURES, "energy", broken)
@@ -214,7 +214,7 @@ def test_programming_errors_are_not_reported_as_missing_data(scan, monkeypatch, 
 
 
 def test_abar_error_needs_two_runs():
-    """Point 10: with one flowing run A-bar has no error (NaN), never the scatter of
+    """With one flowing run A-bar has no error (NaN), never the scatter of
     its correlated pairs; the results check refuses it."""
     table = {0.001: {"left": 0, "failed": 0, 100.0: (0.3, math.nan, 4, 1, 0)},
              0.2: {"left": 0, "failed": 0, 100.0: (0.1, 0.01, 8, 2, 0)}}
@@ -223,7 +223,7 @@ def test_abar_error_needs_two_runs():
 
 
 def test_abar_table_error_is_over_runs(scan):
-    """Point 10, in the reduction itself: the error of a cell with one flowing run is
+    """The error of a cell with one flowing run is
     NaN and with several it is the standard error of the per-run means."""
     with store.open(scan) as ens:
         recs = ens.select(f_ext=3e-3)
@@ -251,7 +251,7 @@ def _cell(f, flowing, arrested):
 
 
 def test_open_interval_says_what_the_scan_resolves(scan):
-    """Point 12: no 'nan to nan'; a line says what the scan resolves."""
+    """No 'nan to nan'; a line says what the scan resolves."""
     # 3 runs per drive: the fraction crosses 1/2 between 1e-4 and 1e-3, but the Wilson
     # bands of 3 runs never cross 1/2 inside the scan: both ends are open
     few = [_cell(1e-4, 0, 3), _cell(1e-3, 3, 0)]
@@ -274,7 +274,7 @@ def test_open_interval_says_what_the_scan_resolves(scan):
 
 
 def test_particle_figures_draw_the_analysed_data(scan):
-    """Point 11: the particle figures draw what the analysis gives, computed here
+    """The particle figures draw what the analysis gives, computed here
     by hand from the stored snapshots (not only a file of some size)."""
     with store.open(scan) as ens:
         rec = ens["c0001_r0000"]
@@ -322,7 +322,7 @@ def test_progress_lines_under_mpirun(tmp_path):
 
 
 def test_costs_stay_linear_in_the_run(tmp_path):
-    """Point 14: traces grow by doubling (not a concatenate per chunk), each checkpoint
+    """Traces grow by doubling (not a concatenate per chunk), each checkpoint
     segment holds only the samples since the previous one, and a merge links task
     files without rewriting them."""
     from pyflow.ensemble.config import parse_config

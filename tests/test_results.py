@@ -1,4 +1,4 @@
-"""pyflow.results: the comparison with the paper and its qualitative checks (issue 6).
+"""pyflow.results: the comparison with the paper and its qualitative checks.
 
 The analytic parts are tested against constructed data; the CI-sized studies
 (runs/quick/) run the real model through the ensemble driver on 2 ranks and must show

@@ -1,4 +1,4 @@
-"""The batch scripts as a user runs them (issue 11): runs/slurm_ensemble.sh under a real
+"""The batch scripts as a user runs them: runs/slurm_ensemble.sh under a real
 one-node SLURM started on 127.0.0.1 by tests/slurm_local.py (slurm-wlm and munge are
 installed when missing; if SLURM cannot be started the tests fail, never skip), and
 runs/pbs_ensemble.sh with qsub's environment faked (Debian has no PBS server).
