@@ -590,15 +590,18 @@ def test_a_second_term_during_the_clean_stop_and_a_stopped_rank_lose_nothing(lon
 
 
 def test_a_hanging_mpi_finalize_cannot_keep_the_process_alive():
-    """finalize_within: a finalize that never returns ends the process after the
-    deadline with the study's exit code; one that returns changes nothing."""
-    code = ("import time, sys; from pyflow.ensemble.driver import finalize_within; "
-            "print('final', flush=True); finalize_within(lambda: time.sleep(600), 3, 1.0); "
+    """finalize_within: a finalize that never returns and holds the GIL (as mpi4py's
+    MPI.Finalize does: a Python timer could not fire) ends the process after the
+    deadline, with exit code 1 and a Timeout traceback; one that returns changes
+    nothing.  The stand-in holds the GIL in C: a catastrophic regular expression."""
+    code = ("import re, sys; from pyflow.ensemble.driver import finalize_within; "
+            "print('final', flush=True); "
+            "finalize_within(lambda: re.match(r'(a+)+$', 'a' * 64 + 'b'), 0, 1.0); "
             "sys.exit(0)")
     t0 = time.time()
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=120)
-    assert r.returncode == 3 and r.stdout.strip() == "final", (r.returncode, r.stderr)
-    assert time.time() - t0 < 60
+    assert r.returncode == 1 and r.stdout.strip() == "final", (r.returncode, r.stderr)
+    assert "Timeout" in r.stderr and time.time() - t0 < 60
     from pyflow.ensemble.driver import finalize_within
     assert finalize_within(lambda: None, 0, 1.0) == 0

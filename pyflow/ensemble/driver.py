@@ -76,24 +76,37 @@ def mpi_world():
     return MPI.COMM_WORLD, MPI
 
 
-#: seconds MPI_Finalize may take once the store is final before the process exits anyway
+#: seconds the end of a run (the final barrier and MPI_Finalize) may take once the store
+#: is final (rank 0) or once a worker has no more work (it waits for rank 0's closing
+#: report: hence the longer WORKER_EXIT_DEADLINE) before the process exits anyway
 FINALIZE_DEADLINE = 60.0
+WORKER_EXIT_DEADLINE = 300.0
+
+
+def exit_deadline(seconds: float) -> None:
+    """Arm a watchdog that ends the process after `seconds` (exit code 1, with a
+    'Timeout' traceback on stderr) unless exit_deadline_off() comes first.  It is
+    faulthandler's C thread: MPI calls that hold the GIL (mpi4py's Finalize does)
+    cannot stop it, where a Python timer would never fire.  An MPI runtime that hangs
+    at exit (seen under srun --mpi=pmi2, and under mpirun on a loaded machine: one rank
+    in the final barrier, the other in MPI_Finalize) then cannot keep the job alive; the
+    batch scripts read the store to say whether the study completed."""
+    import faulthandler
+    faulthandler.dump_traceback_later(seconds, exit=True, file=sys.__stderr__)
+
+
+def exit_deadline_off() -> None:
+    import faulthandler
+    faulthandler.cancel_dump_traceback_later()
 
 
 def finalize_within(finalize, code: int, seconds: float = FINALIZE_DEADLINE) -> int:
-    """Call `finalize` (MPI.Finalize) with a deadline: if it has not returned after
-    `seconds`, the process exits with `code` at once.  The store is final before this
-    runs, so an MPI runtime that hangs at exit (seen under srun --mpi=pmi2) cannot keep
-    the job alive, and the exit code still says whether the study completed."""
-    import threading
-    timer = threading.Timer(seconds, lambda: (sys.stdout.flush(), sys.stderr.flush(),
-                                              os._exit(code)))
-    timer.daemon = True
-    timer.start()
+    """Call `finalize` (MPI.Finalize) under exit_deadline(seconds); returns `code`."""
+    exit_deadline(seconds)
     try:
         finalize()
     finally:
-        timer.cancel()
+        exit_deadline_off()
     return code
 
 
@@ -493,12 +506,16 @@ def _guard(comm, size, fn, *args):
 
 
 def run_ensemble(config: str | None, out: str, force: bool = False,
-                 log_every: float = 60.0, quiet: bool = False, extend: bool = False) -> int:
+                 log_every: float = 60.0, quiet: bool = False, extend: bool = False,
+                 bounded_exit: bool = False) -> int:
     """Run (or resume) the ensemble of `config` into `out` on every rank of COMM_WORLD;
     returns the exit code (0, EXIT_CONFIG, EXIT_SIGINT or EXIT_SIGTERM).  SIGINT and
     SIGTERM stop the run cleanly; the handlers in force before are restored on return.
     extend: `config` may differ from the stored one by a larger [run] t_max; the runs
-    that were flowing or undecided continue to it (pyflow/ensemble/extend.py)."""
+    that were flowing or undecided continue to it (pyflow/ensemble/extend.py).
+    bounded_exit (the command line): the final barrier runs under exit_deadline, so a
+    hung MPI runtime cannot keep the process alive (the caller then finalizes MPI with
+    finalize_within)."""
     comm, MPI = mpi_world()
     rank, size = comm.Get_rank(), comm.Get_size()
     _stop_signal["sig"] = 0                 # a signal of an earlier run is not ours
@@ -539,6 +556,8 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
             return EXIT_CONFIG
         if rank != 0:
             code = _guard(comm, size, _worker, comm, MPI, cfg)
+            if bounded_exit:                    # the barrier and Finalize: bounded
+                exit_deadline(WORKER_EXIT_DEADLINE)
             comm.Barrier()           # see below
             return code
         if not quiet and cfg.search is not None:
@@ -563,6 +582,8 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
             # no rank reaches MPI_Finalize (where SIGTERM is back at its default action)
             # before the others are done: a late TERM would kill a finished worker and
             # its launcher would report 143 for a complete run (seen under srun)
+            if bounded_exit:                      # the store is final: bounded from here
+                exit_deadline(FINALIZE_DEADLINE)
             comm.Barrier()
         return code
     finally:
@@ -659,10 +680,13 @@ def main(argv=None) -> int:
         print(DEFAULT_CONFIG, end="")
         return 0
     code = run_ensemble(a.config, a.output, force=a.force, log_every=a.log_every,
-                        extend=a.extend)
+                        extend=a.extend, bounded_exit=True)
     _, MPI = mpi_world()
     if MPI is not None and MPI.Is_initialized() and not MPI.Is_finalized():
-        return finalize_within(MPI.Finalize, code)   # here, not at exit: bounded
+        # here, not at interpreter exit, and under the deadline armed before the final
+        # barrier (re-armed: a worker's longer one ends with its barrier)
+        return finalize_within(MPI.Finalize, code)
+    exit_deadline_off()
     return code
 
 

@@ -47,6 +47,9 @@ checkpoint_every = 1000.0
 window = 500.0
 """
 
+#: the store's name in each round (unique: the rank lookup matches it in command lines)
+STORE = "storm.h5"
+
 FAULTS = ("kill_job", "kill_rank", "term", "term_twice", "stop_rank", "flip_task",
           "cut_task", "flip_checkpoint", "full_disk")
 
@@ -98,7 +101,7 @@ def _rank_pid(rank: int, out: str) -> int | None:
             cmd = (p / "cmdline").read_bytes()
         except OSError:
             continue
-        if out.encode() in cmd and f"PMI_RANK={rank}".encode() in env:
+        if f"\0{out}\0".encode() in cmd and f"PMI_RANK={rank}".encode() in env:
             return int(p.name)
     return None
 
@@ -132,7 +135,7 @@ def _umount(m: Path) -> None:
 
 def _round(d: Path, fault: str, rng: random.Random) -> str:
     """Inject one fault into a run of the study in d (store s.h5); returns what was done."""
-    out = "s.h5"
+    out = STORE
     if fault == "full_disk":
         m = d / "disk"
         m.mkdir()
@@ -198,11 +201,11 @@ def main(argv=None) -> int:
     ref_dir = base / "reference"
     ref_dir.mkdir(exist_ok=True)
     (ref_dir / "c.toml").write_text(CONFIG)
-    r = _run(ref_dir, "s.h5")
+    r = _run(ref_dir, STORE)
     if r.returncode != 0:
         print(r.stderr, file=sys.stderr)
         return 1
-    ref = _arrays(ref_dir / "s.h5")
+    ref = _arrays(ref_dir / STORE)
     equal = 0
     for i in range(a.rounds):
         d = base / f"round{i:03d}"
@@ -213,18 +216,18 @@ def main(argv=None) -> int:
         runs = 0
         while runs < 4:
             runs += 1
-            r = _run(d, "s.h5")
+            r = _run(d, STORE)
             if r.returncode != 0:
                 continue
             # a finished store is checked whole, as a user would before trusting it;
             # what is damaged is set aside and the same command computes it again
-            c = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "check", "s.h5",
+            c = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "check", STORE,
                                 "--set-aside"], cwd=d, capture_output=True, text=True)
             if c.returncode == 0:
                 break
             what += "; check set aside a damaged file"
         try:
-            ok = r.returncode == 0 and _same(ref, _arrays(d / "s.h5"))
+            ok = r.returncode == 0 and _same(ref, _arrays(d / STORE))
         except store.StoreError as exc:
             ok, what = False, what + f"; unreadable: {exc}"
         equal += ok
