@@ -564,14 +564,23 @@ def test_one_rank_lost_ends_the_job_and_the_resume_names_its_task(long_reference
 
 
 def test_a_second_term_during_the_clean_stop_and_a_stopped_rank_lose_nothing(long_reference):
-    """Two SIGTERMs 20 ms apart (the second arrives during the clean stop: checkpoints
-    and the index being written), then a resume; and a rank SIGSTOPped for 2 s and
+    """Two SIGTERMs 20 ms apart to every rank (the second arrives during the clean stop:
+    checkpoints and the index being written), then a resume; and a rank SIGSTOPped for 2 s and
     continued: both stores equal the uninterrupted one bit for bit, no temporary left."""
     d, ref = long_reference
     p = _start_and_wait_for_checkpoint(d, "term2.h5")
-    os.killpg(p.pid, signal.SIGTERM)
+    # to the ranks, as the batch system's signal reaches them (a second TERM to mpirun
+    # itself makes the launcher abort the job: its business, not the ranks')
+    ranks = [_rank_pid(p.pid, r) for r in (0, 1)]
+    assert None not in ranks
+    for pid in ranks:
+        os.kill(pid, signal.SIGTERM)
     time.sleep(0.02)
-    os.killpg(p.pid, signal.SIGTERM)
+    for pid in ranks:
+        try:
+            os.kill(pid, signal.SIGTERM)
+        except ProcessLookupError:     # it had already stopped
+            pass
     p.communicate(timeout=120)
     assert p.returncode == 143, p.returncode
     assert not list(store.parts_dir(d / "term2.h5").glob("*.tmp*"))

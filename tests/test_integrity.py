@@ -79,6 +79,11 @@ def test_a_damaged_task_file_is_named_checked_and_recomputed(tiny, damage):
     assert r.returncode == 1 and "damaged task:" in r.stdout and "task_c0001_r0001.h5" \
         in r.stdout and "task: 6 file(s), 1 damaged" in r.stdout, r.stdout
     if damage == "flipped":              # the arrays are only verified when read: check
+        # a rerun before that finds it in its closing report: said, exit 4, no hang
+        # (on two ranks: a rank left in the final barrier would wait forever)
+        r = run_cli(["tiny.toml", "-o", out.name], np_=2, cwd=d)
+        assert r.returncode == 4 and "check " in r.stderr and "--set-aside" in r.stderr, \
+            (r.returncode, r.stderr)
         r = run_cli(["check", out.name, "--set-aside"], cwd=d)
         assert r.returncode == 1 and "set aside 1 file(s)" in r.stdout, r.stdout
         assert (f.parent / (f.name + ".damaged")).exists() and not f.exists()

@@ -574,10 +574,7 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
                   f"finished{f', {len(pend)} to extend to t_max' if pend else ''}; output "
                   f"{out}", file=sys.stderr, flush=True)
         code = _guard(comm, size, _root, comm, MPI, cfg, out, work, log_every, pend)
-        if code == 0 and not quiet:
-            _closing_report(out)
-        if code == 0 and _failed_report(out):
-            code = EXIT_FAILED
+        code = _guard(comm, size, _report, out, code, quiet)
         if size > 1:
             # no rank reaches MPI_Finalize (where SIGTERM is back at its default action)
             # before the others are done: a late TERM would kill a finished worker and
@@ -591,6 +588,24 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
             lock.release()
         for s, h in previous.items():
             signal.signal(s, h)
+
+
+def _report(out: Path, code: int, quiet: bool) -> int:
+    """The closing report and the failed tasks; the run's exit code.  It reads the
+    store whole, so it is where flipped bytes in a finished task's arrays (which a
+    resume does not read) come to light: said, with what to do, and exit code 4."""
+    try:
+        if code == 0 and not quiet:
+            _closing_report(out)
+        if code == 0 and _failed_report(out):
+            code = EXIT_FAILED
+    except store.DamagedFile as exc:
+        print(f"pyflow.ensemble: error: {exc}: found while reading the store for its "
+              f"report; run python -m pyflow.ensemble check {out} --set-aside, then "
+              "rerun the same command to compute what was set aside", file=sys.stderr,
+              flush=True)
+        code = EXIT_STORE
+    return code
 
 
 def _failed_report(out: Path, most: int = 10) -> int:
