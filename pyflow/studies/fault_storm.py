@@ -8,7 +8,7 @@ file or checkpoint segment of the killed run, or a full disk (a tmpfs of a rando
 needs root).  Then it reruns the same command until the study completes (at most 4
 times) and compares the
 store with an uninterrupted one, array by array, after `check --set-aside` and a
-rerun when check finds a damaged file (a resume verifies the task files' attributes,
+rerun when check finds a damaged file or the run says so (exit 4; a resume verifies the task files' attributes,
 not their arrays: flipped bytes there are found by check, as a user would run it).  Prints a line per round and the count
 of rounds that ended with a store equal to the uninterrupted one.
 """
@@ -217,15 +217,16 @@ def main(argv=None) -> int:
         while runs < 4:
             runs += 1
             r = _run(d, STORE)
-            if r.returncode != 0:
+            if r.returncode not in (0, 4):   # 4: a damaged file found: check says which
                 continue
             # a finished store is checked whole, as a user would before trusting it;
             # what is damaged is set aside and the same command computes it again
             c = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "check", STORE,
                                 "--set-aside"], cwd=d, capture_output=True, text=True)
-            if c.returncode == 0:
+            if c.returncode == 0 and r.returncode == 0:
                 break
-            what += "; check set aside a damaged file"
+            if c.returncode != 0:
+                what += "; check set aside a damaged file"
         try:
             ok = r.returncode == 0 and _same(ref, _arrays(d / STORE))
         except store.StoreError as exc:
