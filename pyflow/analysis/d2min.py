@@ -16,7 +16,7 @@ import numpy as np
 from ._geometry import as_box, as_positions, pairs_within, resolve, separations
 from .displacement import displacements
 
-__all__ = ["d2min"]
+__all__ = ["d2min", "d2min_of_pairs"]
 
 
 def d2min(r0, r1, box, r_cut: float, image0=None, image1=None,
@@ -24,11 +24,16 @@ def d2min(r0, r1, box, r_cut: float, image0=None, image1=None,
     r0, r1 = as_positions(r0, "r0"), as_positions(r1, "r1")
     box, periodic_y = resolve(box, periodic_y)
     as_box(box)
-    n = len(r0)
     pairs = pairs_within(r0, box, r_cut, periodic_y)
     u = displacements(r0, r1, box, image0, image1, periodic_y, image0_y, image1_y)
+    return d2min_of_pairs(len(r0), pairs, separations(r0, pairs, box, periodic_y), u)
+
+
+def d2min_of_pairs(n: int, pairs: np.ndarray, d0: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """D2min of n particles from their neighbour pairs at t (i, j), the pairs'
+    separations d0 = r_j - r_i at t and the particles' displacements u (N, 2) to
+    t + dt (the same definition as d2min, for callers that have the pairs)."""
     i, j = pairs[:, 0], pairs[:, 1]
-    d0 = separations(r0, pairs, box, periodic_y)
     d1 = d0 + (u[j] - u[i])            # the same image of the pair at t + dt
     # each pair counts for both ends: from j's side d -> -d, which leaves the
     # outer products unchanged

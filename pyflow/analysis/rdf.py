@@ -14,7 +14,7 @@ import numpy as np
 
 from ._geometry import as_box, as_positions, pairs_within, resolve, separations
 
-__all__ = ["rdf", "first_minimum"]
+__all__ = ["rdf", "first_minimum", "neighbour_distance"]
 
 
 # A little over 60 lines: the Geometry/keyword resolution sits beside the estimator.
@@ -100,3 +100,12 @@ def first_minimum(r_centres, g, smooth: int = 5) -> float:
         if gs[k] <= gs[k - 1] and gs[k] < gs[k + 1]:
             return float(r_centres[k])
     raise ValueError("g has no minimum after its first peak within r_max: raise r_max")
+
+
+def neighbour_distance(r, geo) -> float:
+    """The default r_min of neighbour changes and r_cut of D2min: the first minimum
+    of g(r) of positions r (N, 2) in a Geometry (walls and the obstacle's force disk
+    excluded), over r up to min(3, L_y/2 - w - 0.5)."""
+    r_max = min(3.0, geo.box[1] / 2 - geo.w - 0.5)
+    c, gr = rdf(r, geo, r_max=r_max, bin_width=0.02)
+    return first_minimum(c, gr)

@@ -94,6 +94,26 @@ class Simulation:
         self._bnd = np.zeros((n, 2), dtype=np.int32, order="F")
         self._ensure_list()
 
+    @classmethod
+    def at(cls, params: Params, positions, diameters, **options) -> "Simulation":
+        """A simulation of these disks (diameters (N,)) at these positions (N, 2), e.g.
+        a stored snapshot, to measure its forces or velocities; the box follows from
+        the diameters as in the run that stored them.  options: as for Simulation."""
+        sim = cls(params, seed=0, **options)
+        d = np.asarray(diameters, dtype=np.float64)
+        if d.shape != (params.N,):
+            raise ValueError(f"diameters must have shape ({params.N},), got {d.shape}")
+        st = sim.get_state()
+        box = channel_box(params, d) if np.all(d > 0) else sim.box
+        pos = np.asarray(positions, dtype=np.float64)
+        if pos.shape == (params.N, 2):
+            pos = np.column_stack([np.mod(pos[:, 0], box[0]), pos[:, 1]])
+        st.update(diameters=d, x=pos, xref=pos, xs=pos, v=np.zeros_like(st["v"]),
+                  img=np.zeros_like(st["img"]))
+        sim.set_state(st)
+        sim.positions = pos
+        return sim
+
     def _set_switches(self) -> None:
         """The kernels' scene switches from the params, checking that the box holds
         the minimum image wherever it is periodic."""

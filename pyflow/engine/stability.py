@@ -36,6 +36,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import eigsh
 
 from .params import Params
+from .observables import pair_force
 
 __all__ = ["stability_bound", "rate_max", "hessian", "friction_matrix", "PHI_J",
            "Z_CONTACTS", "LAM_EFF"]
@@ -117,7 +118,7 @@ def hessian(sim, boundaries: bool = True) -> sp.csr_matrix:
     pairs, sep, s = _contacts(sim)
     r = np.hypot(sep[:, 0], sep[:, 1])
     u = 1.0 - r / s
-    dv = -(p.eps / s) * u ** (p.alpha - 1.0)
+    dv = -pair_force(r, s, p)
     d2v = (p.alpha - 1.0) * (p.eps / s**2) * u ** (p.alpha - 2.0)
     blk = _radial(sep, dv, d2v)
     i, j = pairs[:, 0], pairs[:, 1]

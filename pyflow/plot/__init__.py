@@ -19,6 +19,7 @@ from pathlib import Path
 from .. import store
 from .ensemble_figs import fig_anisotropy, fig_drag, fig_drag_velocity, fig_flow_fraction
 from .errors import PlotError
+from .fields_figs import fig_fields
 from .particles import (fig_d2min, fig_displacement, fig_energy, fig_neighbor_change,
                         fig_nonaffine)
 
@@ -39,6 +40,8 @@ class Options:
     select: dict | None = None          # {parameter: allowed values} for ensemble figures
     pool: bool = False                  # merge the cells of several stores
     dpi: float = 150.0
+    cell: int | None = None             # the fields figure: the store's cell number
+    spacing: float = 1.0                # the fields figure: box side
 
 
 FIGURES = {
@@ -51,6 +54,7 @@ FIGURES = {
     "energy": fig_energy,
     "drag": fig_drag,
     "drag-velocity": fig_drag_velocity,
+    "fields": fig_fields,
 }
 #: figures drawn from whole ensembles; they accept several stores (one set of lines each)
 MULTI = {"flow-fraction", "drag", "drag-velocity"}

@@ -57,6 +57,10 @@ def main(argv=None) -> int:
     ap.add_argument("--dpi", type=float, default=150.0, help="PNG resolution (default 150)")
     ap.add_argument("--pool", action="store_true",
                     help="ensemble figures: merge the cells of several stores of one model")
+    ap.add_argument("--cell", type=int, help="fields: the store's cell number (default: "
+                    "the cell with the most flowing runs)")
+    ap.add_argument("--spacing", type=float, default=1.0,
+                    help="fields: box side in mean diameters (default 1)")
     a = ap.parse_intermixed_args(argv)
     if a.list:
         for k, fn in FIGURES.items():         # the docstring's first paragraph, whole
@@ -71,7 +75,8 @@ def main(argv=None) -> int:
                      lags=tuple(a.lags) if a.lags else None, title=a.title,
                      labels=tuple(x.strip() for x in a.labels.split(",")) if a.labels
                      else None,
-                     select=parse_select(a.select), pool=a.pool, dpi=a.dpi)
+                     select=parse_select(a.select), pool=a.pool, dpi=a.dpi,
+                     cell=a.cell, spacing=a.spacing)
     except (PlotError, ValueError) as exc:      # data or options out of range
         print(f"pyflow.plot: error: {exc}", file=sys.stderr)
         return 2

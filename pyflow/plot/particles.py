@@ -11,6 +11,7 @@ import numpy as np
 
 from .. import analysis
 from ..analysis.ensemble import steady_snapshots
+from ..analysis.rdf import neighbour_distance
 from .draw import L_UNIT, T_UNIT, channel, disks, new_axes
 from .errors import PlotError
 
@@ -139,10 +140,7 @@ def _r_min(pair: Pair, opt) -> float:
     excluded as the Geometry says)."""
     if opt.r_cut is not None:
         return opt.r_cut
-    geo = pair.geo
-    r_max = min(3.0, geo.box[1] / 2 - geo.w - 0.5)
-    c, gr = analysis.rdf(pair.r0, geo, r_max=r_max, bin_width=0.02)
-    return analysis.first_minimum(c, gr)
+    return neighbour_distance(pair.r0, pair.geo)
 
 
 def _particle_axes(ens, opt, ax):
