@@ -69,6 +69,7 @@ py.install_sources(
     'plot/ensemble_figs.py',
     'plot/errors.py',
     'plot/fields_figs.py',
+    'plot/movie.py',
     'plot/particles.py',
   ],
   subdir: 'pyflow/plot',

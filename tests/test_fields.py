@@ -381,3 +381,81 @@ def test_the_fields_command_line(flow_store, tmp_path):
                         "--spacing", "-1", "-o", str(out)], capture_output=True, text=True,
                        timeout=300)
     assert r.returncode == 2 and "spacing" in r.stderr
+
+
+# ---- movies ---------------------------------------------------------------------------
+
+def _probe(path):
+    out = subprocess.run(["ffprobe", "-v", "error", "-count_frames", "-select_streams", "v:0",
+                          "-show_entries", "stream=nb_read_frames,duration",
+                          "-of", "default=nw=1", str(path)], capture_output=True, text=True,
+                         check=True).stdout
+    kv = dict(line.split("=") for line in out.split())
+    return int(kv["nb_read_frames"]), float(kv["duration"])
+
+
+def _decoded_frame(path, n, tmp_path):
+    from PIL import Image
+    png = tmp_path / f"frame{n}.png"
+    subprocess.run(["ffmpeg", "-loglevel", "error", "-y", "-i", str(path), "-vf",
+                    f"select=eq(n\\,{n})", "-vframes", "1", str(png)], check=True)
+    return np.asarray(Image.open(png).convert("RGB"))
+
+
+def test_snapshot_chunks_stream_the_snapshots(flow_store):
+    with store.open(flow_store) as ens:
+        rec = list(ens)[0]
+        whole = rec.snapshots
+        parts = list(rec.snapshot_chunks(chunk=7))
+    assert [len(p) for p in parts[:-1]] == [7] * (len(parts) - 1)
+    assert np.array_equal(np.concatenate([p.positions for p in parts]), whole.positions)
+    assert np.array_equal(np.concatenate([p.t for p in parts]), whole.t)
+
+
+def test_the_movie_has_a_frame_per_snapshot_and_draws_the_scene(flow_store, tmp_path):
+    out = tmp_path / "flow.mp4"
+    r = subprocess.run([sys.executable, "-m", "pyflow.plot", "movie", str(flow_store),
+                        "c0000_r0001", "-o", str(out), "--fps", "20"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "frame" in r.stderr                          # the progress bar
+    with store.open(flow_store) as ens:
+        n = len(ens["c0000_r0001"].snapshot_times)
+        geo = ens["c0000_r0001"].geometry
+    frames, duration = _probe(out)
+    assert frames == n and duration == pytest.approx(n / 20, abs=0.06)
+    assert f"{n} frames at 20 a second" in r.stdout
+    # the data of a frame: the obstacle's grey at its centre, the disks coloured
+    img = _decoded_frame(out, n // 2, tmp_path)
+    h, w, _ = img.shape
+    # the axes span x 0.07 .. 0.89 and y 0.12 .. 0.88 of the figure (movie.py)
+    cx = int(round((0.07 + 0.82 * geo.centre[0] / geo.box[0]) * w))
+    cy = int(round((1 - (0.12 + 0.76 * geo.centre[1] / geo.box[1])) * h))
+    assert np.allclose(img[cy, cx], 115, atol=12), img[cy, cx]        # 0.45 grey
+    # upstream of it, disks in the speed colours (viridis): many distinct colours
+    patch = img[cy - 40:cy + 40:4, 5 + cx // 4:cx // 2:4].reshape(-1, 3)
+    assert len({tuple(c // 32) for c in patch}) > 3
+
+
+def test_movie_colours_and_the_pillow_gif_without_ffmpeg(flow_store, tmp_path, monkeypatch):
+    from PIL import Image
+
+    from pyflow.plot import movie as mv
+    monkeypatch.setattr(mv.shutil, "which", lambda name: None)
+    out = tmp_path / "flow.gif"
+    r = mv.movie(flow_store, "c0000_r0000", out, color="d2min", fps=10, every=3,
+                 progress=False)
+    with store.open(flow_store) as ens:
+        n = len(ens["c0000_r0000"].snapshot_times)
+    im = Image.open(out)
+    assert r["encoder"] == "Pillow" and im.n_frames == r["frames"] == (n + 2) // 3
+    assert im.info["duration"] == 100
+    with pytest.raises(mv.PlotError, match="ffmpeg was not found.*gif"):
+        mv.movie(flow_store, "c0000_r0000", tmp_path / "x.mp4", progress=False)
+    monkeypatch.setattr(mv, "GIF_MEMORY", 1000)
+    with pytest.raises(mv.PlotError, match="--every"):
+        mv.movie(flow_store, "c0000_r0000", tmp_path / "y.gif", progress=False)
+    for kw, msg in (({"color": "pink"}, "--color"), ({"fps": 0}, "--fps"),
+                    ({"every": 0}, "--every")):
+        with pytest.raises(mv.PlotError, match=msg):
+            mv.movie(flow_store, "c0000_r0000", tmp_path / "z.gif", progress=False, **kw)

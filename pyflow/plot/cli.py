@@ -31,6 +31,24 @@ def parse_select(items):
     return out
 
 
+def _movie(ap, a) -> int:
+    from .movie import movie
+    if len(a.store) == 1 and a.task:
+        a.store.append(a.task)
+    if len(a.store) != 2 or not a.output:
+        ap.error("movie STORE.h5 TASK -o OUT.mp4|OUT.gif is required")
+    try:
+        r = movie(a.store[0], a.store[1], a.output, color=a.color, fps=a.fps,
+                  dpi=100.0 if a.dpi is None else a.dpi, every=a.every, r_cut=a.r_cut,
+                  dr=a.dr, progress=not a.quiet)
+    except (PlotError, ValueError) as exc:
+        print(f"pyflow.plot: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{r['path']}: {r['frames']} frames at {r['fps']:g} a second ({r['duration']:g} s), "
+          f"encoded by {r['encoder']}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pyflow.plot", description=sys.modules["pyflow.plot"].__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -54,19 +72,30 @@ def main(argv=None) -> int:
                     "stores)")
     ap.add_argument("--select", action="append", metavar="KEY=V1,V2",
                     help="ensemble figures: only cells with these parameter values")
-    ap.add_argument("--dpi", type=float, default=150.0, help="PNG resolution (default 150)")
+    ap.add_argument("--dpi", type=float, help="PNG resolution (default 150; movies 100)")
     ap.add_argument("--pool", action="store_true",
                     help="ensemble figures: merge the cells of several stores of one model")
     ap.add_argument("--cell", type=int, help="fields: the store's cell number (default: "
                     "the cell with the most flowing runs)")
     ap.add_argument("--spacing", type=float, default=1.0,
                     help="fields: box side in mean diameters (default 1)")
+    ap.add_argument("--color", default="speed", help="movie: speed, d2min or "
+                    "neighbor-change (default speed)")
+    ap.add_argument("--fps", type=float, default=25.0, help="movie: frames a second (25)")
+    ap.add_argument("--every", type=int, default=1, help="movie: every n-th snapshot (1)")
+    ap.add_argument("--quiet", action="store_true", help="movie: no progress bar")
     a = ap.parse_intermixed_args(argv)
     if a.list:
         for k, fn in FIGURES.items():         # the docstring's first paragraph, whole
             first = " ".join(fn.__doc__.strip().split("\n\n")[0].split())
             print(f"{k:16s} {first}")
+        print(f"{'movie':16s} A movie of one task from its snapshots: movie STORE.h5 TASK "
+              "-o OUT.mp4|OUT.gif [--color speed|d2min|neighbor-change] [--fps F] [--every n]")
         return 0
+    if a.figure == "movie":
+        return _movie(ap, a)
+    if a.dpi is None:
+        a.dpi = 150.0
     if not (a.figure and a.store and a.output):
         ap.error("FIGURE STORE.h5 -o OUT.png|pdf are required (or --list)")
     try:

@@ -170,6 +170,18 @@ class TaskRecord:
         return self._src.read(lambda g: Snapshots(
             *(g["snapshots"][k][()] for k in ("t", "positions", "image", "image_y"))))
 
+    def snapshot_chunks(self, start: int = 0, stop: int | None = None, chunk: int = 64):
+        """The snapshots start .. stop - 1 as Snapshots of at most `chunk` each, read
+        one chunk at a time (memory bounded by the chunk, for movies of long runs)."""
+        n = len(self.snapshot_times)
+        stop = n if stop is None else min(int(stop), n)
+        if chunk < 1:
+            raise ValueError(f"chunk = {chunk!r}: allowed range chunk >= 1")
+        for a in range(int(start), stop, chunk):
+            b = min(a + chunk, stop)
+            yield self._src.read(lambda g: Snapshots(
+                *(g["snapshots"][k][a:b] for k in ("t", "positions", "image", "image_y"))))
+
     @property
     def snapshot_times(self) -> np.ndarray:
         return self._src.read(lambda g: g["snapshots/t"][()])
