@@ -459,3 +459,24 @@ def test_movie_colours_and_the_pillow_gif_without_ffmpeg(flow_store, tmp_path, m
                     ({"every": 0}, "--every")):
         with pytest.raises(mv.PlotError, match=msg):
             mv.movie(flow_store, "c0000_r0000", tmp_path / "z.gif", progress=False, **kw)
+
+
+def test_the_comparison_table_and_figure_show_the_same_numbers(flow_store):
+    from pyflow.analysis import flow_features as ff
+    from pyflow.studies import fields_comparison as fc
+    rows = fc.comparison_rows([flow_store])
+    assert len(rows) == 1 and rows[0]["runs"] == 3
+    with store.open(flow_store) as ens:
+        recs = list(ens)
+        direct = ff.features(fl.cell_fields(recs), recs[0].geometry)
+    assert set(rows[0]["features"]) == set(direct)
+    for k, v in direct.items():
+        assert np.allclose(rows[0]["features"][k], v, rtol=0, atol=0, equal_nan=True), k
+    table = fc.format_rows(rows)
+    v, e = direct["strain_fore_aft"]
+    assert f"{v:.3g} +- {e:.2g}" in table
+    fig = fc.draw_comparison(rows)
+    for ax, name in zip(fig.axes, ff.FEATURES):
+        assert ax.get_title() == name
+        y = ax.get_lines()[0].get_ydata()
+        assert np.allclose(y, [direct[name][0]], equal_nan=True)

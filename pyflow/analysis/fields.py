@@ -270,7 +270,8 @@ class Fields:
     """Fields on a grid (see the module docstring): box centres x (nx,), y (ny,);
     arrays (ny, nx), (ny, nx, 2) or (ny, nx, 2, 2), each with <name>_err; runs: the
     runs averaged, snapshots: their steady snapshots in all; open_fraction: each box's
-    open area over its area."""
+    open area over its area; area: the open area (ny, nx); per_run: {name: (runs, ny,
+    nx, ...)}, each run's own field (for quantities derived run by run)."""
 
     x: np.ndarray
     y: np.ndarray
@@ -280,6 +281,8 @@ class Fields:
     snapshots: int
     values: dict
     errors: dict
+    area: np.ndarray = None
+    per_run: dict = None
 
     def __getattr__(self, name):
         vals, errs = self.__dict__.get("values", {}), self.__dict__.get("errors", {})
@@ -323,10 +326,11 @@ def combine(sums: list, grid: Grid, geo, min_open: float = 0.25) -> Fields:
     frac = area / (grid.dx * grid.dy)
     flat_area = np.where(frac.ravel() >= max(min_open, 1e-12), area.ravel(), 0.0)
     runs = [_per_run(s, flat_area) for s in sums]
-    values, errors = {}, {}
+    values, errors, per_run = {}, {}, {}
     shape = (grid.ny, grid.nx)
     for name in FIELD_NAMES:
         stack = np.stack([r[name] for r in runs]) if runs else np.full((1, grid.size), np.nan)
+        per_run[name] = stack.reshape((len(stack),) + shape + stack.shape[2:])
         n = np.sum(np.isfinite(stack), axis=0)
         with np.errstate(invalid="ignore", divide="ignore"):
             mean = np.nansum(stack, axis=0) / np.where(n > 0, n, np.nan)
@@ -336,7 +340,8 @@ def combine(sums: list, grid: Grid, geo, min_open: float = 0.25) -> Fields:
         values[name] = mean.reshape(shape + mean.shape[1:])
         errors[name] = err.reshape(shape + err.shape[1:])
     return Fields(grid.x, grid.y, (grid.dx, grid.dy), frac, len(sums),
-                  sum(s.snapshots for s in sums), values, errors)
+                  sum(s.snapshots for s in sums), values, errors,
+                  np.where(frac >= max(min_open, 1e-12), area, 0.0), per_run)
 
 
 def _velocity_solver(params, diameters):

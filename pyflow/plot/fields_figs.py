@@ -109,7 +109,7 @@ def draw_strain(ax, F, geo, gain=None):
     ax.add_collection(coll)
     _boundaries(ax, geo)
     ax.figure.colorbar(coll, ax=ax, fraction=0.03, pad=0.01).set_label(
-        f"largest strain eigenvalue (ellipses exp({gain:.3g} U), capped at {_CAP:g})")
+        f"larger eigenvalue of U (ellipses exp({gain:.2g} U))")
     return coll
 
 
