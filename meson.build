@@ -62,6 +62,10 @@ buildinfo.set_quoted('NATIVE', get_option('native').to_string())
 buildinfo.set_quoted('OPTIMIZATION', get_option('optimization'))
 buildinfo.set_quoted('FFLAGS', ' '.join(get_option('fortran_args')
                      + (get_option('native') ? ['-march=native'] : [])))
+# the commit the package was built from, for `pyflow --version` of a non-editable
+# install (an editable one asks git at run time: its build may predate the commit)
+git = run_command('git', '-C', meson.current_source_dir(), 'rev-parse', 'HEAD', check: false)
+buildinfo.set_quoted('GIT_COMMIT', git.returncode() == 0 ? git.stdout().strip() : 'unknown')
 configure_file(
   input: 'pyflow/_buildinfo.py.in',
   output: '_buildinfo.py',

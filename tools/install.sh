@@ -33,5 +33,10 @@ export PATH="$PWD/.venv/bin:$PATH"      # meson-python's editable build needs th
 pip_q() { .venv/bin/python -m pip install -q --disable-pip-version-check "$@"; }
 pip_q --upgrade pip
 pip_q meson-python meson ninja numpy
+# the distribution was called pyflow before it became pyflow-foam: drop that editable
+# install from this venv, or two loaders would map the package
+if .venv/bin/python -m pip show -q pyflow >/dev/null 2>&1; then
+  .venv/bin/python -m pip uninstall -y -q pyflow
+fi
 pip_q --no-build-isolation -e '.[mpi,test]'
 .venv/bin/python -c "import pyflow, pyflow._kernels; print('pyflow', pyflow.__version__, 'installed in .venv')"
