@@ -73,7 +73,10 @@ def test_bulk_box_export_is_periodic_in_x_and_y(bulk_store, tmp_path):
     L = np.asarray(fin.box, dtype=float)
     crossed = np.zeros(2, dtype=bool)
     for k, fr in enumerate(frames):
-        head, cols = fr["head"], fr["cols"]
+        head = fr["head"]
+        N = len(fin.diameters)                    # the disks first, then the scene
+        cols = {k: v[:N] for k, v in fr["cols"].items()}
+        assert list(fr["cols"]["species"][N:, 0]) == ["O"]   # bulk box: no walls
         assert head["pbc"] == "T T F"
         lat = np.array(head["Lattice"].split(), dtype=float)
         np.testing.assert_array_equal(lat, [L[0], 0, 0, 0, L[1], 0, 0, 0, 1])
@@ -98,9 +101,9 @@ def test_bulk_box_unwrapped_trajectory_is_continuous(bulk_store, tmp_path):
     frames = parse_xyz(out.read_text())
     with store.open(bulk_store) as ens:
         L = np.asarray(ens[TASK].final.box, dtype=float)
-    un = [fr["cols"]["pos"][:, :2] + np.column_stack(
-        [fr["cols"]["image"][:, 0], fr["cols"]["image_y"][:, 0]]) * L for fr in frames]
-    wr = [fr["cols"]["pos"][:, :2] for fr in frames]
+    un = [fr["cols"]["pos"][:-1, :2] + np.column_stack(
+        [fr["cols"]["image"][:-1, 0], fr["cols"]["image_y"][:-1, 0]]) * L for fr in frames]
+    wr = [fr["cols"]["pos"][:-1, :2] for fr in frames]      # (the last: the obstacle)
     jumps = max(np.abs(b - a).max(axis=0)[1] for a, b in zip(wr, wr[1:]))
     steps = np.max([np.abs(b - a).max(axis=0) for a, b in zip(un, un[1:])], axis=0)
     assert jumps > L[1] / 2, "some wrapped y jumps across the seam"
@@ -116,9 +119,10 @@ def test_bulk_box_final_state_export(bulk_store, tmp_path):
         fin, t_end = rec.final, rec.t_end
     L = np.asarray(fin.box, dtype=float)
     assert fr["head"]["pbc"] == "T T F" and float(fr["head"]["Time"]) == t_end
-    img = np.column_stack([fr["cols"]["image"][:, 0], fr["cols"]["image_y"][:, 0]])
+    N = len(fin.diameters)
+    img = np.column_stack([fr["cols"]["image"][:N, 0], fr["cols"]["image_y"][:N, 0]])
     want = fin.positions + np.column_stack([fin.image, fin.image_y]) * L
-    np.testing.assert_allclose(fr["cols"]["pos"][:, :2] + img * L, want, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(fr["cols"]["pos"][:N, :2] + img * L, want, rtol=0, atol=1e-9)
 
 
 def test_write_xyz_wraps_and_moves_the_images_in_both_directions(tmp_path):
@@ -148,3 +152,61 @@ def test_write_xyz_channel_keeps_y_and_refuses_y_images(tmp_path):
     assert fr["cols"]["image"][0, 0] == 1
     with open(out, "w") as fh, pytest.raises(ValueError, match="image_y"):
         write_xyz(fh, [[1.0, 1.0]], [1.0], (10.0, 4.0), 0.0, [0], [1])
+
+
+CHANNEL = BULK.replace("walls = false\n", "").replace("N = 100", "N = 120")
+
+
+@pytest.fixture(scope="module")
+def channel_store(tmp_path_factory):
+    d = tmp_path_factory.mktemp("export_channel")
+    (d / "c.toml").write_text(CHANNEL)
+    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "c.toml", "-o", "c.h5"],
+                       cwd=d, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return d / "c.h5"
+
+
+def test_the_export_carries_the_walls_and_the_obstacle(channel_store, tmp_path):
+    out = tmp_path / "c.xyz"
+    export_task(channel_store, TASK, out)
+    with store.open(channel_store) as ens:
+        rec = ens[TASK]
+        geo, N, pos = rec.geometry, len(rec.final.diameters), rec.snapshots.positions
+    fr = parse_xyz(out.read_text())[-1]
+    sp = fr["cols"]["species"][:, 0]
+    assert list(sp[:N]) == ["A"] * N
+    np.testing.assert_array_equal(fr["cols"]["pos"][:N, :2], pos[-1])
+    (o,) = np.flatnonzero(sp == "O")
+    np.testing.assert_allclose(fr["cols"]["pos"][o, :2], geo.centre, rtol=1e-15)
+    assert fr["cols"]["radius"][o, 0] == geo.sigma_obs / 2
+    walls = fr["cols"]["pos"][sp == "W"]
+    L_x, L_y = geo.box
+    k = int(round(L_x / geo.w))
+    assert len(walls) == 2 * k
+    assert set(np.round(walls[:, 1], 12)) == {round(geo.w / 2, 12), round(L_y - geo.w / 2, 12)}
+    # the beads cover each wall's length: spaced L_x / k, within [0, L_x)
+    xs = np.sort(walls[walls[:, 1] < L_y / 2, 0])
+    np.testing.assert_allclose(np.diff(xs), L_x / k)
+    assert np.all(fr["cols"]["radius"][sp == "W", 0] == geo.w / 2)
+    plain = tmp_path / "n.xyz"
+    export_task(channel_store, TASK, plain, scene=False)
+    assert set(parse_xyz(plain.read_text())[0]["cols"]["species"][:, 0]) == {"A"}
+
+
+def test_gzip_and_digits(channel_store, tmp_path):
+    import gzip
+    full, gz, short = tmp_path / "a.xyz", tmp_path / "a.xyz.gz", tmp_path / "s.xyz"
+    export_task(channel_store, TASK, full)
+    export_task(channel_store, TASK, gz)
+    assert gzip.decompress(gz.read_bytes()).decode() == full.read_text()
+    assert gz.stat().st_size < full.stat().st_size / 2
+    r = subprocess.run([sys.executable, "-m", "pyflow.export", str(channel_store), TASK,
+                        "-o", str(short), "--digits", "6"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    a, b = parse_xyz(full.read_text())[-1], parse_xyz(short.read_text())[-1]
+    np.testing.assert_allclose(b["cols"]["pos"], a["cols"]["pos"], rtol=1e-5, atol=1e-5)
+    assert short.stat().st_size < 0.7 * full.stat().st_size
+    r = subprocess.run([sys.executable, "-m", "pyflow.export", str(channel_store), TASK,
+                        "-o", str(short), "--digits", "40"], capture_output=True, text=True)
+    assert r.returncode == 2 and "digits = 40: allowed range 3 to 17" in r.stderr

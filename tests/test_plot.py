@@ -91,12 +91,12 @@ def test_extended_xyz_export_round_trip(tiny):
         d, box = g.final.diameters, g.final.box
     assert n == len(t)
     N = pos.shape[1]
-    assert len(lines) == n * (N + 2)
-    assert lines[0] == str(N)
+    M = int(lines[0]) - N                         # the scene: obstacle and wall beads
+    assert M > 2 and len(lines) == n * (N + M + 2)
     assert f'Lattice="{float(box[0])!r} 0.0 0.0 0.0 {float(box[1])!r}' in lines[1]
     assert 'pbc="T F F"' in lines[1]
     assert "radius:R:1" in lines[1] and f"Time={float(t[0])!r}" in lines[1]
-    last = np.array([ln.split()[1:] for ln in lines[-N:]], dtype=float)
+    last = np.array([ln.split()[1:] for ln in lines[-N - M:-M]], dtype=float)
     np.testing.assert_array_equal(last[:, 0:2], pos[-1])      # wrapped x, y: exact
     np.testing.assert_array_equal(last[:, 3], 0.5 * d)        # radius
     np.testing.assert_array_equal(last[:, 4], d)
