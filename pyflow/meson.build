@@ -100,6 +100,7 @@ py.install_sources(
     'studies/bench_store.py',
     'studies/contact_stability.py',
     'studies/convergence.py',
+    'studies/errors.py',
     'studies/fault_storm.py',
     'studies/fields_comparison.py',
     'studies/friction.py',

@@ -24,6 +24,7 @@ from enum import IntEnum
 import numpy as np
 
 from .. import _kernels
+from .observables import total_energy
 
 __all__ = ["Status", "SimulationError", "status_error", "Layout", "Packed", "PairList",
            "MEAS", "SAMPLE", "SAMPLE_COLUMNS", "CTR", "CONTACT_HASH_MOD", "EST", "MON",
@@ -375,7 +376,7 @@ class Samples:
 
     @property
     def energy(self) -> np.ndarray:
-        return self.e_pair + self.e_wall + self.e_obs
+        return total_energy(vars(self))
 
     def __len__(self) -> int:
         return len(self.t)

@@ -18,6 +18,7 @@ from .geometry import accessible_area, channel_box, diameters, poisson_positions
 from .kernels import (CTR, EST, MEAS, MON, SAMPLE, SAMPLE_COLUMNS, PairList, Samples,
                       SimulationError, Status, cells, check_positions, check_state, forces,
                       friction, integrate, status_error)
+from .observables import total_energy
 from .params import Params
 from .stability import stability_bound
 
@@ -401,7 +402,7 @@ class Simulation:
     def energy(self) -> float:
         """Total potential energy (pairs + walls + obstacle; not per particle)."""
         m = self._measure()[1]
-        return m["e_pair"] + m["e_wall"] + m["e_obs"]
+        return total_energy(m)
 
     def energy_parts(self) -> dict[str, float]:
         """{'pair', 'wall', 'obstacle'} parts of the potential energy."""

@@ -33,6 +33,7 @@ from .. import store
 from ..analysis import ensemble as red
 from ..analysis.flow import fc_text
 from ..plot.draw import line_label
+from .errors import ResultsError
 from .wake import format_wake, wake_checks, wake_density, wake_report  # noqa: F401
 
 __all__ = ["PAPER", "yield_drag_report", "line_report", "yield_drag_fit", "anisotropy_report",
@@ -48,10 +49,6 @@ PAPER = {
 }
 
 STUDIES = ("yield-drag", "seed-code", "anisotropy", "drive-maps")
-
-
-class ResultsError(ValueError):
-    """The store lacks what a report or check needs (the message says what)."""
 
 
 # ---- yield drag ----------------------------------------------------------------------

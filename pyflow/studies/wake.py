@@ -7,12 +7,12 @@ import numpy as np
 
 from .. import store
 from ..analysis import ensemble as red
+from .errors import ResultsError
 
 __all__ = ["wake_density", "wake_report", "wake_checks", "format_wake"]
 
 
 def _error(msg):
-    from .results import ResultsError
     return ResultsError(msg)
 
 
