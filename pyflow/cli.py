@@ -75,8 +75,8 @@ def _version() -> str:
     """The version and the commit: git's answer where the package is a checkout (an
     editable install), else the commit recorded when it was built."""
     from . import __version__
-    from .ensemble.provenance import _git_commit
-    commit = _git_commit()
+    from .ensemble.provenance import git_commit
+    commit = git_commit()
     if commit == "unknown":
         from . import _buildinfo
         commit = getattr(_buildinfo, "GIT_COMMIT", "unknown") + " at build"

@@ -27,7 +27,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
-__all__ = ["Params"]
+__all__ = ["Params", "ALLOWED"]
 
 # (field, test, allowed range as told to the user)
 _RULES = {
@@ -52,6 +52,9 @@ _RULES = {
     "cg_tol": (lambda v: 0 < v < 1, "0 < cg_tol < 1 (relative residual of the friction "
                                     "solve; 1e-8 recommended, docs/accuracy.md)"),
 }
+
+#: each field's allowed range as the errors tell it (pyflow config --explain shows it)
+ALLOWED = {name: rule[1] for name, rule in _RULES.items()}
 
 #: the seed-code switches and their defaults (the paper's model); at these values they
 #: are left out of a parameter set's identity, so seeds and stores made before the

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-from ..engine.params import _RULES, Params
+from ..engine.params import ALLOWED, Params
 
 __all__ = ["Key", "KEYS", "explain", "find", "key_table"]
 
@@ -67,7 +67,7 @@ def _model_keys() -> list[Key]:
     for f in fields(Params):
         unit, doc = _MODEL_DOCS[f.name]
         kind = {"int": "int", "bool": "bool"}.get(str(f.type), "float")
-        out.append(Key("model", f.name, kind, _toml(f.default), _RULES[f.name][1], unit, doc,
+        out.append(Key("model", f.name, kind, _toml(f.default), ALLOWED[f.name], unit, doc,
                        scannable=True))
     out.append(Key("model", "scene", "str", "-", '"paper" or "seed_code" (or a list)', "",
                    "sets the three seed-code switches at once (docs/model.md)", True))

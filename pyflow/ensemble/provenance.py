@@ -14,7 +14,7 @@ from .. import __version__, _buildinfo, store
 from ..engine.simulation import CG_MAXITER
 from .config import EnsembleConfig
 
-__all__ = ["provenance", "canonical", "now"]
+__all__ = ["provenance", "canonical", "now", "git_commit"]
 
 
 def _mpi_library(MPI) -> str:
@@ -23,7 +23,7 @@ def _mpi_library(MPI) -> str:
     return MPI.Get_library_version().strip().splitlines()[0]
 
 
-def _git_commit() -> str:
+def git_commit() -> str:
     here = Path(__file__).resolve().parent
     try:
         out = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"],
@@ -43,7 +43,7 @@ def now() -> str:
 
 
 def provenance(MPI, size: int) -> dict:
-    return {"package": "pyflow", "package_version": __version__, "git_commit": _git_commit(),
+    return {"package": "pyflow", "package_version": __version__, "git_commit": git_commit(),
             "compiler": _buildinfo.FC, "buildtype": _buildinfo.BUILDTYPE,
             "compiler_flags": f"-O{_buildinfo.OPTIMIZATION} {_buildinfo.FFLAGS}".strip(),
             "march_native": _buildinfo.NATIVE, "mpi_library": _mpi_library(MPI),
