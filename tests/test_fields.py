@@ -297,6 +297,24 @@ def test_bad_requests_name_the_parameter(flow_store):
             fl.cell_fields([])
         with pytest.raises(ValueError, match="dr"):
             fl.cell_fields(recs, dr=5.0)
+        with pytest.raises(ValueError, match="min_links"):
+            fl.cell_fields(recs, min_links=-1)
+
+
+def test_texture_needs_enough_links():
+    # one link in the box: its texture is rank one; with min_links = 1 a snapshot it
+    # counts, with 2 it is left out (NaN), and the strain with it
+    box = (10.0, 10.0)
+    r = np.array([[4.6, 5.2], [5.4, 5.2]])
+    geo = bulk(box)
+    grid = fl.Grid(1, 1, *box, periodic_y=True)
+    s = fl.run_sums(snaps_of([r], [0.0], box), [0], np.ones(2), geo, Params(N=2), grid,
+                    r_cut=1.5, r_min=1.5, dr=0.2)
+    F1 = fl.combine([s], grid, geo, min_open=0.0, min_links=1.0)
+    assert np.allclose(F1.texture[0, 0], [[0.64, 0], [0, 0]])
+    assert np.all(np.isnan(F1.strain[0, 0]))                 # rank one: no log
+    F2 = fl.combine([s], grid, geo, min_open=0.0, min_links=2.0)
+    assert np.all(np.isnan(F2.texture[0, 0]))
 
 
 def test_friction_stress_is_the_contacts_friction_virial():

@@ -17,7 +17,7 @@ On a grid of boxes over the channel (x periodic), each run's steady snapshots
   box, and the statistical elastic strain U = (log M - log M0)/2 of Graner, Dollet,
   Raufaste and Marmottant (Eur. Phys. J. E 25, 2008) with the isotropic reference
   M0 = sqrt(det M) I: the deviatoric strain, traceless (a run's U is that of its
-  mean M);
+  mean M; NaN where the box has fewer than min_links links a snapshot);
 - t1_rate: topological rearrangements per area and time, from the links that break
   or form between consecutive snapshots by the rule of pyflow.analysis.neighbors
   (r_min, dr; each link counted at its midpoint where it existed); a T1 breaks one
@@ -293,13 +293,15 @@ class Fields:
         raise AttributeError(name)
 
 
-def _per_run(s: RunSums, area: np.ndarray) -> dict:
-    """The fields of one run, flat (nb, ...), NaN where it has no data."""
+def _per_run(s: RunSums, area: np.ndarray, min_links: float = 1.0) -> dict:
+    """The fields of one run, flat (nb, ...), NaN where it has no data (the texture
+    and strain where the box has fewer than min_links contact links a snapshot)."""
     with np.errstate(invalid="ignore", divide="ignore"):
         a = np.where(area > 0, area, np.nan)
         snap = s.snapshots if s.snapshots else np.nan
         tpair = s.pair_time if s.pair_time > 0 else np.nan
-        tex = s.ll / np.where(s.links > 0, s.links, np.nan)[:, None, None]
+        enough = (s.links > 0) & (s.links >= min_links * snap)
+        tex = s.ll / np.where(enough, s.links, np.nan)[:, None, None]
         sig = -s.virial / (a * snap)[:, None, None]
         sig_f = -s.virial_friction / (a * snap)[:, None, None]
         return {
@@ -317,15 +319,20 @@ def _per_run(s: RunSums, area: np.ndarray) -> dict:
         }
 
 
-def combine(sums: list, grid: Grid, geo, min_open: float = 0.25) -> Fields:
+def combine(sums: list, grid: Grid, geo, min_open: float = 0.25,
+            min_links: float = 1.0) -> Fields:
     """Fields from the runs' sums: the mean over runs with equal weight and its
-    standard error; boxes less than min_open open are NaN."""
+    standard error; boxes less than min_open open are NaN, and the texture and
+    strain where a run has fewer than min_links contact links a snapshot in the box
+    (a box of an emptied wake: a texture of one or two links is degenerate)."""
     if not (0.0 <= min_open <= 1.0):
         raise ValueError(f"min_open = {min_open!r}: allowed range 0 <= min_open <= 1")
+    if not (isinstance(min_links, (int, float)) and 0.0 <= min_links < math.inf):
+        raise ValueError(f"min_links = {min_links!r}: allowed range min_links >= 0")
     area = open_area(grid, geo)
     frac = area / (grid.dx * grid.dy)
     flat_area = np.where(frac.ravel() >= max(min_open, 1e-12), area.ravel(), 0.0)
-    runs = [_per_run(s, flat_area) for s in sums]
+    runs = [_per_run(s, flat_area, min_links) for s in sums]
     values, errors, per_run = {}, {}, {}
     shape = (grid.ny, grid.nx)
     for name in FIELD_NAMES:
@@ -357,7 +364,8 @@ def _velocity_solver(params, diameters):
 
 
 def cell_fields(records, spacing: float = 1.0, r_cut: float | None = None,
-                dr: float = 0.2, min_open: float = 0.25, statuses=None) -> Fields:
+                dr: float = 0.2, min_open: float = 0.25, statuses=None,
+                min_links: float = 1.0) -> Fields:
     """The fields of one cell's runs (TaskRecords of one parameter set, from
     pyflow.store.open): each flowing run's steady snapshots; r_cut (D2min's
     neighbourhood) and r_min (the neighbour-change distance) default to the first
@@ -390,4 +398,4 @@ def cell_fields(records, spacing: float = 1.0, r_cut: float | None = None,
     if not sums:
         raise ValueError("cell_fields: no run of these records has steady snapshots "
                          f"with a status in {statuses}")
-    return combine(sums, grid, geo, min_open)
+    return combine(sums, grid, geo, min_open, min_links)
