@@ -1,0 +1,158 @@
+"""How often a finished SLURM job of runs/slurm_ensemble.sh fails to end, and why.
+
+    python tools/finalize_hang.py --jobs 50 [--unbounded] [--grace 30] [--dir DIR]
+
+Starts the one-node SLURM of tests/slurm_local.py, then submits the project's batch
+script (srun --mpi=pmi2, 2 ranks) on a small study (8 tasks of N = 100), one job at a
+time, each into a store of its own.  A job "hangs" when it is still running `grace`
+seconds after its store became final (rank 0's closing report in the job's log, the
+ranks' output unbuffered); the tool then dumps every rank's Python and native stacks
+(py-spy, in the venv) into DIR/hang-JOB.txt and cancels the job.  --unbounded runs the ranks without
+the exit deadline (pyflow.ensemble.driver.run_ensemble with bounded_exit=False, as
+before the deadline existed), to measure the rate of the hang itself; without it the
+command line's guard is in force, and a job whose watchdog fired shows "Timeout" in
+its log.  Prints one line per job and the counts; --json writes them.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests"))
+
+import slurm_local  # noqa: E402
+
+VENV = Path(sys.prefix)
+STUDY = """
+[model]
+N = 100
+phi = 1.2
+sigma_obs = 3.0
+f_ext = [3e-3, 1e-2]
+[run]
+realizations = 4
+t_max = 20000.0
+seed = 11
+energy_every = 10.0
+snapshot_times = []
+checkpoint_every = 5000.0
+[arrest]
+window = 500.0
+"""
+TASKS = 8
+TERMINAL = {"COMPLETED", "FAILED", "CANCELLED", "TIMEOUT", "NODE_FAIL", "OUT_OF_MEMORY"}
+
+# the ranks' interpreter without the exit deadline: -m pyflow.ensemble CONFIG ... runs
+# run_ensemble(bounded_exit=False) and MPI_Finalize as plain mpi4py would at exit
+UNBOUNDED = """#!{py}
+import sys
+args = sys.argv[1:]
+if args[:2] == ["-m", "pyflow.ensemble"] and args[2:3] not in (["summary"], ["tasks"], ["check"]):
+    from pyflow import _threads
+    import argparse
+    from pyflow.ensemble.driver import run_ensemble
+    ap = argparse.ArgumentParser()
+    ap.add_argument("config"); ap.add_argument("-o"); ap.add_argument("--log-every", type=float)
+    a = ap.parse_args(args[2:])
+    sys.exit(run_ensemble(a.config, a.o, log_every=a.log_every, bounded_exit=False))
+import os
+os.execv("{py}", ["{py}"] + args)
+"""
+
+
+def _final(log: Path) -> bool:
+    """Rank 0 has printed the closing report (the flow-fraction plot is its last line,
+    written after the store is final and before the final barrier and MPI_Finalize)."""
+    return log.exists() and "flow-fraction plot" in log.read_text(errors="replace")
+
+
+def _dump(cluster, jid: str, out: Path) -> None:
+    """py-spy dumps of every python process of the job's steps."""
+    r = subprocess.run(["pgrep", "-f", f"pyflow.ensemble .*s{jid}.h5"], capture_output=True,
+                       text=True)
+    pids = r.stdout.split()
+    text = [f"job {jid}: pids {pids}"]
+    for pid in pids:
+        d = subprocess.run([str(VENV / "bin" / "py-spy"), "dump", "--native", "--pid", pid],
+                           capture_output=True, text=True, timeout=60)
+        text.append(f"--- pid {pid}\n{d.stdout}\n{d.stderr}")
+    out.write_text("\n".join(text))
+
+
+def one_job(cluster, d: Path, i: int, venv: Path, grace: float) -> dict:
+    out = d / f"s{i}.h5"
+    env = dict(cluster.env, VENV=str(venv), CONFIG="study.toml", OUT=out.name, LOG_EVERY="0",
+               SRUN_MPI="pmi2", STOP_MARGIN="20", PYTHONUNBUFFERED="1")
+    r = subprocess.run(["sbatch", "--parsable", "--ntasks=2", "--time=10",
+                        str(REPO / "runs" / "slurm_ensemble.sh")], cwd=d, env=env,
+                       capture_output=True, text=True, timeout=60)
+    if r.returncode != 0:
+        raise SystemExit(f"sbatch: {r.stderr}")
+    jid = r.stdout.strip().split(";")[0]
+    t0, final_at, hung = time.time(), None, False
+    while True:
+        info = cluster.job(jid)
+        state = info.get("JobState")
+        if state in TERMINAL:
+            break
+        if final_at is None and _final(d / f"pyflow-{jid}.log"):
+            final_at = time.time()
+        if final_at is not None and time.time() - final_at > grace:
+            hung = True
+            _dump(cluster, jid, d / f"hang-{jid}.txt")
+            cluster.run("scancel", jid, check=False)
+        time.sleep(0.5)
+    log = (d / f"pyflow-{jid}.log").read_text(errors="replace")
+    return {"job": jid, "state": state, "exit": info.get("ExitCode"),
+            "seconds": round(time.time() - t0, 1),
+            "after_final": None if final_at is None else round(time.time() - final_at, 1),
+            "hung": hung, "watchdog": "Timeout (" in log,
+            "complete": "the study is complete" in log}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--jobs", type=int, default=50)
+    ap.add_argument("--unbounded", action="store_true")
+    ap.add_argument("--grace", type=float, default=30.0)
+    ap.add_argument("--dir", default="finalize_hang")
+    ap.add_argument("--json")
+    a = ap.parse_args(argv)
+    d = Path(a.dir).resolve()
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "study.toml").write_text(STUDY)
+    venv = VENV
+    if a.unbounded:            # a venv whose python is the wrapper (the script runs $VENV/bin/python)
+        venv = d / "unbounded_venv"
+        (venv / "bin").mkdir(parents=True, exist_ok=True)
+        w = venv / "bin" / "python"
+        w.write_text(UNBOUNDED.format(py=VENV / "bin" / "python"))
+        w.chmod(0o755)
+    cluster = slurm_local.LocalSlurm(cpus=2).start()
+    rows = []
+    try:
+        for i in range(a.jobs):
+            row = one_job(cluster, d, i, venv, a.grace)
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    finally:
+        cluster.stop()
+    n = len(rows)
+    print(f"{n} jobs ({'without' if a.unbounded else 'with'} the exit deadline): "
+          f"{sum(r['hung'] for r in rows)} still running {a.grace:g} s after the store was "
+          f"final, {sum(r['watchdog'] for r in rows)} ended by the watchdog, "
+          f"{sum(r['complete'] for r in rows)} said 'the study is complete', "
+          f"{sum(r['state'] == 'COMPLETED' for r in rows)} COMPLETED")
+    if a.json:
+        Path(a.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
