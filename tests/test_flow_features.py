@@ -76,3 +76,15 @@ def test_strain_fore_aft_uses_the_strain_magnitude():
     assert ff.fore_aft(F, GEO, "strain")["value"] == pytest.approx(0.5, rel=1e-12)
     f = ff.features(F, GEO)
     assert set(f) == set(ff.FEATURES)
+
+
+def test_strain_level_and_t1_per_travel():
+    X, Y = np.meshgrid(np.arange(NX) + 0.5 - 20, np.arange(NY) + 0.5 - 6)
+    U = np.zeros((RUNS, NY, NX, 2, 2))
+    U[..., 0, 0], U[..., 1, 1] = 0.2, -0.2                  # |U| = 0.2 everywhere
+    t1 = np.full((RUNS, NY, NX), 0.01)
+    vx = np.full((RUNS, NY, NX), 0.5)
+    F, area = make_fields(vx, t1=t1, strain=U)
+    assert ff.strain_level(F, GEO)[0] == pytest.approx(0.2, rel=1e-12)
+    # a uniform rate 0.01 over a uniform flow 0.5: 0.02 T1s per area and diameter
+    assert ff.t1_per_travel(F, GEO)[0] == pytest.approx(0.02, rel=1e-12)

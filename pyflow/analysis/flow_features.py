@@ -10,6 +10,9 @@
   upstream (the strain as its magnitude |U| = sqrt(U_xx^2 + U_xy^2), U traceless);
 - t1_concentration: the share of the T1s within a ring around the obstacle, and the
   downstream share of those;
+- strain_level: the mean |U| over the ring around the obstacle; t1_per_travel: the
+  T1s per area and per mean diameter of travel (the T1 rate over <v_x>): in a
+  quasi-static regime both are independent of the drive;
 - perturbed_extent: how far up- and downstream of the obstacle's edge the centre
   line's v_x / <v_x> differs from 1 by more than tol (and by 2 standard errors);
   plug_fraction: the share of the open area where the velocity is within tol of the
@@ -26,11 +29,12 @@ import warnings
 import numpy as np
 
 __all__ = ["features", "overshoot", "fore_aft", "t1_concentration", "perturbed_extent",
-           "plug_fraction", "centre_profile", "FEATURES"]
+           "plug_fraction", "strain_level", "t1_per_travel", "centre_profile", "FEATURES"]
 
 #: the keys of features(), in the order the tables show them
 FEATURES = ("overshoot", "overshoot_at", "strain_fore_aft", "t1_fore_aft",
-            "t1_near", "t1_near_downstream", "extent_up", "extent_down", "plug_fraction")
+            "t1_near", "t1_near_downstream", "extent_up", "extent_down", "plug_fraction",
+            "strain_level", "t1_per_travel")
 
 
 def _mean_se(v):
@@ -157,6 +161,27 @@ def plug_fraction(F, geo, tol: float = 0.1) -> float:
     return float(F.area[plug].sum() / F.area[ok].sum())
 
 
+def strain_level(F, geo, ring: float = 3.0) -> tuple:
+    """Per run the area-weighted mean |U| over the ring R < r < R + ring; the mean and
+    standard error over runs."""
+    inring, _ = _ring(F, geo, ring)
+    f = _field(F, "strain")
+    ok = np.isfinite(f) & inring & (F.area > 0)
+    a = np.broadcast_to(F.area, f.shape)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lvl = np.sum(np.where(ok, f * a, 0), axis=(1, 2)) / np.sum(np.where(ok, a, 0), axis=(1, 2))
+    return _mean_se(lvl)
+
+
+def t1_per_travel(F, geo) -> tuple:
+    """Per run the T1s per area of the open channel and per mean diameter travelled:
+    sum(t1_rate A) / (sum A <v_x>); the mean and standard error over runs."""
+    t = np.where(np.isfinite(F.per_run["t1_rate"]), F.per_run["t1_rate"] * F.area, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        v = t.sum(axis=(1, 2)) / (F.area.sum() * _run_means_vx(F))
+    return _mean_se(v)
+
+
 def features(F, geo) -> dict:
     """{FEATURES key: (value, standard error)} (errors NaN where a feature has none)."""
     o = overshoot(F, geo)
@@ -168,4 +193,5 @@ def features(F, geo) -> dict:
             "strain_fore_aft": (sa["value"], sa["err"]), "t1_fore_aft": (ta["value"], ta["err"]),
             "t1_near": t1["near"], "t1_near_downstream": t1["downstream"],
             "extent_up": (ext["up"], nan), "extent_down": (ext["down"], nan),
-            "plug_fraction": (plug_fraction(F, geo), nan)}
+            "plug_fraction": (plug_fraction(F, geo), nan),
+            "strain_level": strain_level(F, geo), "t1_per_travel": t1_per_travel(F, geo)}
