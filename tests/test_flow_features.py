@@ -39,8 +39,9 @@ def test_overshoot_extent_and_plug_of_a_prescribed_bump():
     ix = int(20 + 2 + 3)                  # box centre x = 25.5: 3.5 from the edge at 22
     vx[:, 5:7, ix] += 0.3
     F, area = make_fields(vx)
-    means = np.array([np.sum(np.where(area > 0, v * area, 0)) / area.sum() for v in vx])
-    expect = np.mean(vx[:, 5, ix] / means) - 1
+    # the far field: the centre rows' boxes within 2 of x - x_obs = +-20 (4 boxes)
+    far = np.array([v[5:7][:, [0, 1, NX - 2, NX - 1]].mean() for v in vx])
+    expect = np.mean(vx[:, 5, ix] / far) - 1
     o = ff.overshoot(F, GEO)
     assert o["value"] == pytest.approx(expect, rel=1e-12)
     assert o["at"] == pytest.approx(3.5)

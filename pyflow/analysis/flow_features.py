@@ -2,9 +2,10 @@
 (Dollet and Graner, J. Fluid Mech. 585, 2007), measured on averaged fields
 (pyflow.analysis.fields.Fields), each with its standard error over runs.
 
-- overshoot: the largest v_x / <v_x> - 1 on the centre line downstream of the
-  obstacle (the "negative wake"; within half the way to the periodic image), and its
-  distance from the obstacle's edge;
+- overshoot: the largest v_x / v_far - 1 on the centre line downstream of the
+  obstacle (the "negative wake"; within half the way to the periodic image), v_far
+  the centre line's velocity farthest from the obstacle (the analogue of the velocity
+  the experiments impose upstream), and its distance from the obstacle's edge;
 - fore_aft: the asymmetry (down - up) / (down + up) of a field between the boxes
   of a ring around the obstacle downstream (x > x_obs) and their mirror images
   upstream (the strain as its magnitude |U| = sqrt(U_xx^2 + U_xy^2), U traceless);
@@ -14,11 +15,11 @@
   T1s per area and per mean diameter of travel (the T1 rate over <v_x>): in a
   quasi-static regime both are independent of the drive;
 - perturbed_extent: how far up- and downstream of the obstacle's edge the centre
-  line's v_x / <v_x> differs from 1 by more than tol (and by 2 standard errors);
+  line's v_x / v_far differs from 1 by more than tol (and by 2 standard errors);
   plug_fraction: the share of the open area where the velocity is within tol of the
   plug's (v_x / <v_x> within 1 +- tol, |v_y| / <v_x> below tol).
 
-<v_x> is each run's mean over the open area.  Run by run where the feature is a
+<v_x> is each run's mean over the open area; far_field is v_far / <v_x>.  Run by run where the feature is a
 mean (fore_aft, t1_concentration); on the runs' mean profile where it is an extreme
 (overshoot, perturbed_extent: the extreme of each run's noisy profile would be
 biased).  docs/results.md, "The flow as the experiments see it", uses these."""
@@ -32,7 +33,7 @@ __all__ = ["features", "overshoot", "fore_aft", "t1_concentration", "perturbed_e
            "plug_fraction", "strain_level", "t1_per_travel", "centre_profile", "FEATURES"]
 
 #: the keys of features(), in the order the tables show them
-FEATURES = ("overshoot", "overshoot_at", "strain_fore_aft", "t1_fore_aft",
+FEATURES = ("far_field", "overshoot", "overshoot_at", "strain_fore_aft", "t1_fore_aft",
             "t1_near", "t1_near_downstream", "extent_up", "extent_down", "plug_fraction",
             "strain_level", "t1_per_travel")
 
@@ -60,26 +61,36 @@ def _centre_rows(F, geo):
     return np.flatnonzero(dist <= dist.min() + 1e-9 * max(1.0, geo.box[1]))
 
 
-def centre_profile(F, geo) -> dict:
-    """v_x / <v_x> along the centre line, the runs' mean and its standard error, at
-    the distances x - x_obs of the boxes' centres (NaN where fewer than half the runs,
-    or fewer than two, have disks in the box: an emptied wake)."""
+def centre_profile(F, geo, far: float = 2.0) -> dict:
+    """v_x along the centre line over its far-field value: each run's v_x in the
+    centre row(s) divided by that run's mean over the boxes within `far` of the point
+    farthest from the obstacle (|x - x_obs| >= L_x/2 - far: midway between the
+    obstacle and its periodic image, the analogue of the experiments' velocity
+    imposed upstream); the runs' mean and its standard error at the distances
+    x - x_obs of the boxes' centres (NaN where fewer than half the runs, or fewer than
+    two, have disks in the box: an emptied wake).  'far' is that far-field v_x over
+    <v_x>, the mean over the open area (its mean and standard error)."""
     rows = _centre_rows(F, geo)
-    rel = F.per_run["velocity"][..., 0][:, rows, :].mean(axis=1) / _run_means_vx(F)[:, None]
-    n = np.sum(np.isfinite(rel), axis=0)
-    enough = n >= max(2, (len(rel) + 1) // 2)      # a box empty in most runs: no profile
+    line = F.per_run["velocity"][..., 0][:, rows, :].mean(axis=1)       # (runs, nx)
+    x = F.x - geo.centre[0]
+    ends = np.abs(x) >= geo.box[0] / 2 - far
     with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)      # boxes closed in every run
+        v_far = np.nanmean(line[:, ends], axis=1)
+        rel = line / v_far[:, None]
+        n = np.sum(np.isfinite(rel), axis=0)
+        enough = n >= max(2, (len(rel) + 1) // 2)
         mean = np.where(enough, np.nanmean(rel, axis=0), np.nan)
         se = np.nanstd(rel, axis=0, ddof=1) / np.sqrt(np.where(n > 1, n, np.nan))
-    return {"x": F.x - geo.centre[0], "v": mean, "v_err": se}
+    return {"x": x, "v": mean, "v_err": se, "far": _mean_se(v_far / _run_means_vx(F))}
 
 
 def overshoot(F, geo) -> dict:
-    """The largest v_x / <v_x> - 1 downstream of the obstacle on the centre line,
-    within half the way from its edge to the periodic image's far side (beyond, the
-    line runs towards the next obstacle's upstream side), its standard error and its
-    distance from the obstacle's edge."""
+    """The largest v_x / v_far - 1 downstream of the obstacle on the centre line (v_far:
+    the far-field centre-line velocity, centre_profile), within half the way from the
+    obstacle's edge to the point farthest from it (beyond, the line runs towards the
+    next image's upstream side), its standard error and its distance from the
+    obstacle's edge."""
     p = centre_profile(F, geo)
     R = geo.sigma_obs / 2
     reach = R + 0.5 * (geo.box[0] / 2 - R)
@@ -138,8 +149,8 @@ def t1_concentration(F, geo, ring: float = 2.0) -> dict:
 
 def perturbed_extent(F, geo, tol: float = 0.1) -> dict:
     """How far from the obstacle's edge, upstream and downstream, the centre line's
-    mean v_x / <v_x> differs from 1 by more than tol and by 2 standard errors (0 when
-    nowhere; the distance of the farthest such box centre)."""
+    mean v_x / v_far (centre_profile) differs from 1 by more than tol and by 2
+    standard errors (0 when nowhere; the distance of the farthest such box centre)."""
     p = centre_profile(F, geo)
     R = geo.sigma_obs / 2
     off = np.isfinite(p["v"]) & (np.abs(p["v"] - 1) > np.maximum(tol, 2 * np.nan_to_num(
@@ -189,7 +200,8 @@ def features(F, geo) -> dict:
     ext = perturbed_extent(F, geo)
     sa, ta = fore_aft(F, geo, "strain"), fore_aft(F, geo, "t1_rate")
     nan = float("nan")
-    return {"overshoot": (o["value"], o["err"]), "overshoot_at": (o["at"], nan),
+    return {"far_field": centre_profile(F, geo)["far"],
+            "overshoot": (o["value"], o["err"]), "overshoot_at": (o["at"], nan),
             "strain_fore_aft": (sa["value"], sa["err"]), "t1_fore_aft": (ta["value"], ta["err"]),
             "t1_near": t1["near"], "t1_near_downstream": t1["downstream"],
             "extent_up": (ext["up"], nan), "extent_down": (ext["down"], nan),
