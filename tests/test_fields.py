@@ -498,3 +498,18 @@ def test_the_comparison_table_and_figure_show_the_same_numbers(flow_store):
         assert ax.get_title() == name
         y = ax.get_lines()[0].get_ydata()
         assert np.allclose(y, [direct[name][0]], equal_nan=True)
+
+
+def test_the_centre_line_figure_draws_centre_profile(flow_store):
+    from pyflow.analysis import flow_features as ff
+    from pyflow.studies import fields_comparison as fc
+    lines = fc.centre_lines([flow_store], {"b": 0.0})
+    (geom,) = lines
+    fig = fc.draw_centre_lines(lines)
+    with store.open(flow_store) as ens:
+        recs = list(ens)
+        p = ff.centre_profile(fl.cell_fields(recs), recs[0].geometry)
+    drawn = fig.axes[0].get_lines()[0]
+    assert np.allclose(drawn.get_xdata(), p["x"])
+    assert np.allclose(drawn.get_ydata(), p["v"], equal_nan=True)
+    assert fc.centre_lines([flow_store], {"b": 5.0}) == {}

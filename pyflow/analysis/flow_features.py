@@ -30,7 +30,8 @@ import warnings
 import numpy as np
 
 __all__ = ["features", "overshoot", "fore_aft", "t1_concentration", "perturbed_extent",
-           "plug_fraction", "strain_level", "t1_per_travel", "centre_profile", "FEATURES"]
+           "plug_fraction", "strain_level", "t1_per_travel", "centre_profile", "centre_rows",
+           "FEATURES"]
 
 #: the keys of features(), in the order the tables show them
 FEATURES = ("far_field", "overshoot", "overshoot_at", "strain_fore_aft", "t1_fore_aft",
@@ -54,7 +55,7 @@ def _run_means_vx(F):
     return np.sum(np.where(ok, vx * a, 0), axis=(1, 2)) / np.sum(np.where(ok, a, 0), axis=(1, 2))
 
 
-def _centre_rows(F, geo):
+def centre_rows(F, geo):
     """The row(s) of boxes whose centre is nearest y = L_y / 2 (two when it lies on
     an edge between rows)."""
     dist = np.abs(F.y - geo.centre[1])
@@ -70,7 +71,7 @@ def centre_profile(F, geo, far: float = 2.0) -> dict:
     x - x_obs of the boxes' centres (NaN where fewer than half the runs, or fewer than
     two, have disks in the box: an emptied wake).  'far' is that far-field v_x over
     <v_x>, the mean over the open area (its mean and standard error)."""
-    rows = _centre_rows(F, geo)
+    rows = centre_rows(F, geo)
     line = F.per_run["velocity"][..., 0][:, rows, :].mean(axis=1)       # (runs, nx)
     x = F.x - geo.centre[0]
     ends = np.abs(x) >= geo.box[0] / 2 - far

@@ -97,6 +97,50 @@ def draw_comparison(rows, fig=None):
     return fig
 
 
+def centre_lines(paths, select: dict, spacing: float = 1.0) -> dict:
+    """{geometry: [(f_ext, x - x_obs, v / v_far, its error, U_xx)]} of the cells that
+    match select ({parameter: value}), from the same fields as comparison_rows."""
+    out: dict = {}
+    for path in paths:
+        with store.open(path) as ens:
+            recs = [r for r in ens if r.matches(**select)] if select else list(ens)
+            for cell in sorted({r.cell for r in recs}):
+                rr = [r for r in recs if r.cell == cell]
+                try:
+                    F = fl.cell_fields(rr, spacing=spacing)
+                except ValueError:
+                    continue
+                geo = rr[0].geometry
+                p = ff.centre_profile(F, geo)
+                rows = ff.centre_rows(F, geo)
+                uxx = np.nanmean(F.strain[rows, :, 0, 0], axis=0) if len(rows) > 1 \
+                    else F.strain[rows[0], :, 0, 0]
+                out.setdefault(_geometry_name(rr[0].params), []).append(
+                    (rr[0].params.f_ext, p["x"], p["v"], p["v_err"], uxx))
+    return {k: sorted(v, key=lambda t: t[0]) for k, v in out.items()}
+
+
+def draw_centre_lines(lines: dict, fig=None):
+    """v_x / v_far and U_xx along the centre line, one column per geometry, one line
+    per drive."""
+    from matplotlib.figure import Figure
+    fig = fig or Figure(figsize=(6 * len(lines), 6.5), dpi=120)
+    axs = fig.subplots(2, len(lines), squeeze=False)
+    for c, (geom, ll) in enumerate(lines.items()):
+        for f, x, v, e, u in ll:
+            axs[0, c].errorbar(x, v, yerr=np.where(np.isfinite(e), e, 0), marker=".",
+                               ms=3, label=f"f_ext = {f:g}")
+            axs[1, c].plot(x, u, marker=".", ms=3)
+        axs[0, c].axhline(1.0, color="k", lw=0.5, ls=":")
+        axs[1, c].axhline(0.0, color="k", lw=0.5, ls=":")
+        axs[0, c].set_title(geom, fontsize=9)
+        axs[0, c].set_ylabel("v_x / v_far (centre line)")
+        axs[1, c].set_ylabel("U_xx (centre line)")
+        axs[1, c].set_xlabel("x - x_obs (flow to the right)")
+        axs[0, c].legend(fontsize=7)
+    return fig
+
+
 def _jsonable(rows):
     return [{**r, "features": {k: list(v) for k, v in r["features"].items()}} for r in rows]
 
@@ -109,6 +153,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json")
     ap.add_argument("--figure")
     ap.add_argument("--spacing", type=float, default=1.0)
+    ap.add_argument("--profiles", metavar="OUT.png", help="the centre-line profiles of "
+                    "the cells --select leaves (e.g. --select delta=0.15 --select b=0)")
+    ap.add_argument("--select", action="append", metavar="KEY=V", default=[])
     a = ap.parse_args(argv)
     try:
         rows = comparison_rows(a.stores, a.spacing)
@@ -124,6 +171,11 @@ def main(argv=None) -> int:
         fig = draw_comparison(rows)
         fig.tight_layout()
         fig.savefig(a.figure)
+    if a.profiles:
+        sel = {k: float(v) for k, _, v in (x.partition("=") for x in a.select)}
+        fig = draw_centre_lines(centre_lines(a.stores, sel, a.spacing))
+        fig.tight_layout()
+        fig.savefig(a.profiles)
     return 0
 
 
