@@ -89,3 +89,17 @@ def test_strain_level_and_t1_per_travel():
     assert ff.strain_level(F, GEO)[0] == pytest.approx(0.2, rel=1e-12)
     # a uniform rate 0.01 over a uniform flow 0.5: 0.02 T1s per area and diameter
     assert ff.t1_per_travel(F, GEO)[0] == pytest.approx(0.02, rel=1e-12)
+
+
+def test_t1_half_distance_of_two_rings():
+    # equal T1 counts at distance ~1 and ~5 from the edge (R = 2): half lie within the
+    # first ring's boxes
+    X, Y = np.meshgrid(np.arange(NX) + 0.5 - 20, np.arange(NY) + 0.5 - 6)
+    d = np.hypot(X, Y) - 2
+    near, far = (d > 0.5) & (d < 1.5), (d > 4.5) & (d < 5.5)
+    t1 = np.where(near, 1.0 / near.sum(), 0) + np.where(far, 1.0 / far.sum(), 0)
+    F, area = make_fields(np.ones((RUNS, NY, NX)), t1=t1 * np.ones((RUNS, 1, 1)))
+    w = np.where(np.isfinite(F.per_run["t1_rate"][0]), F.per_run["t1_rate"][0] * area, 0)
+    inner = w[near].sum() / w.sum()
+    h = ff.t1_half_distance(F, GEO)[0]
+    assert (0.5 < h < 1.5) if inner >= 0.5 else (4.5 < h < 5.5)

@@ -10,7 +10,8 @@
   of a ring around the obstacle downstream (x > x_obs) and their mirror images
   upstream (the strain as its magnitude |U| = sqrt(U_xx^2 + U_xy^2), U traceless);
 - t1_concentration: the share of the T1s within a ring around the obstacle, and the
-  downstream share of those;
+  downstream share of those; t1_half_distance: the distance from the obstacle's edge
+  within which half of the T1s occur;
 - strain_level: the mean |U| over the ring around the obstacle; t1_per_travel: the
   T1s per area and per mean diameter of travel (the T1 rate over <v_x>): in a
   quasi-static regime both are independent of the drive;
@@ -30,13 +31,14 @@ import warnings
 import numpy as np
 
 __all__ = ["features", "overshoot", "fore_aft", "t1_concentration", "perturbed_extent",
-           "plug_fraction", "strain_level", "t1_per_travel", "centre_profile", "centre_rows",
+           "plug_fraction", "strain_level", "t1_per_travel", "t1_half_distance",
+           "centre_profile", "centre_rows",
            "FEATURES"]
 
 #: the keys of features(), in the order the tables show them
 FEATURES = ("far_field", "overshoot", "overshoot_at", "strain_fore_aft", "t1_fore_aft",
             "t1_near", "t1_near_downstream", "extent_up", "extent_down", "plug_fraction",
-            "strain_level", "t1_per_travel")
+            "strain_level", "t1_per_travel", "t1_half_distance")
 
 
 def _mean_se(v):
@@ -185,6 +187,23 @@ def strain_level(F, geo, ring: float = 3.0) -> tuple:
     return _mean_se(lvl)
 
 
+def t1_half_distance(F, geo) -> tuple:
+    """Per run the distance from the obstacle's edge within which half of its T1s
+    (rate x area, boxes by their centres) occur; the mean and standard error."""
+    X, Y = np.meshgrid(F.x - geo.centre[0], F.y - geo.centre[1])
+    dist = np.hypot(X, Y).ravel() - geo.sigma_obs / 2
+    order = np.argsort(dist, kind="stable")
+    out = []
+    for t in F.per_run["t1_rate"]:
+        w = np.where(np.isfinite(t), t * F.area, 0.0).ravel()[order]
+        if w.sum() <= 0:
+            out.append(np.nan)
+            continue
+        c = np.cumsum(w)
+        out.append(float(dist[order][np.searchsorted(c, 0.5 * c[-1])]))
+    return _mean_se(out)
+
+
 def t1_per_travel(F, geo) -> tuple:
     """Per run the T1s per area of the open channel and per mean diameter travelled:
     sum(t1_rate A) / (sum A <v_x>); the mean and standard error over runs."""
@@ -207,4 +226,5 @@ def features(F, geo) -> dict:
             "t1_near": t1["near"], "t1_near_downstream": t1["downstream"],
             "extent_up": (ext["up"], nan), "extent_down": (ext["down"], nan),
             "plug_fraction": (plug_fraction(F, geo), nan),
-            "strain_level": strain_level(F, geo), "t1_per_travel": t1_per_travel(F, geo)}
+            "strain_level": strain_level(F, geo), "t1_per_travel": t1_per_travel(F, geo),
+            "t1_half_distance": t1_half_distance(F, geo)}
