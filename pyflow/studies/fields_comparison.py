@@ -15,6 +15,7 @@ import argparse
 import json
 import math
 import sys
+import warnings
 
 import numpy as np
 
@@ -80,8 +81,12 @@ def draw_comparison(rows, fig=None):
     """Every feature against f_ext, one line per (geometry, delta, b); returns the
     Figure (matplotlib, no pyplot)."""
     from matplotlib.figure import Figure
-    fig = fig or Figure(figsize=(13, 9), dpi=120)
-    axs = fig.subplots(3, 3).ravel()
+    cols = 4
+    rows_n = -(-len(ff.FEATURES) // cols)
+    fig = fig or Figure(figsize=(16, 3.2 * rows_n), dpi=110)
+    axs = fig.subplots(rows_n, cols).ravel()
+    for ax in axs[len(ff.FEATURES):]:
+        ax.set_visible(False)
     for key, rr in _lines(rows).items():
         f = [r["f_ext"] for r in rr]
         label = f"{key[0]}, delta = {key[1]:g}, b = {key[2]:g}"
@@ -113,8 +118,9 @@ def centre_lines(paths, select: dict, spacing: float = 1.0) -> dict:
                 geo = rr[0].geometry
                 p = ff.centre_profile(F, geo)
                 rows = ff.centre_rows(F, geo)
-                uxx = np.nanmean(F.strain[rows, :, 0, 0], axis=0) if len(rows) > 1 \
-                    else F.strain[rows[0], :, 0, 0]
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)   # closed boxes
+                    uxx = np.nanmean(F.strain[rows, :, 0, 0], axis=0)
                 out.setdefault(_geometry_name(rr[0].params), []).append(
                     (rr[0].params.f_ext, p["x"], p["v"], p["v_err"], uxx))
     return {k: sorted(v, key=lambda t: t[0]) for k, v in out.items()}
