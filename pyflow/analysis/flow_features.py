@@ -72,7 +72,8 @@ def centre_profile(F, geo, far: float = 2.0) -> dict:
     imposed upstream); the runs' mean and its standard error at the distances
     x - x_obs of the boxes' centres (NaN where fewer than half the runs, or fewer than
     two, have disks in the box: an emptied wake).  'far' is that far-field v_x over
-    <v_x>, the mean over the open area (its mean and standard error)."""
+    <v_x>, the mean over the open area, and 'v_far' the far-field v_x itself (each
+    with its mean and standard error)."""
     rows = centre_rows(F, geo)
     line = F.per_run["velocity"][..., 0][:, rows, :].mean(axis=1)       # (runs, nx)
     x = F.x - geo.centre[0]
@@ -85,7 +86,8 @@ def centre_profile(F, geo, far: float = 2.0) -> dict:
         enough = n >= max(2, (len(rel) + 1) // 2)
         mean = np.where(enough, np.nanmean(rel, axis=0), np.nan)
         se = np.nanstd(rel, axis=0, ddof=1) / np.sqrt(np.where(n > 1, n, np.nan))
-    return {"x": x, "v": mean, "v_err": se, "far": _mean_se(v_far / _run_means_vx(F))}
+    return {"x": x, "v": mean, "v_err": se, "far": _mean_se(v_far / _run_means_vx(F)),
+            "v_far": _mean_se(v_far)}
 
 
 def overshoot(F, geo) -> dict:

@@ -130,35 +130,37 @@ def _edges(c, step):
 
 
 def profiles(F, geo) -> dict:
-    """The profiles the figure draws: along the centre line (the row of boxes
-    holding y = L_y / 2) and across the channel (the column holding the obstacle's
-    centre x = L_x / 2): v_x / <v_x> and U_xx with their errors, NaN where a box is
-    closed.  <v_x> is the mean over the open boxes."""
-    cx, cy = geo.centre
-    iy = min(int(cy / F.spacing[1]), len(F.y) - 1)
-    ix = min(int(cx / F.spacing[0]), len(F.x) - 1)
+    """The profiles the figure draws: v_x over the far-field centre-line velocity
+    v_far (pyflow.analysis.flow_features.centre_profile: the same numbers as the
+    comparison's) along the centre line, and across the channel (the column holding
+    the obstacle's centre x = L_x / 2) over the same v_far; U_xx along both, with the
+    errors, NaN where a box is closed."""
+    from ..analysis.flow_features import centre_profile, centre_rows
+    p = centre_profile(F, geo)
+    v_far = p["v_far"][0]
+    rows = centre_rows(F, geo)
+    ix = min(int(geo.centre[0] / F.spacing[0]), len(F.x) - 1)
     vx, vxe = F.velocity[..., 0], F.velocity_err[..., 0]
-    mean = float(np.nanmean(vx))
     uxx, uxxe = F.strain[..., 0, 0], F.strain_err[..., 0, 0]
-    return {"mean_vx": mean,
-            "along": {"x": F.x - cx, "v": vx[iy] / mean, "v_err": vxe[iy] / abs(mean),
-                      "uxx": uxx[iy], "uxx_err": uxxe[iy]},
-            "across": {"y": F.y, "v": vx[:, ix] / mean, "v_err": vxe[:, ix] / abs(mean),
+    return {"v_far": v_far,
+            "along": {"x": p["x"], "v": p["v"], "v_err": p["v_err"],
+                      "uxx": uxx[rows].mean(axis=0), "uxx_err": uxxe[rows].max(axis=0)},
+            "across": {"y": F.y, "v": vx[:, ix] / v_far, "v_err": vxe[:, ix] / abs(v_far),
                        "uxx": uxx[:, ix], "uxx_err": uxxe[:, ix]}}
 
 
 def draw_profiles(ax_along, ax_across, F, geo):
-    """v_x / <v_x> (left axis) and U_xx (right axis) along the centre line and
+    """v_x / v_far (left axis) and U_xx (right axis) along the centre line and
     across the channel at the obstacle."""
     pr = profiles(F, geo)
     for ax, key, coord, label in ((ax_along, "along", "x", f"x - x_obs {L_UNIT}"),
                                   (ax_across, "across", "y", f"y {L_UNIT}")):
         p = pr[key]
         ax.errorbar(p[coord], p["v"], yerr=p["v_err"], fmt="o-", ms=3, color="C0",
-                    label=r"$v_x/\langle v_x\rangle$")
+                    label=r"$v_x/v_{\rm far}$")
         ax.axhline(1.0, color="C0", lw=0.6, ls=":")
         ax.set_xlabel(label)
-        ax.set_ylabel(r"$v_x / \langle v_x \rangle$", color="C0")
+        ax.set_ylabel(r"$v_x / v_{\rm far}$", color="C0")
         tw = ax.twinx()
         tw.errorbar(p[coord], p["uxx"], yerr=p["uxx_err"], fmt="s--", ms=3, color="C3")
         tw.set_ylabel(r"$U_{xx}$", color="C3")
