@@ -1,6 +1,7 @@
 """How often a finished SLURM job of runs/slurm_ensemble.sh fails to end, and why.
 
-    python tools/finalize_hang.py --jobs 50 [--unbounded] [--grace 30] [--dir DIR]
+    python tools/finalize_hang.py --jobs 50 [--unbounded [--no-final-barrier]]
+        [--grace 30] [--dir DIR] [--json OUT.json]
 
 Starts the one-node SLURM of tests/slurm_local.py, then submits the project's batch
 script (srun --mpi=pmi2, 2 ranks) on a small study (8 tasks of N = 100), one job at a
@@ -9,7 +10,8 @@ seconds after its store became final (rank 0's closing report in the job's log, 
 ranks' output unbuffered); the tool then dumps every rank's Python and native stacks
 (py-spy, in the venv) into DIR/hang-JOB.txt and cancels the job.  --unbounded runs the ranks without
 the exit deadline (pyflow.ensemble.driver.run_ensemble with bounded_exit=False, as
-before the deadline existed), to measure the rate of the hang itself; without it the
+before the deadline existed), to measure the rate of the hang itself, and
+--no-final-barrier also without the barrier that precedes MPI_Finalize; without it the
 command line's guard is in force, and a job whose watchdog fired shows "Timeout" in
 its log.  Prints one line per job and the counts; --json writes them.
 """
@@ -55,7 +57,25 @@ args = sys.argv[1:]
 if args[:2] == ["-m", "pyflow.ensemble"] and args[2:3] not in (["summary"], ["tasks"], ["check"]):
     from pyflow import _threads
     import argparse
+    from pyflow.ensemble import driver
     from pyflow.ensemble.driver import run_ensemble
+    if {no_barrier}:           # the ranks go to MPI_Finalize as each is done
+        world = driver.mpi_world
+
+        class _NoFinalBarrier:
+            def __init__(self, c):
+                self._c = c
+
+            def __getattr__(self, k):
+                return getattr(self._c, k)
+
+            def Barrier(self):
+                pass
+
+        def mpi_world():
+            c, M = world()
+            return (_NoFinalBarrier(c) if M is not None else c), M
+        driver.mpi_world = mpi_world
     ap = argparse.ArgumentParser()
     ap.add_argument("config"); ap.add_argument("-o"); ap.add_argument("--log-every", type=float)
     a = ap.parse_args(args[2:])
@@ -120,6 +140,9 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--jobs", type=int, default=50)
     ap.add_argument("--unbounded", action="store_true")
+    ap.add_argument("--no-final-barrier", action="store_true",
+                    help="with --unbounded: without the barrier before MPI_Finalize too "
+                         "(as before the batch round added it)")
     ap.add_argument("--grace", type=float, default=30.0)
     ap.add_argument("--dir", default="finalize_hang")
     ap.add_argument("--json")
@@ -132,7 +155,8 @@ def main(argv=None) -> int:
         venv = d / "unbounded_venv"
         (venv / "bin").mkdir(parents=True, exist_ok=True)
         w = venv / "bin" / "python"
-        w.write_text(UNBOUNDED.format(py=VENV / "bin" / "python"))
+        w.write_text(UNBOUNDED.format(py=VENV / "bin" / "python",
+                                      no_barrier=bool(a.no_final_barrier)))
         w.chmod(0o755)
     cluster = slurm_local.LocalSlurm(cpus=2).start()
     rows = []
