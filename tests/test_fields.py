@@ -136,6 +136,9 @@ def test_a_two_disk_contact_gives_its_stress():
     assert np.allclose(F.stress[0, 0], expect, rtol=1e-12, atol=0)
     assert F.pressure[0, 0] == pytest.approx(-0.5 * np.trace(expect), rel=1e-12)
     assert F.pressure[0, 0] > 0
+    dev = expect - 0.5 * np.trace(expect) * np.eye(2)
+    assert np.allclose(F.deviatoric[0, 0], dev, rtol=1e-12, atol=1e-18)
+    assert np.allclose(F.deviatoric_friction[0, 0], 0.0)          # b = 0
 
 
 @pytest.fixture(scope="module")

@@ -25,7 +25,8 @@ On a grid of boxes over the channel (x periodic), each run's steady snapshots
 - d2min_rate: the D2min of pyflow.analysis.d2min of each disk between consecutive
   snapshots (at its position at the first), summed, per area and time;
 - stress: the contacts' virial over the box, sigma = -(1/A) sum r_ij (x) f_ij (the
-  engine's sign: Simulation.stress; compression negative), pressure P = -tr(sigma)/2;
+  engine's sign: Simulation.stress; compression negative), pressure P = -tr(sigma)/2
+  and the deviatoric stress sigma + P I;
   stress_friction the same of the friction forces -b (v_i - v_j) of the contacts when
   b > 0 (velocities solved at the snapshot as the run solves them).  Each contact
   counts in the box of its midpoint; the walls' and the obstacle's forces are not in it.
@@ -51,7 +52,8 @@ __all__ = ["Grid", "Fields", "RunSums", "open_area", "run_sums", "combine", "cel
 
 #: the fields of a Fields record (each also as <name>_err)
 FIELD_NAMES = ("density", "area_fraction", "velocity", "texture", "strain", "t1_rate",
-               "d2min_rate", "stress", "pressure", "stress_friction", "pressure_friction")
+               "d2min_rate", "stress", "pressure", "deviatoric", "stress_friction",
+               "pressure_friction", "deviatoric_friction")
 
 
 @dataclass(frozen=True)
@@ -314,9 +316,20 @@ def _per_run(s: RunSums, area: np.ndarray, min_links: float = 1.0) -> dict:
             "d2min_rate": s.d2min / (a * tpair),
             "stress": sig,
             "pressure": -0.5 * (sig[:, 0, 0] + sig[:, 1, 1]),
+            "deviatoric": _deviatoric(sig),
             "stress_friction": sig_f,
             "pressure_friction": -0.5 * (sig_f[:, 0, 0] + sig_f[:, 1, 1]),
+            "deviatoric_friction": _deviatoric(sig_f),
         }
+
+
+def _deviatoric(sig):
+    """sigma - (tr sigma / 2) I of (..., 2, 2) tensors."""
+    tr = 0.5 * (sig[..., 0, 0] + sig[..., 1, 1])
+    out = sig.copy()
+    out[..., 0, 0] -= tr
+    out[..., 1, 1] -= tr
+    return out
 
 
 def combine(sums: list, grid: Grid, geo, min_open: float = 0.25,
