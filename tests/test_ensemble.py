@@ -614,3 +614,35 @@ def test_a_hanging_mpi_finalize_cannot_keep_the_process_alive():
     assert "Timeout" in r.stderr and time.time() - t0 < 60
     from pyflow.ensemble.driver import finalize_within
     assert finalize_within(lambda: None, 0, 1.0) == 0
+
+
+def test_a_rank_held_before_the_final_barrier_cannot_keep_the_job_alive(tmp_path):
+    """The final barrier under the exit deadline: rank 0 stands for a rank that never
+    reaches it (its closing report blocks, holding the GIL), so rank 1 waits in the
+    barrier; with the deadlines shortened to 3 s, rank 1's watchdog ends it (exit 1,
+    a Timeout traceback) and mpirun ends the job, instead of both waiting forever."""
+    (tmp_path / "c.toml").write_text(TINY)
+    script = tmp_path / "held.py"
+    script.write_text(
+        "import re, sys\n"
+        "from pyflow import _threads\n"
+        "from pyflow.ensemble import driver\n"
+        "driver.WORKER_EXIT_DEADLINE = driver.FINALIZE_DEADLINE = 3.0\n"
+        "from mpi4py import MPI\n"
+        "if MPI.COMM_WORLD.Get_rank() == 0:\n"
+        "    def _report(out, code, quiet):\n"
+        "        print('held', flush=True)\n"
+        "        while True:\n"
+        "            re.match(r'(a+)+$', 'a' * 64 + 'b')\n"
+        "    driver._report = _report\n"
+        "sys.exit(driver.main(['c.toml', '-o', 's.h5']))\n")
+    t0 = time.time()
+    r = subprocess.run([MPIRUN, "-n", "2", sys.executable, str(script)], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300)
+    assert "held" in r.stdout, r.stdout + r.stderr
+    assert r.returncode != 0 and "Timeout" in r.stderr, (r.returncode, r.stderr[-2000:])
+    assert time.time() - t0 < 120
+    from pyflow import store
+    from pyflow.ensemble.config import parse_config
+    with store.open(tmp_path / "s.h5") as ens:       # the store was final before the hold
+        assert len(ens) == len(parse_config(TINY).tasks())

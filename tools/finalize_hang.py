@@ -85,10 +85,14 @@ os.execv("{py}", ["{py}"] + args)
 """
 
 
-def _final(log: Path) -> bool:
+def _final(log: Path, stop: bool = False) -> bool:
     """Rank 0 has printed the closing report (the flow-fraction plot is its last line,
-    written after the store is final and before the final barrier and MPI_Finalize)."""
-    return log.exists() and "flow-fraction plot" in log.read_text(errors="replace")
+    written after the store is final and before the final barrier and MPI_Finalize);
+    stop: the ranks have said they stopped on the signal."""
+    if not log.exists():
+        return False
+    text = log.read_text(errors="replace")
+    return "stopped by SIGTERM" in text if stop else "flow-fraction plot" in text
 
 
 def _dump(cluster, jid: str, out: Path) -> None:
@@ -104,11 +108,15 @@ def _dump(cluster, jid: str, out: Path) -> None:
     out.write_text("\n".join(text))
 
 
-def one_job(cluster, d: Path, i: int, venv: Path, grace: float) -> dict:
+def one_job(cluster, d: Path, i: int, venv: Path, grace: float, stop: bool = False) -> dict:
     out = d / f"s{i}.h5"
-    env = dict(cluster.env, VENV=str(venv), CONFIG="study.toml", OUT=out.name, LOG_EVERY="0",
-               SRUN_MPI="pmi2", STOP_MARGIN="20", PYTHONUNBUFFERED="1")
-    r = subprocess.run(["sbatch", "--parsable", "--ntasks=2", "--time=10",
+    # stop: a study too long for the job; the script's own clock sends SIGTERM to the
+    # ranks about 12 s in (a one-minute limit less STOP_MARGIN = 48 s), they checkpoint
+    # and stop, and the job must end: the resubmit chain's path
+    env = dict(cluster.env, VENV=str(venv), CONFIG="long.toml" if stop else "study.toml",
+               OUT=out.name, LOG_EVERY="0", SRUN_MPI="pmi2",
+               STOP_MARGIN="48" if stop else "20", PYTHONUNBUFFERED="1")
+    r = subprocess.run(["sbatch", "--parsable", "--ntasks=2", "--time=1" if stop else "--time=10",
                         str(REPO / "runs" / "slurm_ensemble.sh")], cwd=d, env=env,
                        capture_output=True, text=True, timeout=60)
     if r.returncode != 0:
@@ -120,7 +128,7 @@ def one_job(cluster, d: Path, i: int, venv: Path, grace: float) -> dict:
         state = info.get("JobState")
         if state in TERMINAL:
             break
-        if final_at is None and _final(d / f"pyflow-{jid}.log"):
+        if final_at is None and _final(d / f"pyflow-{jid}.log", stop):
             final_at = time.time()
         if final_at is not None and time.time() - final_at > grace:
             hung = True
@@ -132,7 +140,8 @@ def one_job(cluster, d: Path, i: int, venv: Path, grace: float) -> dict:
             "seconds": round(time.time() - t0, 1),
             "after_final": None if final_at is None else round(time.time() - final_at, 1),
             "hung": hung, "watchdog": "Timeout (" in log,
-            "complete": "the study is complete" in log}
+            "complete": "the study is complete" in log,
+            "said_next": "the study is not complete" in log}
 
 
 def main(argv=None) -> int:
@@ -143,6 +152,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-final-barrier", action="store_true",
                     help="with --unbounded: without the barrier before MPI_Finalize too "
                          "(as before the batch round added it)")
+    ap.add_argument("--stop", action="store_true", help="jobs stopped by their time "
+                    "budget (SIGTERM to the ranks, checkpoint, exit) instead of complete")
     ap.add_argument("--grace", type=float, default=30.0)
     ap.add_argument("--dir", default="finalize_hang")
     ap.add_argument("--json")
@@ -150,6 +161,7 @@ def main(argv=None) -> int:
     d = Path(a.dir).resolve()
     d.mkdir(parents=True, exist_ok=True)
     (d / "study.toml").write_text(STUDY)
+    (d / "long.toml").write_text(STUDY.replace("t_max = 20000.0", "t_max = 400000.0"))
     venv = VENV
     if a.unbounded:            # a venv whose python is the wrapper (the script runs $VENV/bin/python)
         venv = d / "unbounded_venv"
@@ -162,7 +174,7 @@ def main(argv=None) -> int:
     rows = []
     try:
         for i in range(a.jobs):
-            row = one_job(cluster, d, i, venv, a.grace)
+            row = one_job(cluster, d, i, venv, a.grace, a.stop)
             rows.append(row)
             print(json.dumps(row), flush=True)
     finally:
