@@ -52,13 +52,8 @@ def parse_xyz(text: str) -> list[dict]:
 
 
 @pytest.fixture(scope="module")
-def bulk_store(tmp_path_factory):
-    d = tmp_path_factory.mktemp("export")
-    (d / "b.toml").write_text(BULK)
-    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "b.toml", "-o", "b.h5"],
-                       cwd=d, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    return d / "b.h5"
+def bulk_store(ensemble_store):
+    return ensemble_store(BULK)
 
 
 def test_bulk_box_export_is_periodic_in_x_and_y(bulk_store, tmp_path):
@@ -158,13 +153,8 @@ CHANNEL = BULK.replace("walls = false\n", "").replace("N = 100", "N = 120")
 
 
 @pytest.fixture(scope="module")
-def channel_store(tmp_path_factory):
-    d = tmp_path_factory.mktemp("export_channel")
-    (d / "c.toml").write_text(CHANNEL)
-    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "c.toml", "-o", "c.h5"],
-                       cwd=d, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    return d / "c.h5"
+def channel_store(ensemble_store):
+    return ensemble_store(CHANNEL)
 
 
 def test_the_export_carries_the_walls_and_the_obstacle(channel_store, tmp_path):

@@ -202,10 +202,7 @@ def test_density_in_boxes_cut_by_boundaries_is_not_diluted():
     assert np.all(np.isnan(F.density[F.open_fraction < 0.2]))
 
 
-@pytest.fixture(scope="module")
-def flow_store(tmp_path_factory):
-    d = tmp_path_factory.mktemp("fields")
-    (d / "c.toml").write_text("""
+FLOW = """
 [model]
 N = 300
 phi = 1.2
@@ -220,11 +217,12 @@ snapshot_every = 10.0
 checkpoint_every = 500.0
 [arrest]
 window = 100.0
-""")
-    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "c.toml", "-o", "s.h5"],
-                       cwd=d, capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
-    return d / "s.h5"
+"""
+
+
+@pytest.fixture(scope="module")
+def flow_store(ensemble_store):
+    return ensemble_store(FLOW)
 
 
 def test_one_snapshot_pair_equals_the_single_pair_analyses(flow_store):

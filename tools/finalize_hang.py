@@ -28,24 +28,13 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "tests"))
 
 import slurm_local  # noqa: E402
+import test_slurm  # noqa: E402
 
 VENV = Path(sys.prefix)
-STUDY = """
-[model]
-N = 100
-phi = 1.2
-sigma_obs = 3.0
-f_ext = [3e-3, 1e-2]
-[run]
-realizations = 4
-t_max = 20000.0
-seed = 11
-energy_every = 10.0
-snapshot_times = []
-checkpoint_every = 5000.0
-[arrest]
-window = 500.0
-"""
+# the batch tests' study (tests/test_slurm.py), 8 tasks of 2e5 steps instead of 24 of 4e5
+STUDY = test_slurm.STUDY.replace("realizations = 12", "realizations = 4").replace(
+    "t_max = 40000.0", "t_max = 20000.0").replace(
+    "snapshot_times = [0.0, 20000.0, 40000.0]", "snapshot_times = []")
 TASKS = 8
 TERMINAL = {"COMPLETED", "FAILED", "CANCELLED", "TIMEOUT", "NODE_FAIL", "OUT_OF_MEMORY"}
 

@@ -23,15 +23,16 @@ def new_axes(ax=None, wide: bool = True):
     return fig, fig.add_subplot()
 
 
-def channel(ax, geo) -> None:
-    """Walls and the obstacle's force disk (geo: pyflow.engine.geometry.Geometry)."""
+def channel(ax, geo, zorder: float = 0) -> None:
+    """Walls and the obstacle's force disk (geo: pyflow.engine.geometry.Geometry),
+    beneath the particles (zorder 0) or over a map (a higher zorder)."""
     from matplotlib.patches import Circle, Rectangle
     L_x, L_y = geo.box
     if not geo.periodic_y and geo.w > 0:
         for y0 in (0.0, L_y - geo.w):
-            ax.add_patch(Rectangle((0, y0), L_x, geo.w, color="0.6", zorder=0, lw=0))
+            ax.add_patch(Rectangle((0, y0), L_x, geo.w, color="0.6", zorder=zorder, lw=0))
     if geo.sigma_obs > 0:
-        ax.add_patch(Circle(geo.centre, geo.sigma_obs / 2, color="0.45", zorder=0))
+        ax.add_patch(Circle(geo.centre, geo.sigma_obs / 2, color="0.45", zorder=zorder))
     ax.set_xlim(0, L_x)
     ax.set_ylim(0, L_y)
     ax.set_aspect("equal")

@@ -54,16 +54,8 @@ def _masked(a):
 
 
 def _boundaries(ax, geo):
-    """The channel's frame, then the walls and the obstacle over the maps (the maps'
-    closed boxes are blank beneath them)."""
-    from matplotlib.patches import Circle, Rectangle
-    channel(ax, geo)
-    L_x, L_y = geo.box
-    if not geo.periodic_y and geo.w > 0:
-        for y0 in (0.0, L_y - geo.w):
-            ax.add_patch(Rectangle((0, y0), L_x, geo.w, color="0.6", zorder=3, lw=0))
-    if geo.sigma_obs > 0:
-        ax.add_patch(Circle(geo.centre, geo.sigma_obs / 2, color="0.45", zorder=3))
+    """The walls and the obstacle over the maps (their closed boxes blank beneath)."""
+    channel(ax, geo, zorder=3)
 
 
 def draw_velocity(ax, F, geo, scale=None):
