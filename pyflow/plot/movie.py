@@ -133,14 +133,7 @@ def _frames(rec, every):
             k += 1
 
 
-def movie(store_path, task: str, out, color: str = "speed", fps: float = 25.0,
-          dpi: float = 100.0, every: int = 1, r_cut: float | None = None, dr: float = 0.2,
-          progress: bool = True) -> dict:
-    """Write the movie of `task` to `out` (see the module docstring); returns
-    {'frames', 'fps', 'duration', 'encoder', 'path'}."""
-    from matplotlib.collections import EllipseCollection
-    from matplotlib.figure import Figure
-    out = Path(out)
+def _check(color, fps, every, dpi) -> None:
     if color not in COLORS:
         raise PlotError(f"--color {color!r}: one of {', '.join(COLORS)}")
     if not (isinstance(fps, (int, float)) and 1 <= fps <= 120):
@@ -149,85 +142,109 @@ def movie(store_path, task: str, out, color: str = "speed", fps: float = 25.0,
         raise PlotError(f"--every {every!r}: allowed range integer >= 1")
     if not (isinstance(dpi, (int, float)) and 20 <= dpi <= 600):
         raise PlotError(f"--dpi {dpi!r}: allowed range 20 to 600")
+
+
+class _Scene:
+    """The figure drawn once (axes, labels, boundaries, colour bar) and each frame's
+    disks and time stamp drawn over its saved background (blitting)."""
+
+    def __init__(self, geo, d, color: str, dpi: float, label: str):
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.collections import EllipseCollection
+        from matplotlib.figure import Figure
+        self.L_x, L_y = geo.box
+        self.color, self.label = color, label
+        fig = Figure(figsize=(8.0, max(2.2, 8.0 * L_y / self.L_x + 0.9)), dpi=dpi)
+        self.ax = fig.add_axes((0.07, 0.12, 0.82, 0.76))
+        channel(self.ax, geo)
+        # every disk and its copies one period to each side: a collection of fixed size
+        # whose offsets move (the axes clip the copies outside the box)
+        n = len(d)
+        self.coll = EllipseCollection(np.tile(d, 3), np.tile(d, 3), np.zeros(3 * n),
+                                      units="xy", offsets=np.zeros((3 * n, 2)),
+                                      offset_transform=self.ax.transData, linewidths=0.15,
+                                      edgecolors="k")
+        if color == "neighbor-change":
+            from matplotlib.colors import ListedColormap
+            self.coll.set_cmap(ListedColormap(["#1f77b4", "#d62728"]))
+            self.coll.set_clim(0, 1)
+        else:
+            self.coll.set_cmap("viridis" if color == "speed" else "magma")
+            self.coll.set_clim(*((0.0, 2.0) if color == "speed" else (-5.0, 0.0)))
+            cax = fig.add_axes((0.91, 0.12, 0.015, 0.76))
+            fig.colorbar(self.coll, cax=cax).set_label(
+                r"$|v| \zeta / f_{\rm ext}$" if color == "speed"
+                else r"$\log_{10} D^2_{\rm min}$ [$\bar\sigma^2$]")
+        self.ax.add_collection(self.coll)
+        self.stamp = self.ax.set_title("", fontsize=9)
+        self.canvas = FigureCanvasAgg(fig)
+        self.coll.set_animated(True)
+        self.stamp.set_animated(True)
+        self.canvas.draw()
+        self.background = self.canvas.copy_from_bbox(fig.bbox)
+        self.size = self.canvas.get_width_height()
+
+    def frame(self, frame, values) -> bytes:
+        """The RGBA bytes of one frame coloured by values."""
+        t, pos, _, _ = frame
+        x = np.mod(pos[:, 0], self.L_x)
+        self.coll.set_offsets(np.concatenate(
+            [np.column_stack([x + s, pos[:, 1]]) for s in (0.0, self.L_x, -self.L_x)]))
+        self.coll.set_array(np.tile(values, 3))
+        self.stamp.set_text(f"{self.label}: t = {t:g} {T_UNIT}, colour: {self.color}; "
+                            f"lengths {L_UNIT}")
+        self.canvas.restore_region(self.background)
+        self.ax.draw_artist(self.coll)
+        self.ax.draw_artist(self.stamp)
+        return bytes(self.canvas.buffer_rgba())
+
+
+def _open_task(store_path, task: str, every: int):
+    """(open Ensemble, record, frame count), refusing a task without 2 frames."""
     try:
         ens = store.open(store_path)
     except (OSError, store.StoreError) as exc:
         raise PlotError(f"cannot read {store_path}: {exc}") from None
+    if task not in ens:
+        ens.close()
+        raise PlotError(f"task {task!r} is not in {ens.path} (it has {len(ens)} tasks, "
+                        f"e.g. {ens.task_ids[:3]})")
+    rec = ens[task]
+    n_snap = len(rec.snapshot_times)
+    n_frames = (n_snap + every - 1) // every
+    if n_frames < 2:
+        ens.close()
+        raise PlotError(f"task {task} has {n_snap} snapshots: a movie needs 2 frames or "
+                        "more (set [run] snapshot_every, or a smaller --every)")
+    return ens, rec, n_frames
+
+
+def movie(store_path, task: str, out, color: str = "speed", fps: float = 25.0,
+          dpi: float = 100.0, every: int = 1, r_cut: float | None = None, dr: float = 0.2,
+          progress: bool = True) -> dict:
+    """Write the movie of `task` to `out` (see the module docstring); returns
+    {'frames', 'fps', 'duration', 'encoder', 'path'}."""
+    from tqdm import tqdm
+    out = Path(out)
+    _check(color, fps, every, dpi)
+    ens, rec, n_frames = _open_task(store_path, task, every)
     with ens:
-        if task not in ens:
-            raise PlotError(f"task {task!r} is not in {ens.path} (it has {len(ens)} tasks, "
-                            f"e.g. {ens.task_ids[:3]})")
-        rec = ens[task]
-        n_snap = len(rec.snapshot_times)
-        n_frames = (n_snap + every - 1) // every
-        if n_frames < 2:
-            raise PlotError(f"task {task} has {n_snap} snapshots: a movie needs 2 frames or "
-                            "more (set [run] snapshot_every, or a smaller --every)")
-        geo, d, p = rec.geometry, rec.final.diameters, rec.params
-        L_x, L_y = geo.box
-        fig = Figure(figsize=(8.0, max(2.2, 8.0 * L_y / L_x + 0.9)), dpi=dpi)
-        ax = fig.add_axes((0.07, 0.12, 0.82, 0.76))
-        channel(ax, geo)
-        # every disk and its copies one period to each side: a collection of fixed size
-        # whose offsets move (the axes clip the copies outside the box)
-        n = len(d)
-        coll = EllipseCollection(np.tile(d, 3), np.tile(d, 3), np.zeros(3 * n), units="xy",
-                                 offsets=np.zeros((3 * n, 2)), offset_transform=ax.transData,
-                                 linewidths=0.15, edgecolors="k")
-        if color == "neighbor-change":
-            from matplotlib.colors import ListedColormap
-            coll.set_cmap(ListedColormap(["#1f77b4", "#d62728"]))
-            coll.set_clim(0, 1)
-        else:
-            coll.set_cmap("viridis" if color == "speed" else "magma")
-            coll.set_clim(*((0.0, 2.0) if color == "speed" else (-5.0, 0.0)))
-            cax = fig.add_axes((0.91, 0.12, 0.015, 0.76))
-            fig.colorbar(coll, cax=cax).set_label(
-                r"$|v| \zeta / f_{\rm ext}$" if color == "speed"
-                else r"$\log_{10} D^2_{\rm min}$ [$\bar\sigma^2$]")
-        ax.add_collection(coll)
-        stamp = ax.set_title("", fontsize=9)
-        # blitting: the axes, labels and boundaries drawn once; each frame restores
-        # them and draws the disks and the time stamp
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        canvas = FigureCanvasAgg(fig)
-        coll.set_animated(True)
-        stamp.set_animated(True)
-        canvas.draw()
-        background = canvas.copy_from_bbox(fig.bbox)
-        size = canvas.get_width_height()
-        enc = _Encoder(out, fps, n_frames, size)
-
-        def draw(frame, values):
-            t, pos, _, _ = frame
-            x = np.mod(pos[:, 0], L_x)
-            xy = np.concatenate([np.column_stack([x + s, pos[:, 1]]) for s in (0.0, L_x, -L_x)])
-            coll.set_offsets(xy)
-            coll.set_array(np.tile(values, 3))
-            stamp.set_text(f"{task}: t = {t:g} {T_UNIT}, colour: {color}; lengths {L_UNIT}")
-            canvas.restore_region(background)
-            ax.draw_artist(coll)
-            ax.draw_artist(stamp)
-            enc.add(bytes(canvas.buffer_rgba()))
-
-        from tqdm import tqdm
+        geo, p = rec.geometry, rec.params
+        scene = _Scene(geo, rec.final.diameters, color, dpi, task)
+        enc = _Encoder(out, fps, n_frames, scene.size)
         bar = tqdm(total=n_frames, unit="frame", disable=not progress, desc=out.name)
-        written = 0
+        written, first, prev = 0, None, None
         try:
-            prev = None
-            for k, fr in enumerate(_frames(rec, every)):
-                if k == 0:
+            for fr in _frames(rec, every):
+                if first is None:              # drawn with the motion to the second
                     first = fr
                     if r_cut is None and color != "speed":
                         r_cut = float(neighbour_distance(fr[1], geo))
-                elif k == 1:
-                    v = frame_values(color, first, fr, geo, p, r_cut, dr)
-                    draw(first, v)
-                    draw(fr, v)
-                    written += 2
-                    bar.update(2)
-                else:
-                    draw(fr, frame_values(color, prev, fr, geo, p, r_cut, dr))
+                    prev = fr
+                    continue
+                v = frame_values(color, prev, fr, geo, p, r_cut, dr)
+                for f in ((first, fr) if written == 0 else (fr,)):
+                    enc.add(scene.frame(f, v))
                     written += 1
                     bar.update(1)
                 prev = fr
