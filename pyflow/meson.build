@@ -22,6 +22,7 @@ py.install_sources(
     'analysis/ensemble.py',
     'analysis/fields.py',
     'analysis/flow_features.py',
+    'analysis/grid.py',
     'analysis/flow.py',
     'analysis/neighbors.py',
     'analysis/rdf.py',
