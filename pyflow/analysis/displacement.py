@@ -16,6 +16,13 @@ def displacements(r0, r1, box, image0=None, image1=None, periodic_y: bool = Fals
     With the stored image counts (snapshots/image, and image_y in the bulk box) the
     displacement is exact whatever its size; without them it is correct while every
     component is below half the periodic side.
+
+    >>> import numpy as np
+    >>> r0 = np.array([[9.5, 1.0]]); r1 = np.array([[0.5, 1.2]])   # across x = L_x = 10
+    >>> displacements(r0, r1, (10.0, 4.0)).round(12).tolist()
+    [[1.0, 0.2]]
+    >>> displacements(r0, r1, (10.0, 4.0), image0=[0], image1=[2]).round(12).tolist()
+    [[11.0, 0.2]]
     """
     box, periodic_y = resolve(box, periodic_y)
     r0, r1 = as_positions(r0, "r0"), as_positions(r1, "r1")

@@ -59,7 +59,15 @@ FIELD_NAMES = ("density", "area_fraction", "velocity", "texture", "strain", "t1_
 
 def strain_of_texture(M: np.ndarray) -> np.ndarray:
     """U = (log M - log(sqrt(det M)) I) / 2 of symmetric positive (..., 2, 2) textures
-    (NaN where M is not positive definite)."""
+    (NaN where M is not positive definite).
+
+    >>> import numpy as np
+    >>> U = strain_of_texture(np.diag([1.21, 1 / 1.21]))    # a stretch by 1.1 along x
+    >>> np.allclose(U, np.diag([np.log(1.1), -np.log(1.1)]))
+    True
+    >>> np.allclose(strain_of_texture(3.0 * np.eye(2)), 0)   # isotropic: no strain
+    True
+    """
     M = np.asarray(M, dtype=np.float64)
     out = np.full(M.shape, np.nan)
     ok = np.all(np.isfinite(M), axis=(-2, -1))

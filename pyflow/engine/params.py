@@ -77,6 +77,16 @@ class Params:
     Raises ValueError naming the parameter, its value and the allowed range for
     any invalid field (NaN and infinities included).  Conditions that involve the
     sample (the obstacle fitting the channel) are checked when the box is built.
+
+    >>> p = Params(phi=1.2, f_ext=1e-3)
+    >>> p.N, p.delta, p.sigma_obs, p.alpha
+    (900, 0.15, 10.0, 2.5)
+    >>> p.replace(delta=0.001).delta
+    0.001
+    >>> Params(phi=-1.0)
+    Traceback (most recent call last):
+    ...
+    ValueError: phi = -1.0 is invalid: allowed range phi > 0
     """
 
     N: int = 900

@@ -431,6 +431,14 @@ class Simulation:
         With sample_every = k > 0, measures every state whose global step is a
         multiple of k (the current one included if not yet sampled) and returns them
         as Samples; the trajectory is the same bits with or without sampling.
+
+        >>> from pyflow import Params, Simulation
+        >>> sim = Simulation(Params(N=100, sigma_obs=3.0), seed=1)
+        >>> s = sim.run(1000, sample_every=100)
+        >>> len(s.t), sim.step, bool(s.t[-1] == sim.time)
+        (11, 1000, True)
+        >>> bool(s.energy[-1] < s.energy[0])     # relaxing from the Poisson start
+        True
         """
         nsteps = _count("nsteps", nsteps, 0)
         k = _count("sample_every", sample_every, 0)

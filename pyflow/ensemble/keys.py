@@ -135,7 +135,14 @@ def find(query: str) -> list[Key]:
 
 
 def explain(query: str) -> str:
-    """The text `pyflow config --explain` prints; ValueError naming the known keys."""
+    """The text `pyflow config --explain` prints; ValueError naming the known keys.
+
+    >>> print(explain("run.t_max"))
+    [run] t_max  (float)
+      the runs' length
+      allowed: > 0, whole steps of dt
+      default: required    unit: t0
+    """
     hits = find(query)
     if not hits:
         names = ", ".join(sorted({k.name for k in KEYS}))
