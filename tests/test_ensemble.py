@@ -581,8 +581,8 @@ def test_a_second_term_during_the_clean_stop_and_a_stopped_rank_lose_nothing(lon
             os.kill(pid, signal.SIGTERM)
         except ProcessLookupError:     # it had already stopped
             pass
-    p.communicate(timeout=120)
-    assert p.returncode == 143, p.returncode
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 143, (p.returncode, err[-3000:])
     assert not list(store.parts_dir(d / "term2.h5").glob("*.tmp*"))
     r = run_cli(["long.toml", "-o", "term2.h5"], np_=2, cwd=d)
     assert r.returncode == 0, r.stderr

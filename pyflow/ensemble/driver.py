@@ -559,6 +559,7 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
             if bounded_exit:                    # the barrier and Finalize: bounded
                 exit_deadline(WORKER_EXIT_DEADLINE)
             comm.Barrier()           # see below
+            _drain(comm, MPI)
             return code
         if not quiet and cfg.search is not None:
             sp = cfg.search
@@ -582,12 +583,28 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
             if bounded_exit:                      # the store is final: bounded from here
                 exit_deadline(FINALIZE_DEADLINE)
             comm.Barrier()
+            _drain(comm, MPI)
         return code
     finally:
         if lock is not None:
             lock.release()
         for s, h in previous.items():
             signal.signal(s, h)
+
+
+def _drain(comm, MPI) -> None:
+    """Receive and drop the messages nobody will read: after a stop (a second SIGTERM
+    during the clean stop, under load) a worker's last request or result can still be
+    unmatched at rank 0, and MPI_Finalize then fails ("Communicator being freed has 1
+    unmatched message(s)"): exit code 1 for a run that stopped cleanly (reproduced
+    under mpirun with two busy loops on the cores, 4 runs in 4).  After the final
+    barrier every rank has passed its last send, and the probes drive MPI's progress
+    on what they delivered, so one probe loop finds them."""
+    if MPI is None:
+        return
+    status = MPI.Status()
+    while comm.Iprobe(source=MPI.ANY_SOURCE, tag=MPI.ANY_TAG, status=status):
+        comm.recv(source=status.Get_source(), tag=status.Get_tag())
 
 
 def _report(out: Path, code: int, quiet: bool) -> int:
