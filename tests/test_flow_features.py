@@ -44,6 +44,9 @@ def test_overshoot_extent_and_plug_of_a_prescribed_bump():
     expect = np.mean(vx[:, 5, ix] / far) - 1
     o = ff.overshoot(F, GEO)
     assert o["value"] == pytest.approx(expect, rel=1e-12)
+    means = np.array([np.sum(np.where(area > 0, v * area, 0)) / area.sum() for v in vx])
+    om = ff.overshoot(F, GEO, over="mean")
+    assert om["value"] == pytest.approx(np.mean(vx[:, 5, ix] / means) - 1, rel=1e-12)
     assert o["at"] == pytest.approx(3.5)
     assert o["err"] < 0.01
     ext = ff.perturbed_extent(F, GEO)

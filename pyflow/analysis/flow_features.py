@@ -5,7 +5,8 @@
 - overshoot: the largest v_x / v_far - 1 on the centre line downstream of the
   obstacle (the "negative wake"; within half the way to the periodic image), v_far
   the centre line's velocity farthest from the obstacle (the analogue of the velocity
-  the experiments impose upstream), and its distance from the obstacle's edge;
+  the experiments impose upstream), and its distance from the obstacle's edge; also
+  over the open area's mean velocity <v_x> (overshoot_vs_mean);
 - fore_aft: the asymmetry (down - up) / (down + up) of a field between the boxes
   of a ring around the obstacle downstream (x > x_obs) and their mirror images
   upstream (the strain as its magnitude |U| = sqrt(U_xx^2 + U_xy^2), U traceless);
@@ -36,7 +37,7 @@ __all__ = ["features", "overshoot", "fore_aft", "t1_concentration", "perturbed_e
            "FEATURES"]
 
 #: the keys of features(), in the order the tables show them
-FEATURES = ("far_field", "overshoot", "overshoot_at", "strain_fore_aft", "t1_fore_aft",
+FEATURES = ("far_field", "overshoot", "overshoot_at", "overshoot_vs_mean", "strain_fore_aft", "t1_fore_aft",
             "t1_near", "t1_near_downstream", "extent_up", "extent_down", "plug_fraction",
             "strain_level", "t1_per_travel", "t1_half_distance")
 
@@ -86,25 +87,30 @@ def centre_profile(F, geo, far: float = 2.0) -> dict:
         enough = n >= max(2, (len(rel) + 1) // 2)
         mean = np.where(enough, np.nanmean(rel, axis=0), np.nan)
         se = np.nanstd(rel, axis=0, ddof=1) / np.sqrt(np.where(n > 1, n, np.nan))
+        rel_m = line / _run_means_vx(F)[:, None]
+        mean_m = np.where(enough, np.nanmean(rel_m, axis=0), np.nan)
+        se_m = np.nanstd(rel_m, axis=0, ddof=1) / np.sqrt(np.where(n > 1, n, np.nan))
     return {"x": x, "v": mean, "v_err": se, "far": _mean_se(v_far / _run_means_vx(F)),
-            "v_far": _mean_se(v_far)}
+            "v_far": _mean_se(v_far), "v_mean": mean_m, "v_mean_err": se_m}
 
 
-def overshoot(F, geo) -> dict:
+def overshoot(F, geo, over: str = "far") -> dict:
     """The largest v_x / v_far - 1 downstream of the obstacle on the centre line (v_far:
     the far-field centre-line velocity, centre_profile), within half the way from the
     obstacle's edge to the point farthest from it (beyond, the line runs towards the
     next image's upstream side), its standard error and its distance from the
-    obstacle's edge."""
+    obstacle's edge.  over="mean": v_x / <v_x> - 1 instead (<v_x> the open area's
+    mean velocity, the issue's first definition; in a narrow channel the fast gaps
+    raise <v_x> above the centre line's far field)."""
     p = centre_profile(F, geo)
+    v, e = (p["v"], p["v_err"]) if over == "far" else (p["v_mean"], p["v_mean_err"])
     R = geo.sigma_obs / 2
     reach = R + 0.5 * (geo.box[0] / 2 - R)
-    down = (p["x"] > R) & (p["x"] <= reach) & np.isfinite(p["v"])
+    down = (p["x"] > R) & (p["x"] <= reach) & np.isfinite(v)
     if not np.any(down):
         return {"value": float("nan"), "err": float("nan"), "at": float("nan")}
-    k = np.flatnonzero(down)[np.argmax(p["v"][down])]
-    return {"value": float(p["v"][k] - 1), "err": float(p["v_err"][k]),
-            "at": float(p["x"][k] - R)}
+    k = np.flatnonzero(down)[np.argmax(v[down])]
+    return {"value": float(v[k] - 1), "err": float(e[k]), "at": float(p["x"][k] - R)}
 
 
 def _ring(F, geo, width):
@@ -218,12 +224,14 @@ def t1_per_travel(F, geo) -> tuple:
 def features(F, geo) -> dict:
     """{FEATURES key: (value, standard error)} (errors NaN where a feature has none)."""
     o = overshoot(F, geo)
+    om = overshoot(F, geo, over="mean")
     t1 = t1_concentration(F, geo)
     ext = perturbed_extent(F, geo)
     sa, ta = fore_aft(F, geo, "strain"), fore_aft(F, geo, "t1_rate")
     nan = float("nan")
     return {"far_field": centre_profile(F, geo)["far"],
             "overshoot": (o["value"], o["err"]), "overshoot_at": (o["at"], nan),
+            "overshoot_vs_mean": (om["value"], om["err"]),
             "strain_fore_aft": (sa["value"], sa["err"]), "t1_fore_aft": (ta["value"], ta["err"]),
             "t1_near": t1["near"], "t1_near_downstream": t1["downstream"],
             "extent_up": (ext["up"], nan), "extent_down": (ext["down"], nan),
