@@ -514,3 +514,20 @@ def test_the_centre_line_figure_draws_centre_profile(flow_store):
     assert np.allclose(drawn.get_xdata(), p["x"])
     assert np.allclose(drawn.get_ydata(), p["v"], equal_nan=True)
     assert fc.centre_lines([flow_store], {"b": 5.0}) == {}
+
+
+def test_the_movie_command_says_when_the_gif_goes_through_pillow(flow_store, tmp_path):
+    # a PATH without ffmpeg: the command says so before it starts, and still writes it
+    import os
+    from pathlib import Path
+    from PIL import Image
+    bindir = tmp_path / "bin"
+    bindir.mkdir()
+    env = dict(os.environ, PATH=f"{bindir}:{Path(sys.executable).parent}")
+    out = tmp_path / "p.gif"
+    r = subprocess.run([sys.executable, "-m", "pyflow.plot", "movie", str(flow_store),
+                        "c0000_r0000", "-o", str(out), "--every", "10", "--quiet"],
+                       capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr
+    assert "ffmpeg was not found: writing the .gif through Pillow" in r.stderr
+    assert "encoded by Pillow" in r.stdout and Image.open(out).n_frames == 10

@@ -37,6 +37,11 @@ def _movie(ap, a) -> int:
         a.store.append(a.task)
     if len(a.store) != 2 or not a.output:
         ap.error("movie STORE.h5 TASK -o OUT.mp4|OUT.gif is required")
+    import shutil
+    if shutil.which("ffmpeg") is None and str(a.output).lower().endswith(".gif"):
+        print("pyflow.plot: ffmpeg was not found: writing the .gif through Pillow, which "
+              "keeps every frame in memory until the end (apt-get install ffmpeg streams "
+              "them)", file=sys.stderr)
     try:
         r = movie(a.store[0], a.store[1], a.output, color=a.color, fps=a.fps,
                   dpi=100.0 if a.dpi is None else a.dpi, every=a.every, r_cut=a.r_cut,
