@@ -12,6 +12,9 @@ import pytest
 
 from test_ensemble import TINY, run_cli
 
+# end-to-end runs: `pytest -m "not slow"` leaves this file out
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 VENV = Path(sys.executable).parents[1]
 

@@ -68,6 +68,7 @@ def test_study_list_and_unknown_study():
     assert r.returncode == 2 and "unknown study 'nothing'" in r.stderr
 
 
+@pytest.mark.slow
 def test_run_summary_tasks_check_on_a_tiny_config(tmp_path):
     (tmp_path / "c.toml").write_text(TINY)
     r = run("run", "c.toml", "-o", "s.h5", cwd=tmp_path)

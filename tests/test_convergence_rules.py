@@ -22,6 +22,9 @@ from pyflow.ensemble.arrest import ArrestRule
 from pyflow.ensemble.reading_time import cells_at, record_at, records_at
 from pyflow.ensemble.summary import cell_summaries, critical_forces, summary_table
 
+# end-to-end runs: `pytest -m "not slow"` leaves this file out
+pytestmark = pytest.mark.slow
+
 # at f_ext = 1e-5 the runs arrest at different times, at 3e-3 they flow (asserted below)
 SCAN = """
 [model]
@@ -69,6 +72,7 @@ def _stored(path):
         return {r.task_id: (r.status, r.arrest_time) for r in ens}
 
 
+@pytest.mark.slow
 def test_a_looser_rule_read_from_the_traces_equals_a_run_made_with_it(stores):
     """Task by task, the verdict and arrest time read under a looser rule from the
     strict store equal those the looser rule recorded when it ran; so do the cells'
@@ -299,6 +303,7 @@ QUICK_DT = SCAN.format(**STRICT).replace("f_ext = [1e-5, 3e-3]",
                                          "f_ext = [1e-5, 3e-2]\ndt = [0.1, 0.05, 0.025]")
 
 
+@pytest.mark.slow
 def test_quick_far_from_f_c_no_verdict_changes_with_dt(tmp_path):
     """The issue's qualitative fact on a small system: at drives far below and far above
     the threshold, Euler at dt = 0.1, 0.05, 0.025 and Heun at 0.05 never disagree on
@@ -355,7 +360,6 @@ import warnings  # noqa: E402
 
 from pyflow.engine.stability import LAM_EFF, hessian, rate_max  # noqa: E402
 from pyflow.studies.contact_stability import measure_cell  # noqa: E402
-
 
 def test_the_contacts_hessian_is_the_hessian_without_the_boundaries():
     """hessian(boundaries=False) equals the full Hessian of the same state with the

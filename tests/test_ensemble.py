@@ -314,6 +314,7 @@ def _start_and_wait_for_checkpoint(d, out):
 
 
 @pytest.mark.parametrize("sig,name", [(signal.SIGTERM, "SIGTERM"), (signal.SIGINT, "SIGINT")])
+@pytest.mark.slow
 def test_signal_checkpoints_and_resume_is_bit_identical(long_reference, sig, name):
     d, ref = long_reference
     out = f"{name}.h5"
@@ -335,6 +336,7 @@ def test_signal_checkpoints_and_resume_is_bit_identical(long_reference, sig, nam
     assert_same(ref, task_arrays(d / out))
 
 
+@pytest.mark.slow
 def test_sigkill_loses_only_work_since_checkpoint(long_reference):
     d, ref = long_reference
     p = _start_and_wait_for_checkpoint(d, "kill.h5")
@@ -548,8 +550,12 @@ def test_one_rank_lost_ends_the_job_and_the_resume_names_its_task(long_reference
     pid = _rank_pid(p.pid, 1)
     assert pid is not None, "rank 1 not found"
     running = store.layout.running_file(d / "lost.h5")
-    held = json.loads(running.read_text())["ranks"]
-    assert "1" in held
+    # wait until rank 1 holds a task (it may be between two when the first checkpoint
+    # appears); bounded by the run itself
+    t0 = time.time()
+    while "1" not in json.loads(running.read_text())["ranks"]:
+        assert p.poll() is None and time.time() - t0 < 120, "rank 1 never held a task"
+        time.sleep(0.01)
     os.kill(pid, signal.SIGKILL)
     t0 = time.time()
     p.communicate(timeout=120)                       # bounded: not a hang
@@ -563,6 +569,7 @@ def test_one_rank_lost_ends_the_job_and_the_resume_names_its_task(long_reference
     assert_same(ref, task_arrays(d / "lost.h5"))
 
 
+@pytest.mark.slow
 def test_a_second_term_during_the_clean_stop_and_a_stopped_rank_lose_nothing(long_reference):
     """Two SIGTERMs 20 ms apart to every rank (the second arrives during the clean stop:
     checkpoints and the index being written), then a resume; and a rank SIGSTOPped for 2 s and

@@ -431,6 +431,7 @@ def test_snapshot_chunks_stream_the_snapshots(flow_store):
     assert np.array_equal(np.concatenate([p.t for p in parts]), whole.t)
 
 
+@pytest.mark.slow
 def test_the_movie_has_a_frame_per_snapshot_and_draws_the_scene(flow_store, tmp_path):
     out = tmp_path / "flow.mp4"
     r = subprocess.run([sys.executable, "-m", "pyflow.plot", "movie", str(flow_store),

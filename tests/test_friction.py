@@ -651,6 +651,7 @@ def b_scan(tmp_path_factory):
     return d
 
 
+@pytest.mark.slow
 def test_b_is_scanned_through_run_store_summary_and_figures(b_scan):
     """b scanned with f_ext, and alone: every task ran its own b (the solve's
     iterations are in its traces exactly when b > 0), the summary has one row per

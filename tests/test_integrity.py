@@ -99,6 +99,7 @@ def test_a_damaged_task_file_is_named_checked_and_recomputed(tiny, damage):
     assert run_cli(["check", out.name], cwd=d).returncode == 0
 
 
+@pytest.mark.slow
 def test_a_damaged_checkpoint_resumes_from_the_last_intact_segment(long_reference):
     """SIGKILL in flight, then flipped bytes in the newest segment of a task with two
     or more: the rerun sets that segment aside, continues from the one before, and

@@ -237,6 +237,7 @@ def _running_store(d: Path, out: str):
     raise AssertionError("the run wrote no task and checkpoint")
 
 
+@pytest.mark.slow
 def test_second_run_is_refused_even_with_force_and_changes_nothing(tmp_path):
     d = tmp_path
     (d / "long.toml").write_text(LONG)

@@ -259,6 +259,7 @@ def test_snapshot_figures_default_to_a_flowing_task_and_name_an_arrested_one(arr
     assert "c0000_r0000 (arrested at t = " in title
 
 
+@pytest.mark.slow
 def test_pooling_refuses_one_realization_run_twice(tiny, tmp_path):
     """Two stores made with the same seed hold the same realizations (same seed, same
     diameters): pooling them would count each run twice."""

@@ -43,6 +43,7 @@ def _reads(where, store, out):
     assert r.returncode == 0 and "3 frame(s)" in r.stdout, r.stdout + r.stderr
 
 
+@pytest.mark.slow
 def test_a_read_only_store_reads_and_refuses_to_be_written(made, tmp_path):
     d, src = made
     ro = tmp_path / "ro"

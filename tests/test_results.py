@@ -53,6 +53,7 @@ def _mpirun():
 
 
 @pytest.mark.parametrize("study", results.STUDIES)
+@pytest.mark.slow
 def test_quick_study_shows_the_papers_qualitative_facts(study, tmp_path):
     """The CI-sized variant of each study, run for real on 2 ranks (about a minute for
     the yield drag, less for the others): every check must pass."""
@@ -69,6 +70,7 @@ def test_quick_study_shows_the_papers_qualitative_facts(study, tmp_path):
     assert len(lines) == want and all(ln.startswith("PASS") for ln in lines)
 
 
+@pytest.mark.slow
 def test_checks_refuse_a_store_without_the_cells_they_need(tmp_path):
     cfg = ("[model]\nN = 120\nphi = 1.0\nsigma_obs = 3.0\nf_ext = [1e-3, 1e-2]\n[run]\n"
            "realizations = 1\nt_max = 200.0\nseed = 1\nenergy_every = 10.0\ncheckpoint_every = 100.0\n"

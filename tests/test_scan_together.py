@@ -15,6 +15,9 @@ from pyflow.ensemble.config import ConfigError, load_config, parse_config
 from pyflow.ensemble.driver import run_ensemble
 from pyflow.ensemble.summary import critical_forces, summary_table
 
+# end-to-end runs: `pytest -m "not slow"` leaves this file out
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 
 PAIRED = """
@@ -100,6 +103,7 @@ def paired(tmp_path_factory):
     return d
 
 
+@pytest.mark.slow
 def test_a_paired_scan_runs_summarises_and_draws(paired):
     """Fixed drives: every task ran its own (N, sigma_obs) pair (read with h5py from
     the particle count of its final state and its params), the summary has a row per

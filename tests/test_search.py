@@ -253,6 +253,7 @@ def test_undecided_counts_as_flowing_and_failures_are_left_out():
 @pytest.mark.parametrize("width,lapse,searches,screen", [
     (0.0, 0.0, 1000, None), (0.05, 0.0, 1000, None), (0.0, 0.03, 300, None),
     (0.0, 0.0, 1000, 4), (0.05, 0.0, 1000, 4), (0.0, 0.03, 300, 4)])
+@pytest.mark.slow
 def test_the_interval_covers_the_true_f_c_in_at_least_93_percent(width, lapse, searches,
                                                                  screen):
     """Seeded searches on an oracle (no kernel): a probit in log10 f_ext of known centre
@@ -301,6 +302,7 @@ def _record(path):
                 for s in ens.searches]
 
 
+@pytest.mark.slow
 def test_one_and_two_ranks_search_the_same_drives_bit_for_bit(searched):
     d, r1, r2 = searched
     a, b = task_arrays(d / "one.h5"), task_arrays(d / "two.h5")
@@ -423,6 +425,7 @@ ONE_LINE = SEARCH.replace("phi = [1.2, 1.4]", "phi = 1.4")
 
 
 @pytest.mark.parametrize("np_", [2, 3])
+@pytest.mark.slow
 def test_runs_chosen_ahead_keep_the_ranks_busy_and_change_nothing(searched, np_):
     """One line: while a probe's last runs are in flight the idle ranks start the probe
     its most likely outcome decides; the drives, f_c and every array are those of one
@@ -452,6 +455,7 @@ def _start(d, out, np_=2):
 
 
 @pytest.mark.parametrize("after", [2, 9])
+@pytest.mark.slow
 def test_killed_and_resumed_search_is_bit_for_bit(searched, after):
     """SIGKILL to the whole job once `after` task files exist (a probe in flight and
     decisions taken), then the same command: the same drives, f_c and arrays."""
@@ -483,6 +487,7 @@ def test_killed_and_resumed_search_is_bit_for_bit(searched, after):
     assert run_cli(["summary", out, "--counts"], cwd=d).stdout.split() == [str(n_total)] * 2
 
 
+@pytest.mark.slow
 def test_a_screened_search_is_bit_for_bit_on_one_and_two_ranks_and_after_a_kill(tmp_path):
     """[search] screen: the drives, the top-ups, f_c and every array are the same with
     1 and 2 ranks and after a SIGKILL and a resume; the record shows the screens."""
@@ -586,6 +591,7 @@ def test_any_order_of_verdicts_gives_the_same_search(width, screen, monkeypatch)
     assert adopted > 0 and cancelled > 0
 
 
+@pytest.mark.slow
 def test_a_search_over_a_method_scan_has_a_line_per_method(tmp_path):
     """[run] method = [euler, heun] with [search]: a line per method, each searched, the
     summary's lines and the record naming the method; both lines start from the same

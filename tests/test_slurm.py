@@ -23,6 +23,8 @@ import pytest
 import slurm_local
 from pyflow import store
 
+pytestmark = [pytest.mark.slurm, pytest.mark.slow]
+
 REPO = Path(__file__).resolve().parents[1]
 SLURM_SCRIPT = REPO / "runs" / "slurm_ensemble.sh"
 PBS_SCRIPT = REPO / "runs" / "pbs_ensemble.sh"
@@ -193,6 +195,7 @@ def first_and_second(cluster, tmp_path_factory):
     return d, (a, a_info, a_state_then), (b, b_info)
 
 
+@pytest.mark.slow
 def test_two_task_job_is_one_ensemble_equal_to_mpirun(first_and_second, reference):
     d, (a, info, _), _ = first_and_second
     text = job_log(d, a)
@@ -220,6 +223,7 @@ def test_second_job_on_the_same_store_is_refused(first_and_second, reference, cl
 
 # ---- (2): scancel --signal=TERM mid-run, then the same job again resumes ---------------
 
+@pytest.mark.slow
 def test_scancel_term_stops_cleanly_and_resubmission_resumes(cluster, reference, tmp_path):
     d = tmp_path
     # STOP_MARGIN: the script's own stop 40 s in, a bound on the job should a rank hang
@@ -260,6 +264,7 @@ def follow_chain(cluster, d, first) -> list[tuple[str, str, dict]]:
     return jobs
 
 
+@pytest.mark.slow
 def test_chain_completes_a_study_longer_than_a_job(cluster, chain_reference, tmp_path):
     # Each job computes for about 4 tasks' time on a rank (the pace measured just before,
     # at least 10 s): the study is 12 tasks a rank, so three or more jobs whatever the
@@ -294,6 +299,7 @@ def test_chain_completes_a_study_longer_than_a_job(cluster, chain_reference, tmp
     assert_same_store(ref, d / "chain.h5")
 
 
+@pytest.mark.slow
 def test_chain_stops_when_a_job_finishes_no_task(cluster, chain_reference, tmp_path):
     # the long task is 5 chain tasks of steps: a window of at most 2 of them (2 to 6 s)
     # cannot finish it at the pace measured
@@ -339,6 +345,7 @@ def _pbs_env(d: Path, jobid: str, **extra) -> dict:
     return env
 
 
+@pytest.mark.slow
 def test_pbs_script_stops_resubmits_and_resumes(chain_reference, tmp_path):
     # the chain's longer study: the 24 tasks of STUDY finished inside the first job's
     # 9 s on an idle machine (seen once in CI), and then nothing is left to stop

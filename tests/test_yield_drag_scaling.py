@@ -45,6 +45,7 @@ def paired(tmp_path_factory):
     return d / "p.h5"
 
 
+@pytest.mark.slow
 def test_rows_agree_with_the_summary_and_the_store(paired):
     rows = yds.scaling_rows(paired)
     assert [(r["N"], r["sigma_obs"]) for r in rows] == [(150, 2.5), (200, 3.0)]
