@@ -510,7 +510,8 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
                  bounded_exit: bool = False) -> int:
     """Run (or resume) the ensemble of `config` into `out` on every rank of COMM_WORLD;
     returns the exit code (0, EXIT_CONFIG, EXIT_SIGINT or EXIT_SIGTERM).  SIGINT and
-    SIGTERM stop the run cleanly; the handlers in force before are restored on return.
+    SIGTERM stop the run cleanly; the handlers in force before are restored on return
+    (with bounded_exit, the command line's, the run's stay to the process's exit).
     extend: `config` may differ from the stored one by a larger [run] t_max; the runs
     that were flowing or undecided continue to it (pyflow/ensemble/extend.py).
     bounded_exit (the command line): the final barrier runs under exit_deadline, so a
@@ -588,8 +589,13 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
     finally:
         if lock is not None:
             lock.release()
-        for s, h in previous.items():
-            signal.signal(s, h)
+        if not bounded_exit:
+            # a library caller gets its handlers back; the command line keeps these
+            # to its exit, so that a late TERM (a batch system's second one) cannot kill
+            # a rank whose run has ended: its exit code stays the run's, and the exit
+            # deadline bounds the exit
+            for s, h in previous.items():
+                signal.signal(s, h)
 
 
 def _drain(comm, MPI) -> None:
