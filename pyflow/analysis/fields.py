@@ -307,9 +307,16 @@ def _velocity_solver(params, diameters):
     if params.b <= 0:
         return None
     from ..engine.simulation import Simulation
+    sim = {}
 
     def velocities(pos):
-        return Simulation.at(params, pos, diameters, stability="off").velocities()
+        # one Simulation per run (its diameters and box); each snapshot sets positions
+        # (which also clears the solve's history: every solve starts from rest)
+        if "s" not in sim:
+            sim["s"] = Simulation.at(params, pos, diameters, stability="off")
+        else:
+            sim["s"].positions = pos
+        return sim["s"].velocities()
     return velocities
 
 
