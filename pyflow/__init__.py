@@ -7,9 +7,11 @@ The names below are imported on first use, so that the command-line entry points
 (python -m pyflow.ensemble, pyflow.bench) can pin BLAS threads before numpy loads.
 """
 __version__ = "0.1.0"
-__all__ = ["Params", "Simulation", "Samples", "SimulationError", "__version__"]
+__all__ = ["Params", "Numerics", "Monitor", "Simulation", "Samples", "SimulationError",
+           "__version__"]
 
 _LAZY = {"Params": "engine.params", "Simulation": "engine.simulation",
+         "Numerics": "engine.numerics", "Monitor": "engine.numerics",
          "Samples": "engine.simulation",
          "SimulationError": "engine.simulation"}
 

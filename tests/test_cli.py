@@ -1,6 +1,5 @@
 """The `pyflow` command (pyflow/cli.py) and the key reference behind
 `pyflow config --explain` (pyflow/ensemble/keys.py)."""
-import dataclasses
 import re
 import subprocess
 import sys
@@ -9,11 +8,8 @@ from pathlib import Path
 import pytest
 
 from pyflow import cli
-from pyflow.engine.params import Params
-from pyflow.engine.simulation import MONITOR_DEFAULTS
 from pyflow.ensemble import config as cfg
 from pyflow.ensemble import keys
-from pyflow.ensemble.arrest import ArrestRule
 
 ROOT = Path(__file__).resolve().parents[1]
 PYFLOW = str(Path(sys.executable).with_name("pyflow"))
@@ -110,34 +106,23 @@ def test_config_explain():
     assert r.returncode == 2 and "no config key 'phii'" in r.stderr and "phi" in r.stderr
 
 
-def test_the_key_reference_knows_the_parsers_keys_and_defaults():
-    known = {(k.table, k.name) for k in keys.KEYS}
-    parser = ({("model", f.name) for f in dataclasses.fields(Params)} | {("model", "scene")}
-              | {("run", k) for k in cfg._RUN_KEYS} | {("arrest", k) for k in cfg._ARREST_KEYS}
-              | {("monitor", k) for k in cfg._MONITOR_KEYS}
-              | {("search", k) for k in cfg._SEARCH_KEYS} | {("scan", "together")})
-    assert known == parser
-    by = {(k.table, k.name): k for k in keys.KEYS}
-    for f in dataclasses.fields(ArrestRule):
-        assert float(by[("arrest", f.name)].default) == f.default
-    for k, v in MONITOR_DEFAULTS.items():
-        assert float(by[("monitor", k)].default) == v
-    for k, v in cfg._SEARCH_DEFAULTS.items():
-        assert float(by[("search", k)].default) == v
-    for k, v in cfg._RUN_DEFAULTS.items():
-        if v is not None:
-            d = by[("run", k)].default
-            assert (d.strip('"') == v) if isinstance(v, str) else float(d) == v, k
-    p = Params()
-    for f in dataclasses.fields(Params):
-        d = by[("model", f.name)].default
-        v = getattr(p, f.name)
-        if v is None:
-            assert d == "-"
-        elif isinstance(v, bool):
-            assert d == str(v).lower()
-        else:
-            assert float(d) == v
+def test_the_key_reference_knows_the_parsers_keys():
+    """Every key the reference lists is one the parser takes (no 'unknown key'), and
+    a key it does not list is refused (the defaults: tests/test_schema.py)."""
+    import tomllib
+    base = tomllib.loads(cfg.DEFAULT_CONFIG)
+    listed = {(k.table, k.name) for k in keys.KEYS}
+    assert len(listed) == len(keys.KEYS) > 40
+    for table, name in sorted(listed) + [("run", "max_time"), ("arrest", "speed")]:
+        data = {t: dict(v) for t, v in base.items()}
+        data.setdefault(table, {})[name] = "probe"
+        text = "\n".join(f"[{t}]\n" + "".join(f"{k} = {v!r}\n".replace("'", '"')
+                                            for k, v in body.items())
+                         for t, body in data.items())
+        with pytest.raises(cfg.ConfigError) as exc:
+            cfg.parse_config(text)
+        unknown = "unknown key" in str(exc.value)
+        assert unknown == ((table, name) not in listed), (table, name, str(exc.value))
 
 
 def test_docs_carry_the_generated_key_table():

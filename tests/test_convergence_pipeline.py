@@ -437,7 +437,8 @@ def test_single_method_string_and_stores_made_before(pair, tmp_path):
     assert json.loads(canonical(cfg))["method"] == "heun"      # the form stores hold
     assert json.loads(canonical(parse_config(SHORT)))["method"] == "euler"
     for bad in ("'rk4'", "[]", '["euler", "euler"]', "[1]", '["euler", "rk4"]'):
-        with pytest.raises(ConfigError, match=r"\[run\] method = .*allowed 'euler', 'heun'"):
+        with pytest.raises(ConfigError, match=r"\[run\] method = .* is invalid: allowed range "
+                           "'euler', 'heun'"):
             parse_config(SHORT.replace("seed = 5", f"seed = 5\nmethod = {bad}"))
     # a store whose records lack the method (written before): the config's, or 'euler'
     d, short, _ = pair

@@ -4,7 +4,8 @@ import importlib
 
 import pytest
 
-MODULES = ["pyflow.engine.params", "pyflow.engine.simulation", "pyflow.analysis.displacement",
+MODULES = ["pyflow.schema", "pyflow.engine.params", "pyflow.engine.numerics",
+           "pyflow.engine.simulation", "pyflow.analysis.displacement",
            "pyflow.analysis.fields", "pyflow.ensemble.keys"]
 
 

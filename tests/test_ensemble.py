@@ -360,7 +360,7 @@ def test_unstable_task_is_recorded_and_others_go_on(tmp_path):
                                                        "eps = [1.0, 1e4]\ndt = 0.5"))
     r = run_cli(["refused.toml", "-o", "r.h5"], cwd=tmp_path)
     assert r.returncode == 2 and "[model] dt = 0.5 is at or above the stability bound" in \
-        r.stderr and "safe value is 0.1" in r.stderr
+        r.stderr and "safe value is dt = 0.1" in r.stderr
     (tmp_path / "u.toml").write_text(cfg)
     r = run_cli(["u.toml", "-o", "u.h5"], np_=2, cwd=tmp_path)
     # the study finishes, says which tasks did not and why, and exits with 3

@@ -81,7 +81,7 @@ def test_bad_search_values_are_refused_naming_the_key(text, key):
 def test_bad_search_config_touches_nothing(tmp_path):
     (tmp_path / "bad.toml").write_text(_edit("runs = 3", "runs = 0"))
     r = run_cli(["bad.toml", "-o", "bad.h5"], cwd=tmp_path)
-    assert r.returncode == 2 and "[search] runs = 0: allowed range >= 1" in r.stderr
+    assert r.returncode == 2 and "[search] runs = 0 is invalid: allowed range runs >= 1" in r.stderr
     assert not (tmp_path / "bad.h5").exists()
 
 

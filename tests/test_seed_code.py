@@ -162,7 +162,7 @@ def test_scene_presets_in_a_config():
     seed = cfg.cells[1]
     assert (seed.sigma_obs_force, seed.pair_image_y, seed.boundary_substep) == (5.0, True, True)
     assert pyflow.Params(sigma_obs_force=4.0).scene == "custom"
-    with pytest.raises(ConfigError, match="scene = 'seed-code': allowed"):
+    with pytest.raises(ConfigError, match="scene = 'seed-code' is invalid: allowed"):
         parse_config(base.format(model='scene = "seed-code"'))
     with pytest.raises(ConfigError, match="give the scene or its switches, not both"):
         parse_config(base.format(model='scene = "seed_code"\npair_image_y = false'))

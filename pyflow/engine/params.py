@@ -23,38 +23,15 @@ parameter set's identity, so seeds and stores made before they existed stay vali
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, fields
 from typing import Any
 
+from ..schema import InvalidValue, check_record, key, rule
+
 __all__ = ["Params", "ALLOWED"]
 
-# (field, test, allowed range as told to the user)
-_RULES = {
-    "N": (lambda v: v >= 1, "an integer N >= 1"),
-    "phi": (lambda v: v > 0, "phi > 0"),
-    "delta": (lambda v: v >= 0, "delta >= 0"),
-    "gamma": (lambda v: v > 0, "gamma > 0"),
-    "w": (lambda v: v >= 0, "w >= 0"),
-    "sigma_obs": (lambda v: v >= 0, "sigma_obs >= 0 (0: no obstacle)"),
-    "K": (lambda v: v >= 0, "K >= 0"),
-    "alpha": (lambda v: v > 1, "alpha > 1"),
-    "f_ext": (lambda v: True, "any finite f_ext"),
-    "dt": (lambda v: v > 0, "dt > 0"),
-    "zeta": (lambda v: v > 0, "zeta > 0"),
-    "eps": (lambda v: v > 0, "eps > 0"),
-    "walls": (lambda v: True, "True (the channel) or False (a bulk box periodic in y)"),
-    "sigma_obs_force": (lambda v: v >= 0, "sigma_obs_force >= 0, or absent (= sigma_obs)"),
-    "pair_image_y": (lambda v: True, "True or False (seed-code scene: pairs see y images)"),
-    "boundary_substep": (lambda v: True, "True or False (seed-code scene: walls and "
-                                         "obstacle as a sub-step)"),
-    "b": (lambda v: v >= 0, "b >= 0 (0: no bubble-bubble friction, the paper's model)"),
-    "cg_tol": (lambda v: 0 < v < 1, "0 < cg_tol < 1 (relative residual of the friction "
-                                    "solve; 1e-8 recommended, docs/accuracy.md)"),
-}
-
 #: each field's allowed range as the errors tell it (pyflow config --explain shows it)
-ALLOWED = {name: rule[1] for name, rule in _RULES.items()}
+ALLOWED: dict[str, str] = {}     # filled from the fields' rules below Params
 
 #: the seed-code switches and their defaults (the paper's model); at these values they
 #: are left out of a parameter set's identity, so seeds and stores made before the
@@ -74,8 +51,9 @@ EXTENSION_DEFAULTS = {"b": 0.0, "cg_tol": 1e-8}
 class Params:
     """Parameters of one simulation; every field defaults to the paper's value.
 
-    Raises ValueError naming the parameter, its value and the allowed range for
-    any invalid field (NaN and infinities included).  Conditions that involve the
+    Raises InvalidValue (a ValueError; .key names the field) with the parameter, its
+    value and the allowed range for any invalid field (NaN and infinities included);
+    each field's rule is its metadata (pyflow.schema).  Conditions that involve the
     sample (the obstacle fitting the channel) are checked when the box is built.
 
     >>> p = Params(phi=1.2, f_ext=1e-3)
@@ -86,56 +64,56 @@ class Params:
     >>> Params(phi=-1.0)
     Traceback (most recent call last):
     ...
-    ValueError: phi = -1.0 is invalid: allowed range phi > 0
+    pyflow.schema.InvalidValue: phi = -1.0 is invalid: allowed range phi > 0
     """
 
-    N: int = 900
-    phi: float = 1.2
-    delta: float = 0.15
-    gamma: float = 3.0
-    w: float = 0.5
-    sigma_obs: float = 10.0
-    K: float = 10.0
-    alpha: float = 2.5
-    f_ext: float = 1e-3
-    dt: float = 0.1
-    zeta: float = 1.0
-    eps: float = 1.0
-    walls: bool = True
-    sigma_obs_force: float | None = None
-    pair_image_y: bool = False
-    boundary_substep: bool = False
-    b: float = 0.0
-    cg_tol: float = 1e-8
+    N: int = key(900, "int", lo=1, allowed="an integer N >= 1", doc="number of disks")
+    phi: float = key(1.2, lo=0.0, lo_open=True, doc=(
+        "packing fraction: the disks' area over the area open to centres (the channel "
+        "minus the walls' layers and the obstacle); sets L_y"))
+    delta: float = key(0.15, lo=0.0, unit="sigma-bar", doc=(
+        "polydispersity: the standard deviation of the diameters (mean 1)"))
+    gamma: float = key(3.0, lo=0.0, lo_open=True, doc="aspect ratio L_x / L_y of the channel")
+    w: float = key(0.5, lo=0.0, unit="sigma-bar", doc=(
+        "thickness of the walls' harmonic layers at the top and bottom"))
+    sigma_obs: float = key(10.0, lo=0.0, allowed="sigma_obs >= 0 (0: no obstacle)",
+                           unit="sigma-bar", doc="diameter of the circular obstacle at the "
+                                                 "centre")
+    K: float = key(10.0, lo=0.0, unit="eps / sigma-bar^2", doc=(
+        "stiffness of the harmonic walls and obstacle"))
+    alpha: float = key(2.5, lo=1.0, lo_open=True, doc=(
+        "exponent of the pair potential (eps/alpha)(1 - r/s_ij)^alpha: 2.5 Hertz, "
+        "2 harmonic"))
+    f_ext: float = key(1e-3, allowed="any finite f_ext", unit="eps / sigma-bar", doc=(
+        "the constant drive along x on every disk (replaced by [search] f_ext in a drive "
+        "search)"))
+    dt: float = key(0.1, lo=0.0, lo_open=True, unit="t0", doc="the Euler step")
+    zeta: float = key(1.0, lo=0.0, lo_open=True, unit="t0 eps / sigma-bar^2", doc=(
+        "the drag coefficient of zeta dr/dt = F"))
+    eps: float = key(1.0, lo=0.0, lo_open=True, unit="eps", doc=(
+        "the pair potential's energy scale"))
+    walls: bool = key(True, "bool", allowed="True (the channel) or False (a bulk box "
+                      "periodic in y)", doc="true: the channel; false: a bulk box periodic "
+                                            "in y (no walls)")
+    sigma_obs_force: float | None = key(
+        None, lo=0.0, optional=True, allowed="sigma_obs_force >= 0, or absent (= sigma_obs)",
+        unit="sigma-bar", doc="seed-code scene: the obstacle diameter in the force "
+                              "(sigma_obs still sizes the box)")
+    pair_image_y: bool = key(False, "bool", allowed="True or False (seed-code scene: pairs "
+                             "see y images)", doc="seed-code scene: pairs interact through "
+                                                  "the y boundary")
+    boundary_substep: bool = key(False, "bool", allowed="True or False (seed-code scene: "
+                                 "walls and obstacle as a sub-step)", doc=(
+        "seed-code scene: walls and obstacle as an Euler sub-step"))
+    b: float = key(0.0, lo=0.0, allowed="b >= 0 (0: no bubble-bubble friction, the paper's "
+                   "model)", unit="zeta", doc=(
+        "bubble-bubble viscous friction: b sum_j (v_i - v_j) over the contacts"))
+    cg_tol: float = key(1e-8, lo=0.0, hi=1.0, lo_open=True, hi_open=True, allowed=(
+        "0 < cg_tol < 1 (relative residual of the friction solve; 1e-8 recommended, "
+        "docs/accuracy.md)"), doc="relative residual of the friction solve (b > 0)")
 
     def __post_init__(self) -> None:
-        for fld in fields(self):
-            name, value = fld.name, getattr(self, fld.name)
-            test, allowed = _RULES[name]
-            if name in _BOOLS:
-                if not isinstance(value, bool):
-                    raise ValueError(f"{name} = {value!r} is invalid: allowed range {allowed}")
-                continue
-            if name == "sigma_obs_force" and value is None:
-                continue
-            if name == "N":
-                if isinstance(value, bool) or not isinstance(value, int):
-                    if isinstance(value, float) and value.is_integer():
-                        value = int(value)
-                        object.__setattr__(self, "N", value)
-                    else:
-                        raise ValueError(f"N = {value!r} is invalid: allowed range {allowed}")
-            else:
-                if isinstance(value, bool) or not isinstance(value, (int, float)):
-                    raise ValueError(f"{name} = {value!r} is invalid: allowed range {allowed}"
-                                     " (a real number)")
-                value = float(value)
-                object.__setattr__(self, name, value)
-                if not math.isfinite(value):
-                    raise ValueError(f"{name} = {value!r} is invalid: allowed range {allowed}"
-                                     " (finite)")
-            if not test(value):
-                raise ValueError(f"{name} = {value!r} is invalid: allowed range {allowed}")
+        check_record(self)                      # each field's rule (pyflow.schema)
         # settings equivalent to the paper's model are stored as the defaults, so they
         # share its identity (seed, resume check): not a change of physics
         if self.sigma_obs_force is not None and self.sigma_obs_force == self.sigma_obs:
@@ -143,13 +121,13 @@ class Params:
         if self.pair_image_y and not self.walls:       # the bulk box is periodic in y
             object.__setattr__(self, "pair_image_y", False)
         if self.boundary_substep and not self.walls:
-            raise ValueError("boundary_substep = True is invalid with walls = False: the "
-                             "seed code's sub-step belongs to its walled channel; allowed "
-                             "range walls = True")
+            raise InvalidValue("boundary_substep = True is invalid with walls = False: "
+                               "the seed code's sub-step belongs to its walled channel; "
+                               "allowed range walls = True", key="boundary_substep")
         if self.boundary_substep and self.b > 0:
-            raise ValueError(f"b = {self.b!r} is invalid with boundary_substep = True: the "
-                             "seed code's sub-step scheme has no friction solve; allowed "
-                             "range b = 0 there")
+            raise InvalidValue(f"b = {self.b!r} is invalid with boundary_substep = True: "
+                               "the seed code's sub-step scheme has no friction solve; "
+                               "allowed range b = 0 there", key="b")
 
     # ---- conversions -------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -191,3 +169,6 @@ class Params:
     def mode(self) -> int:
         """Pair-force path of the kernels: 1 Hertz (5/2), 2 harmonic (2), 0 general."""
         return 1 if self.alpha == 2.5 else 2 if self.alpha == 2.0 else 0
+
+
+ALLOWED.update({f.name: rule(f).range_text(f.name) for f in fields(Params)})

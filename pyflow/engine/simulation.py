@@ -9,7 +9,6 @@ in pyflow/engine/kernels.py.
 """
 from __future__ import annotations
 
-import math
 import warnings
 
 import numpy as np
@@ -18,21 +17,16 @@ from .geometry import accessible_area, channel_box, diameters, poisson_positions
 from .kernels import (CTR, EST, MEAS, MON, SAMPLE, SAMPLE_COLUMNS, PairList, Samples,
                       SimulationError, Status, cells, check_positions, check_state, forces,
                       friction, integrate, status_error)
+from .numerics import CG_MAXITER, METHODS, Monitor, Numerics  # noqa: F401 (re-exported)
 from .observables import total_energy
 from .params import Params
-from .stability import stability_bound
+from .stability import DRIVE_STEP_MAX, check_dt, stability_bound  # noqa: F401
 
 __all__ = ["Simulation", "Samples", "SimulationError", "SAMPLE_COLUMNS"]
 
 
 #: run-time monitor defaults (mean diameters; eps per particle); 0 switches one off
-MONITOR_DEFAULTS = {"wall_tol": 0.25, "obstacle_tol": 1.0, "energy_jump": 1.0}
-METHODS = {"euler": 1, "heun": 2}
-#: largest drive step f_ext dt / zeta (mean diameters) a run accepts under stability="error"
-DRIVE_STEP_MAX = 0.5
-#: iterations the friction solve may take in one step before the run stops (Status.CG);
-#: measured: at most ~60 at b / zeta = 10, cg_tol = 1e-12 (docs/benchmarks.md)
-CG_MAXITER = 1000
+MONITOR_DEFAULTS = Monitor().as_dict()
 
 
 class Simulation:
@@ -43,30 +37,32 @@ class Simulation:
     params : Params
     seed : int or numpy SeedSequence, seeds the numpy Generator that draws the
         diameters and then the Poisson initial positions.
-    skin : Verlet-list skin (numerical only: the trajectory is the same physics for
-        any skin; the default is the fastest measured for the paper's case).
-    method : 'euler' (the paper's) or 'heun' (second order, two force evaluations).
-    stability : 'error' (default) refuses a dt above the wall/obstacle bound 2 zeta/K
-        and warns above the contact estimate; 'warn' only warns; 'off' checks nothing.
-        See pyflow/engine/stability.py (friction does not relax the wall bound).
-    monitor : overrides of MONITOR_DEFAULTS (wall_tol, obstacle_tol, energy_jump),
-        checked at every sampled state; 0 switches one off.
-    cg_maxiter : bound on the friction solve's iterations per solve (b > 0 only); a
-        solve that does not reach params.cg_tol within it stops the run with
-        SimulationError cause 'cg'.
+    numerics : Numerics (skin, method, stability, cg_maxiter, monitor: see
+        pyflow.engine.numerics), the defaults when absent.
+    skin, method, stability, monitor, cg_maxiter : the same options one by one (each
+        given one replaces the numerics' field; monitor: a dict of overrides).  A
+        friction solve that does not reach params.cg_tol within cg_maxiter stops the
+        run with SimulationError cause 'cg'.
     """
 
-    def __init__(self, params: Params, seed=0, skin: float = 0.3, method: str = "euler",
-                 stability: str = "error", monitor: dict | None = None,
-                 cg_maxiter: int = CG_MAXITER):
+    def __init__(self, params: Params, seed=0, skin: float | None = None,
+                 method: str | None = None, stability: str | None = None,
+                 monitor: dict | None = None, cg_maxiter: int | None = None, *,
+                 numerics: Numerics | None = None):
         if not isinstance(params, Params):
             raise TypeError(f"params must be a pyflow.Params, got {type(params).__name__}")
-        mon = _check_options(skin, method, stability, monitor)
-        self.cg_maxiter = _count("cg_maxiter", cg_maxiter, 1)
+        num = numerics if numerics is not None else Numerics()
+        if not isinstance(num, Numerics):
+            raise TypeError(f"numerics must be a pyflow.Numerics, got {type(num).__name__}")
+        given = {k: v for k, v in (("skin", skin), ("method", method),
+                                   ("stability", stability), ("cg_maxiter", cg_maxiter))
+                 if v is not None}
+        if monitor is not None:
+            given["monitor"] = Monitor.of({**num.monitor.as_dict(), **dict(monitor)})
+        self.numerics = num = num.replace(**given) if given else num
         self.params = params
-        self.skin = float(skin)
-        self.method = method
-        self.monitor = mon
+        self.skin, self.method, self.cg_maxiter = num.skin, num.method, num.cg_maxiter
+        self.monitor = mon = num.monitor.as_dict()
         self._mon = MON.new(**mon)
         self._est = EST.new(energy=np.nan)        # no previous sample yet
         rng = np.random.default_rng(seed)
@@ -75,8 +71,8 @@ class Simulation:
         self._set_switches()
         self.stability = stability_bound(params, self._d, bool(self._walls),
                                          bool(self._obstacle))
-        if stability != "off":
-            self._check_dt(stability)
+        if num.stability != "off":
+            check_dt(params, self.stability, num.stability, stacklevel=3)
         n = params.N
         # kernel state, Fortran-ordered (N, 2): column 0 all x, column 1 all y
         self._x = np.asfortranarray(poisson_positions(params, self._box, rng))
@@ -143,38 +139,6 @@ class Simulation:
             warnings.warn(f"monitor obstacle_tol = {mon['obstacle_tol']!r} is not below the "
                           f"obstacle radius {sig_f / 2!r}: the obstacle-depth "
                           "monitor is off", RuntimeWarning, stacklevel=3)
-
-    def _check_dt(self, mode: str) -> None:
-        p, b = self.params, self.stability
-        if p.dt >= b["dt_wall"]:
-            msg = (f"dt = {p.dt!r} is at or above the stability bound of the harmonic walls "
-                   f"and obstacle, 2 zeta / K = {b['dt_wall']:.4g} (K = {p.K!r}; bubble-"
-                   f"bubble friction does not relax it: disks moving together feel none); "
-                   f"a safe value is dt = {0.5 * b['dt_wall']:.3g}")
-            if mode == "error":
-                raise ValueError(msg)
-            warnings.warn(msg, RuntimeWarning, stacklevel=3)
-        step = abs(p.f_ext) * p.dt / p.zeta
-        if step > DRIVE_STEP_MAX:
-            msg = (f"dt = {p.dt!r} with f_ext = {p.f_ext!r}: a free disk moves "
-                   f"f_ext dt / zeta = {step:.3g} mean diameters per step, more than "
-                   f"{DRIVE_STEP_MAX}: contacts and the obstacle are not resolved (disks can "
-                   f"step through the obstacle); a safe value is dt = "
-                   f"{0.1 * p.zeta / abs(p.f_ext):.3g}")
-            if mode == "error":
-                raise ValueError(msg)
-            warnings.warn(msg, RuntimeWarning, stacklevel=3)
-        elif step > 0.1:
-            warnings.warn(f"dt = {p.dt!r} with f_ext = {p.f_ext!r}: a free disk moves "
-                          f"{step:.3g} mean diameters per step; errors of order dt are large "
-                          "(docs/accuracy.md)", RuntimeWarning, stacklevel=3)
-        if p.dt >= b["dt_contact"]:
-            warnings.warn(
-                f"dt = {p.dt!r} is above the estimated contact stability bound "
-                f"{b['dt_contact']:.4g} (overlap {b['u_max']:.2f}, smallest contact "
-                f"{0.5 * (self._d.min() + 1):.3f}, b = {p.b!r}, see "
-                f"pyflow/engine/stability.py); a safe value "
-                f"is dt = {0.5 * b['dt_contact']:.3g}", RuntimeWarning, stacklevel=3)
 
     # ---- state -------------------------------------------------------------------
     @property
@@ -454,23 +418,6 @@ class Simulation:
     def __repr__(self) -> str:
         return (f"Simulation(N={self.N}, phi={self.params.phi}, delta={self.params.delta}, "
                 f"f_ext={self.params.f_ext}, t={self.time:g})")
-
-
-def _check_options(skin, method, stability, monitor) -> dict:
-    """Validate Simulation's numerical options; returns the monitor tolerances."""
-    if not (isinstance(skin, (int, float)) and math.isfinite(skin) and skin > 0):
-        raise ValueError(f"skin = {skin!r} is invalid: allowed range skin > 0")
-    if method not in METHODS:
-        raise ValueError(f"method = {method!r}: allowed {sorted(METHODS)}")
-    if stability not in ("error", "warn", "off"):
-        raise ValueError(f"stability = {stability!r}: allowed 'error', 'warn', 'off'")
-    mon = {**MONITOR_DEFAULTS, **(monitor or {})}
-    for k, v in mon.items():
-        if k not in MONITOR_DEFAULTS:
-            raise ValueError(f"monitor key {k!r}: allowed {sorted(MONITOR_DEFAULTS)}")
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-            raise ValueError(f"monitor {k} = {v!r}: allowed range >= 0 (0: off)")
-    return mon
 
 
 def _count(name: str, value, minimum: int) -> int:

@@ -30,15 +30,17 @@ bound.  The linearised step is dr' = (I - dt A^-1 H) dr.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import eigsh
 
+from ..schema import InvalidValue
 from .params import Params
 from .observables import pair_force
 
-__all__ = ["stability_bound", "rate_max", "hessian", "friction_matrix", "PHI_J",
+__all__ = ["stability_bound", "wall_bound", "check_dt", "DRIVE_STEP_MAX", "rate_max", "hessian", "friction_matrix", "PHI_J",
            "Z_CONTACTS", "LAM_EFF"]
 
 PHI_J = 0.84
@@ -51,12 +53,25 @@ Z_CONTACTS = 6
 LAM_EFF = 10.0
 
 
+#: largest drive step f_ext dt / zeta (mean diameters) a run accepts under stability="error"
+DRIVE_STEP_MAX = 0.5
+
+
+def wall_bound(p: Params, walls: bool | None = None, obstacle: bool | None = None) -> float:
+    """The exact bound 2 zeta / K of the harmonic walls and obstacle (inf without
+    them); walls, obstacle: whether each acts (None: as the params say)."""
+    walls = p.walls if walls is None else walls
+    obstacle = p.sigma_obs_eff > 0 if obstacle is None else obstacle
+    return 2.0 * p.zeta / p.K if (p.K > 0 and (walls or obstacle)) else math.inf
+
+
 def stability_bound(p: Params, diameters: np.ndarray, walls: bool = True,
                     obstacle: bool = True) -> dict:
-    """{'dt_wall', 'dt_contact', 'dt_max', 'u_max', 'lambda_contact'} (inf where a term
-    is absent); lambda_contact is the Hessian's estimate 2 z k, dt_contact the bound
-    with friction 2 (zeta + 2 z b) / (2 z k)."""
-    dt_wall = 2.0 * p.zeta / p.K if (p.K > 0 and (walls or obstacle)) else math.inf
+    """{'dt_wall', 'dt_contact', 'dt_max', 'u_max', 'lambda_contact', 's_min'} (inf
+    where a term is absent); lambda_contact is the Hessian's estimate 2 z k,
+    dt_contact the bound with friction 2 (zeta + 2 z b) / (2 z k), s_min the smallest
+    contact it assumes."""
+    dt_wall = wall_bound(p, walls, obstacle)
     u_phi = 1.0 - math.sqrt(PHI_J / p.phi) if p.phi > PHI_J else 0.0
     u_max = min(1.0, max(0.05, 1.5 * u_phi))
     # for alpha < 2 the stiffest contacts are the shallowest: take the floor overlap
@@ -67,7 +82,49 @@ def stability_bound(p: Params, diameters: np.ndarray, walls: bool = True,
     lam = lam_L * k
     dt_contact = 2.0 * (p.zeta + p.b * lam_L) / lam if lam > 0 else math.inf
     return {"dt_wall": dt_wall, "dt_contact": dt_contact,
-            "dt_max": min(dt_wall, dt_contact), "u_max": u_max, "lambda_contact": lam}
+            "dt_max": min(dt_wall, dt_contact), "u_max": u_max, "lambda_contact": lam,
+            "s_min": s}
+
+
+def check_dt(p: Params, bound: dict, mode: str = "error", hint: str = "",
+             soft: bool = True, stacklevel: int = 3) -> None:
+    """The stability checks of dt, for the config (before a run: bound = {'dt_wall':
+    wall_bound(p)}, soft = False) and for Simulation (stability_bound of its sample).
+
+    Hard: dt at or above the exact wall/obstacle bound, or a free disk moving more
+    than DRIVE_STEP_MAX mean diameters per step; mode 'error' raises InvalidValue
+    (key 'dt', the message ending in `hint`), 'warn' warns.  Soft (warnings only): a
+    drive step above 0.1 and dt above the contact estimate."""
+    hard = []
+    if p.dt >= bound["dt_wall"]:
+        hard.append(f"dt = {p.dt!r} is at or above the stability bound of the harmonic walls "
+                    f"and obstacle, 2 zeta / K = {bound['dt_wall']:.4g} (K = {p.K!r}; "
+                    "bubble-bubble friction does not relax it: disks moving together feel "
+                    f"none); a safe value is dt = {0.5 * bound['dt_wall']:.3g}")
+    step = abs(p.f_ext) * p.dt / p.zeta
+    if step > DRIVE_STEP_MAX:
+        hard.append(f"dt = {p.dt!r} with f_ext = {p.f_ext!r}: a free disk moves "
+                    f"f_ext dt / zeta = {step:.3g} mean diameters per step, more than "
+                    f"{DRIVE_STEP_MAX}: contacts and the obstacle are not resolved (disks "
+                    "can step through the obstacle); a safe value is dt = "
+                    f"{0.1 * p.zeta / abs(p.f_ext):.3g}")
+    for msg in hard:
+        if mode == "error":
+            raise InvalidValue(msg + hint, key="dt")
+        warnings.warn(msg, RuntimeWarning, stacklevel=stacklevel)
+    if not soft:
+        return
+    if 0.1 < step <= DRIVE_STEP_MAX:
+        warnings.warn(f"dt = {p.dt!r} with f_ext = {p.f_ext!r}: a free disk moves "
+                      f"{step:.3g} mean diameters per step; errors of order dt are large "
+                      "(docs/accuracy.md)", RuntimeWarning, stacklevel=stacklevel)
+    if p.dt >= bound["dt_contact"]:
+        warnings.warn(
+            f"dt = {p.dt!r} is above the estimated contact stability bound "
+            f"{bound['dt_contact']:.4g} (overlap {bound['u_max']:.2f}, smallest contact "
+            f"{bound['s_min']:.3f}, b = {p.b!r}, see pyflow/engine/stability.py); a safe "
+            f"value is dt = {0.5 * bound['dt_contact']:.3g}", RuntimeWarning,
+            stacklevel=stacklevel)
 
 
 def _separations(sim, pairs: np.ndarray) -> np.ndarray:

@@ -23,28 +23,32 @@ is not flow).  Defaults are justified by measurements in docs/arrest.md.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
+
+from ..schema import check_record, key
 
 __all__ = ["ArrestRule", "first_arrest", "final_status"]
 
 
 @dataclass(frozen=True)
 class ArrestRule:
-    window: float = 1000.0        # W, time units
-    energy_rtol: float = 1e-10
-    disp_tol: float = 1e-7        # mean diameters
-    flow_vfrac: float = 0.05
+    """The arrest rule ([arrest] of the config; docs/arrest.md)."""
+
+    window: float = key(1000.0, lo=0.0, lo_open=True, allowed="> 0, whole energy samples",
+                        unit="t0", doc="the arrest rule's window W (docs/arrest.md)")
+    energy_rtol: float = key(1e-10, lo=0.0, lo_open=True, doc=(
+        "max E - min E over the window below this times |mean E|"))
+    disp_tol: float = key(1e-7, lo=0.0, lo_open=True, unit="sigma-bar", doc=(
+        "the summed largest displacement over the window below this"))
+    flow_vfrac: float = key(0.05, lo=0.0, lo_open=True, doc=(
+        "a run not arrested at t_max is flowing when its mean v_x >= this times |f_ext| / "
+        "zeta, else undecided"))
 
     def __post_init__(self):
-        for name, lo in (("window", 0.0), ("energy_rtol", 0.0), ("disp_tol", 0.0),
-                         ("flow_vfrac", 0.0)):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > lo):
-                raise ValueError(f"{name} = {v!r}: allowed range {name} > {lo:g}")
+        check_record(self, "arrest")
 
 
 def first_arrest(energy: np.ndarray, max_disp: np.ndarray, m: int, rule: ArrestRule,

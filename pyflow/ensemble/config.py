@@ -11,7 +11,7 @@
           under every method), stability ('error' | 'warn' | 'off'), cg_maxiter
           (the friction solve's iteration bound, b > 0 only; default 1000).
 [arrest]  window, energy_rtol, disp_tol, flow_vfrac (see pyflow/ensemble/arrest.py).
-[monitor] wall_tol, obstacle_tol, energy_jump (run-time monitors, pyflow/engine/simulation.py).
+[monitor] wall_tol, obstacle_tol, energy_jump (run-time monitors, pyflow/engine/numerics.py).
 [search]  f_ext = [low, high] (the bracket), rel_width, runs, max_drives, screen: a drive search
           for f_c on every line of the [model] scan instead of a fixed [model] f_ext
           (pyflow/ensemble/search.py); [run] realizations is then [search] runs.
@@ -19,37 +19,35 @@
           a group are stepped together, value i with value i, instead of crossed (an
           obstacle-size scan at a fixed channel width pairs each sigma_obs with its N).
 
-Unknown keys, wrong types and invalid values raise ConfigError naming the key; the
-check runs before anything is written.
+Each table is a schema record (pyflow/ensemble/tables.py: every key's type, range,
+unit and meaning; `pyflow config --explain KEY` prints them), the [model] scan's cells
+are made and checked in pyflow/ensemble/scan.py, and this module joins them: the
+checks across keys and the EnsembleConfig.  Unknown keys, wrong types and invalid
+values raise ConfigError, whose table and key attributes name the key; the check runs
+before anything is written.
 """
 from __future__ import annotations
 
 import hashlib
-import itertools
 import json
 import math
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .arrest import ArrestRule
-from ..engine.geometry import channel_box
+from ..engine.numerics import CG_MAXITER, Monitor, Numerics
 from ..engine.params import Params
-from ..engine.simulation import CG_MAXITER, METHODS
+from ..engine.stability import check_dt, wall_bound
+from ..schema import InvalidValue, read_table
 from ..store.layout import task_id
+from .arrest import ArrestRule
 from .search import SearchSpec
+from .scan import check_cells, check_together, scan_cells, split_scan
+from .tables import TABLES, ConfigError, ConfigWarning, RunTable, ScanTable, SearchTable
 
 __all__ = ["ConfigError", "ConfigWarning", "EnsembleConfig", "Task", "DEFAULT_CONFIG", "load_config",
            "parse_config"]
-
-
-class ConfigError(ValueError):
-    """An invalid ensemble configuration; the message names the key."""
-
-
-class ConfigWarning(UserWarning):
-    """A valid configuration that is probably not what the user means."""
 
 
 #: the embedded default: a small yield-drag scan at the paper's phi = 1.2 (smaller
@@ -78,20 +76,6 @@ energy_rtol = 1e-10
 disp_tol = 1e-7
 flow_vfrac = 0.05
 """
-
-_RUN_KEYS = {
-    "realizations": int, "t_max": float, "seed": int, "energy_every": float,
-    "snapshot_times": list, "snapshot_every": float, "checkpoint_every": float,
-    "skin": float, "method": "method", "stability": str, "cg_maxiter": int,
-}
-_RUN_DEFAULTS = {"snapshot_times": None, "snapshot_every": None, "skin": 0.3,
-                 "method": "euler", "stability": "error", "cg_maxiter": CG_MAXITER}
-_MONITOR_KEYS = {"wall_tol": float, "obstacle_tol": float, "energy_jump": float}
-_ARREST_KEYS = {"window": float, "energy_rtol": float, "disp_tol": float, "flow_vfrac": float}
-_SEARCH_KEYS = {"f_ext": list, "rel_width": float, "runs": int, "max_drives": int,
-                "screen": int}
-_SEARCH_DEFAULTS = {"rel_width": 0.1, "runs": 12, "max_drives": 12}
-
 
 @dataclass(frozen=True)
 class Task:
@@ -139,6 +123,13 @@ class EnsembleConfig:
     #: the searched lines (their f_ext is the bracket's low end, a placeholder) and a
     #: line's drives become its cells as the search picks them (search_task)
     search: SearchSpec | None = None
+
+    def numerics(self, method: str | None = None) -> Numerics:
+        """The numerical options of a run with this method (None: the config's single
+        method): [run] skin, stability, cg_maxiter and [monitor]."""
+        return Numerics(skin=self.skin, method=method or self.method or self.methods[0],
+                        stability=self.stability, cg_maxiter=self.cg_maxiter,
+                        monitor=Monitor.of(self.monitor))
 
     @property
     def cell_methods(self) -> tuple[str, ...]:
@@ -190,351 +181,167 @@ def _cell_hash(p: Params) -> int:
     return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")
 
 
-def _fails_almost_always(N: int, delta: float) -> bool:
-    """A Gaussian sample of N diameters 1 + delta z has a diameter <= 0 with probability
-    1 - Phi(1/delta)^N (pyflow.engine.geometry.diameters; its rescaling to exact moments
-    moves this little): above 0.999 every task of a cell would fail."""
-    return delta > _delta_max(N, 0.999)
-
-
-def _delta_max(N: int, p_fail: float) -> float:
-    """The delta at which a sample of N diameters fails with probability p_fail."""
-    from scipy.special import ndtri
-    return 1.0 / float(ndtri((1.0 - p_fail) ** (1.0 / N)))
-
-
-def _together(data: dict, scan: dict) -> list[list[str]]:
-    """The groups of [scan] together (ConfigError naming the key): each a list of at
-    least two [model] keys that are scanned (lists) of one length; no key twice."""
-    t = _table(data, "scan", {"together"})
-    groups = t.get("together", [])
-    if isinstance(groups, list) and groups and all(isinstance(g, str) for g in groups):
-        groups = [groups]                       # one group written as a flat list
-    if not isinstance(groups, list) or not all(
-            isinstance(g, list) and all(isinstance(k, str) for k in g) for g in groups):
-        raise ConfigError(f"[scan] together = {t.get('together')!r}: allowed a list of "
-                          "[model] key names, or a list of such lists")
-    seen = set()
-    for g in groups:
-        if len(g) < 2:
-            raise ConfigError(f"[scan] together: the group {g!r} needs at least two keys")
-        for k in g:
-            if k not in scan:
-                raise ConfigError(f"[scan] together: {k!r} is not a scanned [model] key "
-                                  f"(a list); scanned keys are {sorted(scan)}")
-            if k in seen:
-                raise ConfigError(f"[scan] together: {k!r} is in more than one group")
-            seen.add(k)
-        lengths = {k: len(scan[k]) for k in g}
-        if len(set(lengths.values())) > 1:
-            raise ConfigError(f"[scan] together = {g!r}: the lists must have one length "
-                              f"(value i goes with value i); their lengths are {lengths}")
-    return groups
-
-
-def _scan_combos(scan: dict, groups: list[list[str]]):
-    """The cells' scanned values, {key: value}: the Cartesian product over the axes, an
-    axis being a key alone or a [scan] together group (stepped as one), in the order
-    the keys are written, the last varying fastest."""
-    axes, grouped = [], {k: g for g in groups for k in g}
-    for k in scan:                       # a group sits where its first-written key is
-        g = grouped.get(k, [k])
-        if g not in axes:
-            axes.append(g)
-    for idx in itertools.product(*(range(len(scan[g[0]])) for g in axes)):
-        yield {k: scan[k][i] for g, i in zip(axes, idx) for k in g}
-
-
-def _table(data: dict, name: str, allowed) -> dict:
-    """An optional table of the config ({} when absent); ConfigError when it is not a
-    table or has a key outside `allowed` (the message names the key)."""
-    t = data.get(name, {})
-    if not isinstance(t, dict):
-        raise ConfigError(f"[{name}] must be a table")
-    for key in t:
-        if key not in allowed:
-            raise ConfigError(f"[{name}] {key}: unknown key; allowed keys are "
-                              f"{sorted(allowed)}")
-    return t
-
-
-def _typed(table: str, key: str, value, kind):
-    where = f"[{table}] {key}"
-    if kind is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where} = {value!r}: expected an integer")
-        return value
-    if kind is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where} = {value!r}: expected a number")
-        if not math.isfinite(value):
-            raise ConfigError(f"{where} = {value!r}: expected a finite number")
-        return float(value)
-    if kind is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{where} = {value!r}: expected a string")
-        return value
-    if kind == "method":                       # a string, or a list of them (a scan)
-        names = value if isinstance(value, list) else [value]
-        if not names or any(not isinstance(n, str) or n not in METHODS for n in names) \
-                or len(set(names)) != len(names):
-            raise ConfigError(f"{where} = {value!r}: allowed {', '.join(map(repr, METHODS))} "
-                              "or a list of them without repeats")
-        return value
-    if kind is list:
-        if not isinstance(value, list):
-            raise ConfigError(f"{where} = {value!r}: expected a list of numbers")
-        return [_typed(table, key, v, float) for v in value]
-    raise AssertionError(kind)
-
-
 def _multiple_of_dt(key: str, t: float, cells, allow_zero=False) -> None:
     for p in cells:
         n = t / p.dt
         if abs(n - round(n)) > 1e-9 * max(1.0, abs(n)) or (round(n) < 1 and not allow_zero):
             raise ConfigError(f"[run] {key} = {t!r} must be a positive whole number of steps "
-                              f"dt = {p.dt!r}")
+                              f"dt = {p.dt!r}", "run", key)
 
 
-# Long on purpose: one block per table and key, read top to bottom as the config's
-# specification (every check names its key); splitting it would hide that order.
 def parse_config(text: str, warn: bool = False) -> EnsembleConfig:
     """The config of `text` (ConfigError naming the key if it is invalid); warn: emit a
     ConfigWarning for a valid config that is probably not what the user means (a run
-    about to start; reading a stored config stays quiet)."""
+    about to start; reading a stored config stays quiet).
+
+    Each table is read by its schema record (pyflow.ensemble.tables: every key's type
+    and range), then the checks that join keys run: the scan's cells, the run's times
+    against every dt, the stability of dt, the arrest window against the sampling.
+    """
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config is not valid TOML: {exc}") from None
-    unknown = sorted(set(data) - {"model", "run", "arrest", "monitor", "search", "scan"})
+    unknown = sorted(set(data) - set(TABLES))
     if unknown:
-        raise ConfigError(f"unknown table(s) {unknown}: allowed [model], [run], [arrest], "
-                          "[monitor], [search], [scan]")
+        raise ConfigError(f"unknown table(s) {unknown}: allowed "
+                          + ", ".join(f"[{t}]" for t in TABLES))
     for t in ("model", "run"):
         if not isinstance(data.get(t), dict):
-            raise ConfigError(f"the config needs a [{t}] table")
-    search = _parse_search(data)
-    if search is not None:
-        if "f_ext" in data["model"]:
-            raise ConfigError("[model] f_ext and [search]: the search chooses the drives "
-                              "within [search] f_ext = [low, high]; give one of them")
-        if "realizations" in data["run"]:
-            raise ConfigError("[run] realizations and [search]: a search runs [search] runs "
-                              "realizations at each drive it probes; remove [run] "
-                              "realizations")
-        data["run"] = {**data["run"], "realizations": search.runs}
-        # the lines are checked at the bracket's high end (the largest step dt f_ext)
-        data["model"] = {**data["model"], "f_ext": search.f_hi}
-
-    # [model]
-    from ..engine.params import SCENES
-    known = [f.name for f in fields(Params)] + ["scene"]
-    model = data["model"]
-    scan, fixed = {}, {}
-    if "scene" in model:
-        names = model["scene"] if isinstance(model["scene"], list) else [model["scene"]]
-        bad = [n for n in names if not isinstance(n, str) or n not in SCENES]
-        if bad:
-            raise ConfigError(f"[model] scene = {model['scene']!r}: allowed "
-                              f"{sorted(SCENES)} (or a list of them)")
-        clash = sorted(set(model) & set(SCENES["paper"]))
-        if clash:
-            raise ConfigError(f"[model] scene and {', '.join(clash)}: give the scene or "
-                              "its switches, not both")
-    for key, value in model.items():
-        if key not in known:
-            raise ConfigError(f"[model] {key}: unknown key; allowed keys are {known}")
-        if isinstance(value, list):
-            if not value:
-                raise ConfigError(f"[model] {key} = []: a scan needs at least one value")
-            if len(set(map(repr, value))) != len(value):
-                raise ConfigError(f"[model] {key} = {value!r}: repeated values")
-            scan[key] = value
-        else:
-            fixed[key] = value
-    cells = []
-    for combo in _scan_combos(scan, _together(data, scan)):
-        values = {**fixed, **combo}
-        if "scene" in values:
-            values.update(SCENES[values.pop("scene")])
-        try:
-            cells.append(Params(**values))
-        except (ValueError, TypeError) as exc:
-            key = str(exc).split(" ", 1)[0]
-            raise ConfigError(f"[model] {key}: {exc}") from None
-
-    seen = {}
-    for p in cells:
-        key = json.dumps(p.identity(), sort_keys=True)
-        if key in seen:
-            raise ConfigError(f"[model] the scan gives the same parameters twice ({key}): "
-                              "values that differ only in type (1 and 1.0) are one value")
-        seen[key] = p
-        if p.delta > 0 and p.N < 2:
-            raise ConfigError(f"[model] delta = {p.delta!r} needs N >= 2 (N = {p.N})")
-        if p.delta > 0 and _fails_almost_always(p.N, p.delta):
-            raise ConfigError(
-                f"[model] delta = {p.delta!r}: at N = {p.N} almost every realization draws "
-                "a non-positive diameter (a Gaussian sample of N diameters of mean 1 and "
-                f"std delta), so every task would fail; allowed range delta <= "
-                f"{_delta_max(p.N, 0.999):.3g} (more than 1 in 1000 samples valid), and "
-                f"delta <= {_delta_max(p.N, 0.01):.3g} for fewer than 1% failed tasks")
-        if p.f_ext < 0:
-            raise ConfigError(f"[model] f_ext = {p.f_ext!r}: allowed range f_ext >= 0 (the "
-                              "drive points along +x; every reduction reads the flow that "
-                              "way)")
-        # the box depends on the sample only through sum sigma^2 = N (1 + delta^2)
-        try:
-            box = channel_box(p, np.full(p.N, math.sqrt(1.0 + p.delta**2)))
-        except ValueError as exc:
-            raise ConfigError(f"[model] {exc}") from None
-        gap = 0.5 * (box[1] - 2.0 * (p.w if p.walls else 0.0) - p.sigma_obs)
-        if warn and p.sigma_obs > 0 and p.walls and gap < 1.0:
-            import warnings
-            warnings.warn(ConfigWarning(
-                f"[model] sigma_obs = {p.sigma_obs!r} at N = {p.N}, phi = {p.phi!r}: the "
-                f"obstacle leaves {gap:.2f} mean diameters to each wall (L_y = "
-                f"{box[1]:.3g}): the flow past it is single file, not the paper's "
-                "channel flow; raise N or lower sigma_obs"), stacklevel=2)
-
-    # [run]
-    run = data["run"]
-    for key in run:
-        if key not in _RUN_KEYS:
-            raise ConfigError(f"[run] {key}: unknown key; allowed keys are {sorted(_RUN_KEYS)}")
-    for key in ("realizations", "t_max", "seed", "energy_every", "checkpoint_every"):
-        if key not in run:
-            raise ConfigError(f"[run] {key}: missing (required)")
-    r = {k: _typed("run", k, v, _RUN_KEYS[k]) for k, v in run.items()}
-    r = {**_RUN_DEFAULTS, **r}
-    if r["realizations"] < 1:
-        raise ConfigError(f"[run] realizations = {r['realizations']}: allowed range >= 1")
-    if r["seed"] < 0:
-        raise ConfigError(f"[run] seed = {r['seed']}: allowed range >= 0")
-    if r["cg_maxiter"] < 1:
-        raise ConfigError(f"[run] cg_maxiter = {r['cg_maxiter']}: allowed range >= 1")
-    for key in ("t_max", "energy_every", "checkpoint_every", "skin"):
-        if not r[key] > 0:
-            raise ConfigError(f"[run] {key} = {r[key]!r}: allowed range > 0")
-    if r["snapshot_times"] is not None and r["snapshot_every"] is not None:
-        raise ConfigError("[run] snapshot_times and snapshot_every: give one of them")
-    if r["snapshot_every"] is not None:
-        if not r["snapshot_every"] > 0:
-            raise ConfigError(f"[run] snapshot_every = {r['snapshot_every']!r}: allowed "
-                              "range > 0")
-        _multiple_of_dt("snapshot_every", r["snapshot_every"], cells)
-        k = int(math.floor(r["t_max"] / r["snapshot_every"] + 1e-9))
-        snaps = [r["snapshot_every"] * i for i in range(1, k + 1)]
-    else:
-        snaps = r["snapshot_times"] or []
-    for t in snaps:
-        if not 0 <= t <= r["t_max"]:
-            raise ConfigError(f"[run] snapshot_times: {t!r} outside the allowed range "
-                              f"0 <= t <= t_max = {r['t_max']!r}")
-        _multiple_of_dt("snapshot_times", t, cells, allow_zero=True)
-    if sorted(set(snaps)) != list(snaps):
-        raise ConfigError("[run] snapshot_times must be increasing without repeats")
-    for key in ("t_max", "energy_every", "checkpoint_every"):
-        _multiple_of_dt(key, r[key], cells)
-    methods = tuple(r["method"]) if isinstance(r["method"], list) else (r["method"],)
-    if r["stability"] not in ("error", "warn", "off"):
-        raise ConfigError(f"[run] stability = {r['stability']!r}: allowed 'error', 'warn', "
-                          "'off'")
-    if any(m != "euler" for m in methods) and any(p.boundary_substep for p in cells):
-        raise ConfigError(f"[run] method = {r['method']!r} with [model] boundary_substep = "
-                          "true: the seed-code sub-step scheme is defined for method = "
-                          "'euler' only")
-    if r["stability"] == "error":
-        for p in cells:
-            harmonic = p.K > 0 and (p.walls or p.sigma_obs_eff > 0)
-            bound = 2 * p.zeta / p.K if harmonic else math.inf
-            if abs(p.f_ext) * p.dt / p.zeta > 0.5:
-                raise ConfigError(
-                    f"[model] dt = {p.dt!r}, f_ext = {p.f_ext!r}: a free disk moves "
-                    f"{abs(p.f_ext) * p.dt / p.zeta:.3g} mean diameters per step (more than "
-                    f"0.5: contacts are not resolved); a safe value is dt = "
-                    f"{0.1 * p.zeta / abs(p.f_ext):.3g} ([run] stability = 'off' to run anyway)")
-            if p.dt >= bound:
-                raise ConfigError(
-                    f"[model] dt = {p.dt!r} is at or above the stability bound of the "
-                    f"harmonic walls and obstacle 2 zeta / K = {bound:.4g} (K = {p.K!r}); a "
-                    f"safe value is {0.5 * bound:.3g} ([run] stability = 'off' to run anyway)")
-
-    mon = _table(data, "monitor", _MONITOR_KEYS)
-    for key, value in mon.items():
-        v = _typed("monitor", key, value, float)
-        if v < 0:
-            raise ConfigError(f"[monitor] {key} = {v!r}: allowed range >= 0 (0: off)")
-        mon[key] = v
-
-    # [arrest]
-    a = _table(data, "arrest", _ARREST_KEYS)
-    a = {k: _typed("arrest", k, v, float) for k, v in a.items()}
+            raise ConfigError(f"the config needs a [{t}] table", t)
     try:
-        rule = ArrestRule(**a)
-    except ValueError as exc:
-        raise ConfigError(f"[arrest] {exc}") from None
-    if rule.window < r["energy_every"] * 2:
-        raise ConfigError(f"[arrest] window = {rule.window!r}: allowed range >= 2 energy_every "
-                          f"= {2 * r['energy_every']!r} (the window needs samples)")
-    samples_per_window = rule.window / r["energy_every"]
-    if abs(samples_per_window - round(samples_per_window)) > 1e-9:
-        raise ConfigError(f"[arrest] window = {rule.window!r} must be a whole number of "
-                          f"energy_every = {r['energy_every']!r}")
+        return _parse(text, data, warn)
+    except ConfigError:
+        raise
+    except InvalidValue as exc:                  # a record's rule: it names the key
+        table = exc.table or "model"
+        msg = str(exc) if exc.table else f"[model] {exc}"
+        raise ConfigError(msg, table, exc.key) from None
 
+
+def _parse(text: str, data: dict, warn: bool) -> EnsembleConfig:
+    search = _search_spec(data)
+    model, run_data = dict(data["model"]), dict(data["run"])
+    if search is not None:
+        _search_clashes(model, run_data)
+        run_data["realizations"] = search.runs
+        # the lines are checked at the bracket's high end (the largest step dt f_ext)
+        model["f_ext"] = search.f_hi
+    run = read_table(RunTable, "run", run_data)
+    scan, fixed = split_scan(model)
+    groups = check_together(read_table(ScanTable, "scan", data.get("scan")).groups, scan)
+    cells = scan_cells(scan, fixed, groups)
+    check_cells(cells, warn)
+    snaps = _snapshots(run, cells)
+    _check_numerics(run, cells)
+    given = data.get("monitor", {})
+    mon = read_table(Monitor, "monitor", given)
+    rule = read_table(ArrestRule, "arrest", data.get("arrest"))
+    _check_window(rule, run.energy_every)
     if search is not None:
         fixed.pop("f_ext")
         cells = [p.replace(f_ext=search.f_lo) for p in cells]
-    return EnsembleConfig(text=text, scan=scan, fixed=fixed, realizations=r["realizations"],
-                          t_max=r["t_max"], seed=r["seed"], energy_every=r["energy_every"],
-                          snapshot_times=tuple(snaps), checkpoint_every=r["checkpoint_every"],
-                          skin=r["skin"], arrest=rule,
+    methods = run.methods
+    scanned = isinstance(run.method, list)
+    return EnsembleConfig(text=text, scan=scan, fixed=fixed, realizations=run.realizations,
+                          t_max=run.t_max, seed=run.seed, energy_every=run.energy_every,
+                          snapshot_times=tuple(snaps), checkpoint_every=run.checkpoint_every,
+                          skin=run.skin, arrest=rule,
                           cells=tuple(p for p in cells for _ in methods),
-                          method=None if isinstance(r["method"], list) else methods[0],
-                          stability=r["stability"], monitor=dict(mon),
-                          cg_maxiter=r["cg_maxiter"], methods=methods,
-                          method_scan=isinstance(r["method"], list), search=search)
+                          method=None if scanned else methods[0], stability=run.stability,
+                          monitor={k: getattr(mon, k) for k in given},
+                          cg_maxiter=run.cg_maxiter, methods=methods, method_scan=scanned,
+                          search=search)
 
 
-def _parse_search(data) -> SearchSpec | None:
-    """The [search] table (None without one); errors name the key and the range."""
+def _snapshots(run: RunTable, cells) -> list[float]:
+    """The snapshot times (snapshot_every resolved), checked against t_max and dt."""
+    if run.snapshot_times is not None and run.snapshot_every is not None:
+        raise ConfigError("[run] snapshot_times and snapshot_every: give one of them", "run",
+                          "snapshot_every")
+    if run.snapshot_every is not None:
+        _multiple_of_dt("snapshot_every", run.snapshot_every, cells)
+        k = int(math.floor(run.t_max / run.snapshot_every + 1e-9))
+        snaps = [run.snapshot_every * i for i in range(1, k + 1)]
+    else:
+        snaps = run.snapshot_times or []
+    for t in snaps:
+        if not 0 <= t <= run.t_max:
+            raise ConfigError(f"[run] snapshot_times: {t!r} outside the allowed range "
+                              f"0 <= t <= t_max = {run.t_max!r}", "run", "snapshot_times")
+        _multiple_of_dt("snapshot_times", t, cells, allow_zero=True)
+    if sorted(set(snaps)) != list(snaps):
+        raise ConfigError("[run] snapshot_times must be increasing without repeats", "run",
+                          "snapshot_times")
+    for key in ("t_max", "energy_every", "checkpoint_every"):
+        _multiple_of_dt(key, getattr(run, key), cells)
+    return snaps
+
+
+def _check_numerics(run: RunTable, cells) -> None:
+    """The method against the seed-code sub-step, and dt's stability (the same check
+    Simulation makes, pyflow.engine.stability.check_dt, before any task runs)."""
+    if any(m != "euler" for m in run.methods) and any(p.boundary_substep for p in cells):
+        raise ConfigError(f"[run] method = {run.method!r} with [model] boundary_substep = "
+                          "true: the seed-code sub-step scheme is defined for method = "
+                          "'euler' only", "run", "method")
+    if run.stability == "error":
+        for p in cells:
+            try:
+                check_dt(p, {"dt_wall": wall_bound(p)}, "error", soft=False,
+                         hint=" ([run] stability = 'off' to run anyway)")
+            except InvalidValue as exc:
+                raise ConfigError(f"[model] {exc}", "model", exc.key) from None
+
+
+def _check_window(rule: ArrestRule, energy_every: float) -> None:
+    if rule.window < energy_every * 2:
+        raise ConfigError(f"[arrest] window = {rule.window!r}: allowed range >= 2 energy_every "
+                          f"= {2 * energy_every!r} (the window needs samples)", "arrest",
+                          "window")
+    samples_per_window = rule.window / energy_every
+    if abs(samples_per_window - round(samples_per_window)) > 1e-9:
+        raise ConfigError(f"[arrest] window = {rule.window!r} must be a whole number of "
+                          f"energy_every = {energy_every!r}", "arrest", "window")
+
+
+def _search_clashes(model: dict, run: dict) -> None:
+    if "f_ext" in model:
+        raise ConfigError("[model] f_ext and [search]: the search chooses the drives "
+                          "within [search] f_ext = [low, high]; give one of them", "model",
+                          "f_ext")
+    if "realizations" in run:
+        raise ConfigError("[run] realizations and [search]: a search runs [search] runs "
+                          "realizations at each drive it probes; remove [run] "
+                          "realizations", "run", "realizations")
+
+
+def _search_spec(data) -> SearchSpec | None:
+    """The [search] table (None without one): its record, then the bracket and the
+    budget checked together (errors name the key and the range)."""
     if "search" not in data:
         return None
-    t = _table(data, "search", _SEARCH_KEYS)
-    if "f_ext" not in t:
-        raise ConfigError("[search] f_ext: missing (required): the bracket [low, high] of "
-                          "drives to search, e.g. f_ext = [1e-6, 1e-2]")
-    v = {**_SEARCH_DEFAULTS, **{k: _typed("search", k, x, _SEARCH_KEYS[k])
-                                for k, x in t.items()}}
-    br = v["f_ext"]
+    t = read_table(SearchTable, "search", data["search"])
+    br = t.f_ext
+    bad = f"[search] f_ext = {data['search']['f_ext']!r}"
     if len(br) != 2:
-        raise ConfigError(f"[search] f_ext = {t['f_ext']!r}: expected the bracket [low, high] "
-                          "(two drives)")
+        raise ConfigError(f"{bad}: expected the bracket [low, high] (two drives)", "search",
+                          "f_ext")
     lo, hi = br
     if not lo > 0:
-        raise ConfigError(f"[search] f_ext = {t['f_ext']!r}: allowed range 0 < low < high "
-                          "(a log-axis search needs positive drives)")
+        raise ConfigError(f"{bad}: allowed range 0 < low < high (a log-axis search needs "
+                          "positive drives)", "search", "f_ext")
     if not hi > lo:
-        raise ConfigError(f"[search] f_ext = {t['f_ext']!r}: an empty or reversed bracket; "
-                          "allowed range 0 < low < high")
-    if not 0 < v["rel_width"] < 1:
-        raise ConfigError(f"[search] rel_width = {v['rel_width']!r}: allowed range 0 < "
-                          "rel_width < 1 (0.1: f_c to +-10%)")
-    if v["runs"] < 1:
-        raise ConfigError(f"[search] runs = {v['runs']!r}: allowed range >= 1")
-    if v["max_drives"] < 2:
-        raise ConfigError(f"[search] max_drives = {v['max_drives']!r}: allowed range >= 2 "
-                          "(the bracket's two ends)")
-    screen = v.get("screen")
-    if screen is not None and not 1 <= screen <= v["runs"]:
-        raise ConfigError(f"[search] screen = {screen!r}: allowed range 1 <= screen <= runs "
-                          f"= {v['runs']!r} (the runs a new drive gets first)")
-    spec = SearchSpec(float(lo), float(hi), v["rel_width"], v["runs"], v["max_drives"],
-                      screen)
+        raise ConfigError(f"{bad}: an empty or reversed bracket; allowed range 0 < low < "
+                          "high", "search", "f_ext")
+    if t.screen is not None and not t.screen <= t.runs:
+        raise ConfigError(f"[search] screen = {t.screen!r}: allowed range 1 <= screen <= runs "
+                          f"= {t.runs!r} (the runs a new drive gets first)", "search", "screen")
+    spec = SearchSpec(float(lo), float(hi), t.rel_width, t.runs, t.max_drives, t.screen)
     if spec.top > 99_999:
-        raise ConfigError(f"[search] f_ext = {t['f_ext']!r} with rel_width = "
-                          f"{v['rel_width']!r}: {spec.top + 1} drive grid points; allowed "
-                          "at most 100000 (a narrower bracket or a larger rel_width)")
+        raise ConfigError(f"{bad} with rel_width = {t.rel_width!r}: {spec.top + 1} drive grid "
+                          "points; allowed at most 100000 (a narrower bracket or a larger "
+                          "rel_width)", "search", "f_ext")
     return spec
 
 

@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__, _buildinfo, store
-from ..engine.simulation import CG_MAXITER
+from ..schema import rules
 from .config import EnsembleConfig
+from .tables import RunTable
 
 __all__ = ["provenance", "canonical", "now", "git_commit"]
 
@@ -53,23 +54,25 @@ def provenance(MPI, size: int) -> dict:
 
 
 def canonical(cfg: EnsembleConfig) -> str:
-    """The config's meaning (not its comments or layout), for resume checks."""
-    return json.dumps({"cells": [p.identity() for p in cfg.cells],
-                       "realizations": cfg.realizations, "t_max": cfg.t_max,
-                       "seed": cfg.seed, "energy_every": cfg.energy_every,
-                       "snapshot_times": list(cfg.snapshot_times),
-                       "checkpoint_every": cfg.checkpoint_every, "skin": cfg.skin,
-                       "arrest": vars(cfg.arrest),
-                       # a single method as before (stores made before resume); a scan
-                       # as its list (the cells then repeat per method)
-                       "method": list(cfg.methods) if cfg.method_scan else cfg.method,
-                       "stability": cfg.stability, "monitor": cfg.monitor,
-                       # only where it differs from the default: stores made before it
-                       # existed keep their meaning
-                       **({"cg_maxiter": cfg.cg_maxiter}
-                          if cfg.cg_maxiter != CG_MAXITER else {}),
-                       **({"search": vars(cfg.search)} if cfg.search is not None else {})},
-                      sort_keys=True)
+    """The config's meaning (not its comments or layout), for resume checks: the cells'
+    identities and every [run] key its rule reads (canon 'always'; 'changed': only
+    where it differs from the default, so stores made before the key existed keep their
+    meaning), with the snapshot times resolved, and [arrest], [monitor], [search]."""
+    out = {"cells": [p.identity() for p in cfg.cells]}
+    for f, r in rules(RunTable):
+        if r.canon == "never":
+            continue
+        value = getattr(cfg, f.name)
+        if r.canon == "always" or value != f.default:
+            out[f.name] = value
+    out.update(snapshot_times=list(cfg.snapshot_times),
+               # a single method as itself (stores made before method scans); a scan as
+               # its list (the cells then repeat per method)
+               method=list(cfg.methods) if cfg.method_scan else cfg.method,
+               arrest=vars(cfg.arrest), monitor=cfg.monitor)
+    if cfg.search is not None:
+        out["search"] = vars(cfg.search)
+    return json.dumps(out, sort_keys=True)
 
 
 # ---- the run ------------------------------------------------------------------------

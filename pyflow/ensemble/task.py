@@ -106,9 +106,8 @@ class TaskRun:
         p = self.task.params
         self.buffer = TraceBuffer(int(self.cfg.t_max / self.cfg.energy_every) + 2)
         try:
-            self.sim = Simulation(p, seed=self.task.seed_sequence(), skin=self.cfg.skin,
-                                  method=self.task.method, stability=self.cfg.stability,
-                                  monitor=self.cfg.monitor, cg_maxiter=self.cfg.cg_maxiter)
+            self.sim = Simulation(p, seed=self.task.seed_sequence(),
+                                  numerics=self.cfg.numerics(self.task.method))
         except ValueError as exc:      # e.g. this seed's diameters: recorded, never fatal
             self.sim, self.status, self.error = None, "failed", str(exc)
             return
