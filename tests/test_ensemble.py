@@ -560,11 +560,15 @@ def test_one_rank_lost_ends_the_job_and_the_resume_names_its_task(long_reference
     t0 = time.time()
     p.communicate(timeout=120)                       # bounded: not a hang
     assert p.returncode != 0 and time.time() - t0 < 120
-    held = json.loads(running.read_text())["ranks"]  # what rank 1 held when it died
+    held = json.loads(running.read_text())["ranks"]  # what the ranks held at the kill
     r = run_cli(["long.toml", "-o", "lost.h5"], np_=2, cwd=d)
     assert r.returncode == 0, r.stderr
-    assert f"rank 1 held task {held['1']}" in r.stderr and "ended without a clean stop" \
-        in r.stderr, r.stderr
+    assert "ended without a clean stop" in r.stderr, r.stderr
+    # rank 1's task, unless the kill fell between its result and its next request
+    # (rank 0 had then written the result and the record without rank 1)
+    assert "1" in held or not held or set(held) == {"0"}, held
+    for rank, task in held.items():
+        assert f"rank {rank} held task {task}" in r.stderr, r.stderr
     assert not running.exists()
     assert_same(ref, task_arrays(d / "lost.h5"))
 

@@ -1,5 +1,5 @@
 """The drive search inside a run: the work source the scheduler asks for tasks
-(pyflow/ensemble/driver.py), one LineSearch per line of the [model] scan.
+(pyflow/ensemble/scheduler.py), one LineSearch per line of the [model] scan.
 
 Every line's search is replayed from the finished tasks of the store (a resume), then
 advanced as verdicts arrive; the tasks handed out are those of the lines' pending probes,
