@@ -108,6 +108,7 @@ py.install_sources(
     'studies/bench_store.py',
     'studies/contact_stability.py',
     'studies/convergence.py',
+    'studies/convergence_figs.py',
     'studies/errors.py',
     'studies/fault_storm.py',
     'studies/fields_comparison.py',

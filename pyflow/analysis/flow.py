@@ -147,6 +147,37 @@ def _separated(x, k, n):
     return None
 
 
+def _refine_max(a, b, x, k, n) -> tuple[float, float]:
+    """The profile likelihood's top between a and b (log10 f_c): two rounds of a
+    33-point grid, each round around the best point of the one before."""
+    best = (a, -np.inf)
+    for _ in range(2):
+        g = np.linspace(a, b, 33)
+        pg = _profile(g, x, k, n)
+        t = int(np.argmax(pg))
+        best = max(best, (float(g[t]), float(pg[t])), key=lambda v: v[1])
+        h = g[1] - g[0]
+        a, b = g[t] - h, g[t] + h
+    return best
+
+
+def _deviance_crossing(a, b, pmax, threshold, x, k, n) -> float:
+    """Where the deviance 2 (pmax - profile) crosses the threshold between a (inside)
+    and b (outside): two rounds of a 33-point grid, then linear interpolation."""
+    for _ in range(2):
+        g = np.linspace(a, b, 33)
+        dev = 2.0 * (pmax - _profile(g, x, k, n)) - threshold
+        out_ = np.flatnonzero(dev > 0)
+        if len(out_) == 0:
+            return float(b)
+        t = int(out_[0])
+        if t == 0:
+            return float(g[0])
+        a, b = g[t - 1], g[t]
+    d0, d1 = dev[t - 1], dev[t]
+    return float(a + (b - a) * (-d0) / (d1 - d0)) if d1 != d0 else float(b)
+
+
 def likelihood_critical_force(f_ext, flowing, total, threshold: float = LR_THRESHOLD) -> dict:
     """{'f_c', 'low', 'high', 'below_range', 'above_range'}: the flow probability
     modelled as a probit in log10 f_ext with a small lapse, P = LAPSE / 2 + (1 - LAPSE)
@@ -184,52 +215,24 @@ def likelihood_critical_force(f_ext, flowing, total, threshold: float = LR_THRES
     P = _profile(m, x, k, n)
     sep = _separated(x, k, n)
 
-    def refine_max(a, b):
-        """The profile's top between a and b: two rounds of a 33-point grid, each round
-        around the best point of the one before."""
-        best = (m[0], -np.inf)
-        for _ in range(2):
-            g = np.linspace(a, b, 33)
-            pg = _profile(g, x, k, n)
-            t = int(np.argmax(pg))
-            best = max(best, (float(g[t]), float(pg[t])), key=lambda v: v[1])
-            h = g[1] - g[0]
-            a, b = g[t] - h, g[t] + h
-        return best
-
     i0 = int(np.argmax(P))
     if sep is None:
-        mhat, pmax = refine_max(m[max(i0 - 1, 0)], m[min(i0 + 1, len(m) - 1)])
+        mhat, pmax = _refine_max(m[max(i0 - 1, 0)], m[min(i0 + 1, len(m) - 1)], x, k, n)
         if pmax < P[i0]:
             mhat, pmax = float(m[i0]), float(P[i0])
     else:
         mhat = 0.5 * (sep[0] + sep[1])
         pmax = max(float(P.max()), float(_profile(mhat, x, k, n)[0]))
 
-    def crossing(a, b):
-        """Where the deviance crosses the threshold between a (inside) and b (outside):
-        two rounds of a 33-point grid, then linear interpolation."""
-        for _ in range(2):
-            g = np.linspace(a, b, 33)
-            dev = 2.0 * (pmax - _profile(g, x, k, n)) - threshold
-            out_ = np.flatnonzero(dev > 0)
-            if len(out_) == 0:
-                return float(b)
-            t = int(out_[0]) if a < b else int(out_[0])
-            if t == 0:
-                return float(g[0])
-            a, b = g[t - 1], g[t]
-        d0, d1 = dev[t - 1], dev[t]
-        return float(a + (b - a) * (-d0) / (d1 - d0)) if d1 != d0 else float(b)
     inside = np.flatnonzero(2.0 * (pmax - P) <= threshold)
     if len(inside) == 0:            # the interval is narrower than the grid's spacing
         inside = np.array([min(int(np.searchsorted(m, mhat)), len(m) - 1)])
     i, j = int(inside[0]), int(inside[-1])
     low = high = nan
     if i > 0:
-        low = crossing(min(m[i], mhat), m[i - 1])
+        low = _deviance_crossing(min(m[i], mhat), m[i - 1], pmax, threshold, x, k, n)
     if j < len(m) - 1:
-        high = crossing(max(m[j], mhat), m[j + 1])
+        high = _deviance_crossing(max(m[j], mhat), m[j + 1], pmax, threshold, x, k, n)
     out.update(f_c=float(10 ** mhat), low=nan if math.isnan(low) else float(10 ** low),
                high=nan if math.isnan(high) else float(10 ** high))
     return out

@@ -224,7 +224,6 @@ checkpoint_every = {t_max}
     return rows
 
 
-# Long on purpose: the command line's dispatch to each measurement and its printing.
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pyflow.bench", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -264,39 +263,52 @@ def main(argv=None) -> int:
         row = store_costs(Path(args.store))
         print(json.dumps(row, indent=1))
         return 0
-    if args.scenes:
-        print("N = 900, phi = 1.2, delta = 0.15, f_ext = 1e-3, dt = 0.1, 7 interleaved "
-              "repeats of 4000 steps")
-        print(f"{'scene / option':64s} {'median us/step':>15} {'best':>8} {'vs full':>8}")
-        for r in scene_costs():
-            print(f"{r['scene']:64s} {r['median_us']:>15.2f} {r['best_us']:>8.2f} "
-                  f"{r['relative']:>8.2f}")
-        for r in snapshot_cost():
-            print(f"task to t = 2000 at f_ext = 1e-2, {r['scene']:24s}: {r['seconds']:.2f} s "
-                  f"({r['ms_per_t0']:.3f} ms per t0), file {r['MB']:.2f} MB")
-        return 0
-    if args.analysis:
-        rows = analysis_speed()
-        print(f"{'N':>7} {'r_min':>6} {'D2min ms':>9} {'neighbour change ms':>20}")
-        for r in rows[:-1]:
-            print(f"{r['N']:>7} {r['r_min']:>6.3f} {r['d2min_ms']:>9.2f} "
-                  f"{r['neighbor_change_ms']:>20.2f}")
-        r = rows[-1]
-        print(f"A-bar over {r['abar_pairs']} snapshot pairs (N = 900): {r['abar_s']:.3f} s "
-              f"(A-bar = {r['abar']:.3f})")
-        return 0
-    if args.ensemble:
-        r = ensemble_efficiency()
-        print(f"ensemble: {r['tasks']} equal tasks of {r['steps_per_task']} steps (N = 900, "
-              f"phi = 1.2, f_ext = 1e-2; statuses {r['statuses']})")
-        print(f"  1 rank: {r['T1']:.2f} s   2 ranks: {r['T2']:.2f} s   parallel efficiency "
-              f"{100 * r['efficiency']:.1f}%")
-        print(f"  of which: task compute time 1 rank / 2 ranks {r['hardware_factor']:.3f}, "
-              f"scheduling efficiency {100 * r['scheduling_efficiency']:.1f}%")
-        print(f"  driver overhead per task (1 rank, start-up included): "
-              f"{r['overhead_per_task_s']:.3f} s of {r['T1'] / r['tasks']:.2f} s")
-        return 0
+    for flag, report in (("scenes", _scenes_report), ("analysis", _analysis_report),
+                         ("ensemble", _ensemble_report)):
+        if getattr(args, flag):
+            report()
+            return 0
+    _steps_report(args.quick, args.memory)
+    return 0
 
+
+def _scenes_report() -> None:
+    print("N = 900, phi = 1.2, delta = 0.15, f_ext = 1e-3, dt = 0.1, 7 interleaved "
+          "repeats of 4000 steps")
+    print(f"{'scene / option':64s} {'median us/step':>15} {'best':>8} {'vs full':>8}")
+    for r in scene_costs():
+        print(f"{r['scene']:64s} {r['median_us']:>15.2f} {r['best_us']:>8.2f} "
+              f"{r['relative']:>8.2f}")
+    for r in snapshot_cost():
+        print(f"task to t = 2000 at f_ext = 1e-2, {r['scene']:24s}: {r['seconds']:.2f} s "
+              f"({r['ms_per_t0']:.3f} ms per t0), file {r['MB']:.2f} MB")
+
+
+def _analysis_report() -> None:
+    rows = analysis_speed()
+    print(f"{'N':>7} {'r_min':>6} {'D2min ms':>9} {'neighbour change ms':>20}")
+    for r in rows[:-1]:
+        print(f"{r['N']:>7} {r['r_min']:>6.3f} {r['d2min_ms']:>9.2f} "
+              f"{r['neighbor_change_ms']:>20.2f}")
+    r = rows[-1]
+    print(f"A-bar over {r['abar_pairs']} snapshot pairs (N = 900): {r['abar_s']:.3f} s "
+          f"(A-bar = {r['abar']:.3f})")
+
+
+def _ensemble_report() -> None:
+    r = ensemble_efficiency()
+    print(f"ensemble: {r['tasks']} equal tasks of {r['steps_per_task']} steps (N = 900, "
+          f"phi = 1.2, f_ext = 1e-2; statuses {r['statuses']})")
+    print(f"  1 rank: {r['T1']:.2f} s   2 ranks: {r['T2']:.2f} s   parallel efficiency "
+          f"{100 * r['efficiency']:.1f}%")
+    print(f"  of which: task compute time 1 rank / 2 ranks {r['hardware_factor']:.3f}, "
+          f"scheduling efficiency {100 * r['scheduling_efficiency']:.1f}%")
+    print(f"  driver overhead per task (1 rank, start-up included): "
+          f"{r['overhead_per_task_s']:.3f} s of {r['T1'] / r['tasks']:.2f} s")
+
+
+def _steps_report(quick: bool, memory: int) -> None:
+    """The step's cost at N = 900 to 57,600 (the default report)."""
     print(f"pyflow.bench on {platform.node()} ({platform.machine()}, "
           f"{platform.processor() or 'cpu'}), Python {platform.python_version()}, "
           f"numpy {np.__version__}")
@@ -304,13 +316,13 @@ def main(argv=None) -> int:
           f"-march=native {_buildinfo.NATIVE}")
     print("case: phi = 1.2, delta = 0.15, f_ext = 1e-3, dt = 0.1, energy every 100 steps")
     # short repeats, median and best: this VM's speed wanders by tens of percent
-    sizes = [(900, 4000), (3600, 1000)] if args.quick else \
+    sizes = [(900, 4000), (3600, 1000)] if quick else \
         [(900, 4000), (3600, 1000), (14400, 300), (57600, 100)]
     print(f"{'N':>7} {'us/step':>10} {'ns/particle-step':>17} {'best us/step':>13} "
           f"{'builds/1000':>12} {'pairs/N':>8}")
     rows = []
     for N, steps in sizes:
-        r = time_steps(N, steps, repeats=5 if args.quick else 15, relax=4000)
+        r = time_steps(N, steps, repeats=5 if quick else 15, relax=4000)
         rows.append(r)
         print(f"{N:>7} {r['us_per_step']:>10.2f} {r['ns_per_particle_step']:>17.2f} "
               f"{r['best_us_per_step']:>13.2f} {r['builds_per_1000_steps']:>12.2f} "
@@ -318,11 +330,10 @@ def main(argv=None) -> int:
     if len(rows) > 1:
         ratio = rows[-1]["ns_per_particle_step"] / rows[0]["ns_per_particle_step"]
         print(f"cost per particle-step at N = {rows[-1]['N']} / at N = 900: {ratio:.2f}")
-    if args.memory:
-        m = peak_memory(args.memory)
+    if memory:
+        m = peak_memory(memory)
         print(f"peak memory at N = {m['N']}: {m['peak_rss_MB']:.0f} MB "
               f"({m['pairs']} pairs in the list)")
-    return 0
 
 
 if __name__ == "__main__":

@@ -24,11 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from matplotlib.figure import Figure
-
 from .. import store
-from ..analysis.convergence import critical_force_of, fc_shift, paired_changes, verdict_counts
-from ..analysis.flow import fc_text, flow_curve
+from ..analysis.convergence import critical_force_of, fc_shift, paired_changes
+from ..analysis.flow import fc_text
 from ..ensemble.arrest import ArrestRule
 from ..ensemble.config import parse_config
 from ..ensemble.reading_time import cells_at, check_reading_time, check_rule, records_at
@@ -324,80 +322,16 @@ def extension_table(path, times=(1e5, 2e5, 3e5)) -> str:
     return "\n".join(out)
 
 
-# ---- figures --------------------------------------------------------------------------
-
-def fc_points(sets: dict) -> dict:
-    """{method: [(dt, f_c, low, high)]}: what draw_fc_dt plots (dt_table's numbers)."""
-    out: dict = {}
-    for (m, dt), s in sorted(sets.items()):
-        fc = critical_force_of(s["verdicts"])
-        out.setdefault(m, []).append((dt, fc["f_c"], fc["low"], fc["high"]))
-    return out
+_FIGURES = ("fc_points", "draw_fc_dt", "flow_points", "draw_flow_fraction",
+            "draw_reading_time")
 
 
-def draw_fc_dt(sets: dict, path) -> dict:
-    pts = fc_points(sets)
-    fig = Figure(figsize=(5, 3.6))
-    ax = fig.subplots()
-    for i, (m, rows) in enumerate(sorted(pts.items())):
-        dt = [r[0] * (1.0 + 0.03 * i) for r in rows]       # offset: the bars do not hide
-        fc = [r[1] for r in rows]
-        lo = [r[1] - r[2] if math.isfinite(r[2]) else 0.0 for r in rows]
-        hi = [r[3] - r[1] if math.isfinite(r[3]) else 0.0 for r in rows]
-        ax.errorbar(dt, fc, yerr=[lo, hi], marker="os"[i % 2], capsize=3, label=m)
-    ax.set_xscale("log")
-    ax.set_xlabel(r"$\Delta t$")
-    ax.set_ylabel(r"$f_c$ (95% interval)")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    return pts
-
-
-def flow_points(sets: dict) -> dict:
-    """{(method, dt): (f_ext, fraction, low, high)} (flow.flow_curve of the counts)."""
-    return {k: flow_curve(*verdict_counts(s["verdicts"])) for k, s in sets.items()}
-
-
-def draw_flow_fraction(sets: dict, path, by=("method", "dt")) -> dict:
-    pts = flow_points(sets)
-    fig = Figure(figsize=(5, 3.6))
-    ax = fig.subplots()
-    for key, (f, fr, lo, hi) in sorted(pts.items()):
-        text = ", ".join(f"{k} = {v:g}" if k != "method" else v for k, v in zip(by, key))
-        line, = ax.plot(f, fr, marker="o", label=text)
-        ax.fill_between(f, lo, hi, color=line.get_color(), alpha=0.12)
-    ax.set_xscale("log")
-    ax.set_xlabel(r"$f_{ext}$")
-    ax.set_ylabel("flow fraction")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    return pts
-
-
-def draw_reading_time(paths, path, key=("euler", 0.1), times=READ_TIMES,
-                      rule=DEFAULT_RULE) -> list:
-    rows = reading_rows(paths, key, times, rule)
-    fig = Figure(figsize=(8, 3.2))
-    a, b = fig.subplots(1, 2)
-    t = [r["T"] for r in rows]
-    fc = [r["fc"]["f_c"] for r in rows]
-    lo = [r["fc"]["f_c"] - r["fc"]["low"] if math.isfinite(r["fc"]["low"]) else 0 for r in rows]
-    hi = [r["fc"]["high"] - r["fc"]["f_c"] if math.isfinite(r["fc"]["high"]) else 0
-          for r in rows]
-    a.errorbar(t, fc, yerr=[lo, hi], marker="o", capsize=3)
-    a.set_xscale("log")
-    a.set_xlabel("reading time T")
-    a.set_ylabel(r"$f_c$ read at T")
-    b.plot(t, [r["changed"]["changed"] / max(r["changed"]["pairs"], 1) for r in rows],
-           marker="o")
-    b.set_xscale("log")
-    b.set_xlabel("reading time T")
-    b.set_ylabel(f"verdicts changed by t = {times[-1]:g}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    return rows
+def __getattr__(name):
+    """The figures live in convergence_figs (they read this module's tables)."""
+    if name in _FIGURES:
+        from . import convergence_figs
+        return getattr(convergence_figs, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def main(argv=None) -> int:
@@ -438,6 +372,7 @@ def main(argv=None) -> int:
     print("\n## Arrest rule (verdicts changed against the default rule)\n")
     print(rule_table(a.stores))
     if a.figures:
+        from .convergence_figs import draw_fc_dt, draw_flow_fraction, draw_reading_time
         d = Path(a.figures)
         d.mkdir(parents=True, exist_ok=True)
         draw_fc_dt(sets, d / "convergence_fc_dt.png")
