@@ -36,12 +36,18 @@ kernel_entry_points = ['kernel_layout', 'wrap_x', 'build_list', 'sample_state',
                        'friction_velocities', 'extrapolate', 'sweep_order_ranks',
                        'rows_of_contacts', 'run_steps']
 
+# the kernels take their kinds from iso_fortran_env: fortran/.f2py_f2cmap gives f2py
+# their C types, and fortran/f2py_wrap.py runs f2py and adds the use statement its
+# Fortran wrappers lack
+f2py_wrap = files('fortran/f2py_wrap.py')
+f2cmap = files('fortran/.f2py_f2cmap')
 kernels_wrapper = custom_target(
   'kernels-f2py',
   input: kernel_sources,
   output: ['_kernelsmodule.c', '_kernels-f2pywrappers2.f90'],
-  command: [py, '-m', 'numpy.f2py', '@INPUT@', '-m', '_kernels', '--lower',
+  command: [py, f2py_wrap, '@INPUT@', '-m', '_kernels', '--lower', '--f2cmap', f2cmap,
             '--build-dir', '@OUTDIR@', 'only:'] + kernel_entry_points + [':'],
+  depend_files: [f2py_wrap, f2cmap],
 )
 
 py.extension_module(

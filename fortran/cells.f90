@@ -12,6 +12,7 @@
 ! no division by s_ij and no gather of the diameters).  No state is kept between
 ! calls.
 module pyflow_cells
+  use, intrinsic :: iso_fortran_env, only: real64, int32
   use pyflow_layout, only: st_ok, st_capacity, st_nonfinite, st_box, st_range, wrap_log2
   implicit none
   private
@@ -26,13 +27,13 @@ contains
   ! are checked before any floor(), undefined there; nothing is changed then.
   subroutine wrap_x(n, x, img, lx, ly, pery, status, bad)
     integer, intent(in) :: n, pery
-    real(8), intent(inout) :: x(n, 2)
-    integer, intent(inout) :: img(n, 2)
-    real(8), intent(in) :: lx, ly
+    real(real64), intent(inout) :: x(n, 2)
+    integer(int32), intent(inout) :: img(n, 2)
+    real(real64), intent(in) :: lx, ly
     integer, intent(out) :: status, bad
 !f2py integer intent(hide), depend(x) :: n = shape(x, 0)
     integer :: i, a, na
-    real(8) :: per(2)
+    real(real64) :: per(2)
     per = [lx, ly]
     na = merge(2, 1, pery /= 0)
     call check_range(n, x, lx, ly, status, bad)
@@ -48,16 +49,16 @@ contains
   ! the first such particle bad; 0 if every coordinate is fine
   pure subroutine check_range(n, x, lx, ly, status, bad)
     integer, intent(in) :: n
-    real(8), intent(in) :: x(n, 2), lx, ly
+    real(real64), intent(in) :: x(n, 2), lx, ly
     integer, intent(out) :: status, bad
     integer :: i, a
-    real(8) :: lim(2)
-    lim = 2d0**wrap_log2 * [lx, ly]
+    real(real64) :: lim(2)
+    lim = 2.0_real64**wrap_log2 * [lx, ly]
     status = st_ok
     bad = 0
     do i = 1, n
       do a = 1, 2
-        if (.not. (abs(x(i, a)) <= huge(1d0))) then
+        if (.not. (abs(x(i, a)) <= huge(1.0_real64))) then
           status = st_nonfinite
         else if (.not. (abs(x(i, a)) < lim(a))) then
           status = st_range
@@ -71,11 +72,11 @@ contains
   end subroutine check_range
 
   pure subroutine wrap1(v, k, per)
-    real(8), intent(inout) :: v
+    real(real64), intent(inout) :: v
     integer, intent(inout) :: k
-    real(8), intent(in) :: per
+    real(real64), intent(in) :: per
     integer :: m
-    if (v >= 0d0 .and. v < per) return
+    if (v >= 0.0_real64 .and. v < per) return
     m = floor(v / per)
     v = v - m * per
     ! floor/multiply can land on the boundary by rounding: fix it exactly
@@ -83,7 +84,7 @@ contains
       v = v - per
       m = m + 1
     end if
-    if (v < 0d0) then
+    if (v < 0.0_real64) then
       v = v + per
       m = m - 1
     end if
@@ -106,17 +107,17 @@ contains
   subroutine build_list(n, xb, d, lx, ly, skin, pery, maxpairs, pi, pj, shx, shy, ivs, &
                         npairs, status, bad)
     integer, intent(in) :: n, maxpairs, pery
-    real(8), intent(in) :: xb(n, 2), d(n), lx, ly, skin
-    integer, intent(inout) :: pi(maxpairs), pj(maxpairs)
-    real(8), intent(inout) :: shx(maxpairs), shy(maxpairs), ivs(maxpairs)
+    real(real64), intent(in) :: xb(n, 2), d(n), lx, ly, skin
+    integer(int32), intent(inout) :: pi(maxpairs), pj(maxpairs)
+    real(real64), intent(inout) :: shx(maxpairs), shy(maxpairs), ivs(maxpairs)
     integer, intent(out) :: npairs, status, bad
 !f2py integer intent(hide), depend(xb) :: n = shape(xb, 0)
 !f2py integer intent(hide), depend(pi) :: maxpairs = len(pi)
     integer, parameter :: sx(5) = [0, 0, 1, 1, 1], sy(5) = [0, 1, -1, 0, 1]
     integer :: ncx, ncy, nc, i, j, k, cx, cy, jx, jy, c, s, r, nr, kr(2, 5)
-    real(8) :: rc, wx, wy, dmax, xi, yi, di, dx, dy, cut, shift, shiftv, sr(2, 5)
+    real(real64) :: rc, wx, wy, dmax, xi, yi, di, dx, dy, cut, shift, shiftv, sr(2, 5)
     integer, allocatable :: icell(:), cstart(:), perm(:), rank(:)
-    real(8), allocatable :: cxs(:), cys(:), cds(:)
+    real(real64), allocatable :: cxs(:), cys(:), cds(:)
 
     status = st_ok
     bad = 0
@@ -126,7 +127,7 @@ contains
     if (status /= st_ok) return
     dmax = maxval(d)
     rc = dmax + skin                       ! largest pair cutoff of this sample
-    if (lx < 2d0 * rc .or. (pery /= 0 .and. ly < 2d0 * rc)) then
+    if (lx < 2.0_real64 * rc .or. (pery /= 0 .and. ly < 2.0_real64 * rc)) then
       status = st_box
       return
     end if
@@ -185,20 +186,20 @@ contains
         nr = 2
         kr(1, 1) = rank(i) + 1             ! own cell: only the members after i
         kr(2, 1) = cstart(min(cy + 1, ncy - 1) + ncy * cx + 2) - 1
-        sr(:, 1) = 0d0
+        sr(:, 1) = 0.0_real64
         jx = cx + 1
-        sr(1, 2) = 0d0
+        sr(1, 2) = 0.0_real64
         if (jx >= ncx) then
           jx = jx - ncx
           sr(1, 2) = -lx
         end if
-        sr(2, 2) = 0d0
+        sr(2, 2) = 0.0_real64
         kr(1, 2) = cstart(max(cy - 1, 0) + ncy * jx + 1)
         kr(2, 2) = cstart(min(cy + 1, ncy - 1) + ncy * jx + 2) - 1
       else
         do s = 1, 5
           jy = cy + sy(s)
-          shiftv = 0d0
+          shiftv = 0.0_real64
           if (jy < 0) then
             jy = jy + ncy
             shiftv = ly
@@ -207,7 +208,7 @@ contains
             shiftv = -ly
           end if
           jx = cx + sx(s)
-          shift = 0d0
+          shift = 0.0_real64
           if (jx < 0) then
             jx = jx + ncx
             shift = lx                     ! image of j at x_j - lx: x_i - x_j + lx
@@ -234,7 +235,7 @@ contains
         do k = kr(1, r), kr(2, r)
           dx = xi - cxs(k) + shift
           dy = yi - cys(k) + shiftv
-          cut = 0.5d0 * (di + cds(k)) + skin
+          cut = 0.5_real64 * (di + cds(k)) + skin
           if (npairs < maxpairs) then      ! (taken but at a full list)
             pi(npairs + 1) = i
             pj(npairs + 1) = perm(k)
@@ -246,7 +247,7 @@ contains
       end do
     end do
     do k = 1, min(npairs, maxpairs)        ! (the same operands as di + cds(k))
-      ivs(k) = 2d0 / (d(pi(k)) + d(pj(k)))
+      ivs(k) = 2.0_real64 / (d(pi(k)) + d(pj(k)))
     end do
     if (npairs > maxpairs) status = st_capacity
     deallocate (icell, cstart, perm, rank, cxs, cys, cds)
@@ -264,10 +265,10 @@ contains
   pure subroutine boundary_list(n, xb, lx, ly, w, sigma_obs, skin, walls, obstacle, &
                                 pery, nb, bnd)
     integer, intent(in) :: n, walls, obstacle, pery
-    real(8), intent(in) :: xb(n, 2), lx, ly, w, sigma_obs, skin
+    real(real64), intent(in) :: xb(n, 2), lx, ly, w, sigma_obs, skin
     integer, intent(out) :: nb(2), bnd(n, 2)
     integer :: i
-    real(8) :: ylo, yhi, cx, cy, dx, dy, reach2
+    real(real64) :: ylo, yhi, cx, cy, dx, dy, reach2
     nb = 0
     if (walls /= 0) then
       ylo = w + skin
@@ -280,9 +281,9 @@ contains
       end do
     end if
     if (obstacle /= 0) then
-      cx = 0.5d0 * lx
-      cy = 0.5d0 * ly
-      reach2 = (0.5d0 * sigma_obs + skin)**2
+      cx = 0.5_real64 * lx
+      cy = 0.5_real64 * ly
+      reach2 = (0.5_real64 * sigma_obs + skin)**2
       do i = 1, n
         dx = xb(i, 1) - cx                 ! the nearest image, as the force takes it
         if (dx > cx) then

@@ -9,6 +9,7 @@
 ! case split reads): a particle pushed past y = 0 is still pushed back instead of
 ! escaping; docs/model.md discusses it.  No state is kept between calls.
 module pyflow_forces
+  use, intrinsic :: iso_fortran_env, only: real64, int32
   use pyflow_layout, only: st_ok, st_coincident, st_obstacle_centre, st_layout, nmeas, &
     m_e_pair, m_e_wall, m_e_obs, m_drag_x, m_drag_y, m_sum_fx, m_sum_fy, m_f_max, &
     m_w_xx, m_w_xy, m_w_yy, m_contacts
@@ -52,11 +53,11 @@ contains
     integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, ysh, measure
     integer, intent(in) :: flags, init, tof
     integer, intent(in) :: nb(2), bnd(:, :)
-    real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
+    real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
-    real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
-    real(8), intent(inout) :: fw(2, n), f(n, 2)
-    real(8), intent(out) :: meas(nmeas)
+    real(real64), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
+    real(real64), intent(inout) :: fw(2, n), f(n, 2)
+    real(real64), intent(out) :: meas(nmeas)
     integer, intent(out) :: status, bad
     logical(1), intent(in) :: was(*)
     logical(1), intent(inout) :: flag(*)
@@ -67,25 +68,26 @@ contains
     ! back (2.8 MB at N = 57,600: callgrind's model of a 2 MB L2 counts half the
     ! misses); 256 took fewer instructions than 64 (the vector loops' set-up per block)
     integer, parameter :: nblk = 256
-    real(8) :: wk(nblk, 2)
+    real(real64) :: wk(nblk, 2)
     logical(1) :: c
     integer :: i, j, k, k0, m, nv
-    real(8) :: dx, dy, u, fr, fx, fy, is2, rho, am1, fm2, a1, a2, w1, w2
-    real(8) :: e_wall, e_obs, dragx, dragy, ytop, rad, gap, yi, pm(5)
+    real(real64) :: dx, dy, u, fr, fx, fy, is2, rho, am1, fm2, a1, a2, w1, w2
+    real(real64) :: e_wall, e_obs, dragx, dragy, ytop, rad, gap, yi, pm(5)
     integer :: hit
-    real(8), parameter :: tiny_rho = 1d-150   ! rho = 0 only for coincident particles
+    ! rho = 0 only for coincident particles
+    real(real64), parameter :: tiny_rho = 1.0e-150_real64
 
     status = st_ok
     bad = 0
-    meas = 0d0
-    e_wall = 0d0; e_obs = 0d0; dragx = 0d0; dragy = 0d0
-    pm = 0d0
-    am1 = alpha - 1d0
+    meas = 0.0_real64
+    e_wall = 0.0_real64; e_obs = 0.0_real64; dragx = 0.0_real64; dragy = 0.0_real64
+    pm = 0.0_real64
+    am1 = alpha - 1.0_real64
 
     if (init /= 0) then
       do i = 1, n
         fw(1, i) = f_ext
-        fw(2, i) = 0d0
+        fw(2, i) = 0.0_real64
       end do
     end if
 
@@ -100,16 +102,16 @@ contains
         yi = x(i, 2)
         if (yi < w) then
           fw(2, i) = fw(2, i) + kw * (w - yi)
-          if (measure /= 0) e_wall = e_wall + 0.5d0 * kw * (w - yi)**2
+          if (measure /= 0) e_wall = e_wall + 0.5_real64 * kw * (w - yi)**2
         else if (yi > ytop) then
           fw(2, i) = fw(2, i) - kw * (yi - ytop)
-          if (measure /= 0) e_wall = e_wall + 0.5d0 * kw * (yi - ytop)**2
+          if (measure /= 0) e_wall = e_wall + 0.5_real64 * kw * (yi - ytop)**2
         end if
       end do
     end if
 
     if (obstacle /= 0) then
-      rad = 0.5d0 * sigma_obs
+      rad = 0.5_real64 * sigma_obs
       nv = merge(n, nb(2), nb(2) < 0)
       do m = 1, nv
         i = m
@@ -123,7 +125,7 @@ contains
         fw(1, i) = fw(1, i) + fx
         fw(2, i) = fw(2, i) + fy
         if (measure /= 0) then
-          e_obs = e_obs + 0.5d0 * kw * gap * gap
+          e_obs = e_obs + 0.5_real64 * kw * gap * gap
           dragx = dragx - fx                ! force of the particles on the obstacle
           dragy = dragy - fy
         end if
@@ -149,7 +151,7 @@ contains
           if (ysh /= 0) dy = dy + shy(k)
           is2 = ivs(k) * ivs(k)
           rho = sqrt((dx * dx + dy * dy) * is2)
-          u = max(0d0, 1d0 - rho)
+          u = max(0.0_real64, 1.0_real64 - rho)
           fr = eps * is2 * u * sqrt(u) / max(rho, tiny_rho)
           wk(k - k0 + 1, 1) = fr * dx
           wk(k - k0 + 1, 2) = fr * dy
@@ -163,7 +165,7 @@ contains
           if (ysh /= 0) dy = dy + shy(k)
           is2 = ivs(k) * ivs(k)
           rho = sqrt((dx * dx + dy * dy) * is2)
-          u = max(0d0, 1d0 - rho)
+          u = max(0.0_real64, 1.0_real64 - rho)
           fr = eps * is2 * u / max(rho, tiny_rho)
           wk(k - k0 + 1, 1) = fr * dx
           wk(k - k0 + 1, 2) = fr * dy
@@ -177,7 +179,7 @@ contains
           if (ysh /= 0) dy = dy + shy(k)
           is2 = ivs(k) * ivs(k)
           rho = sqrt((dx * dx + dy * dy) * is2)
-          u = max(0d0, 1d0 - rho)
+          u = max(0.0_real64, 1.0_real64 - rho)
           fr = eps * is2 * u**am1 / max(rho, tiny_rho)
           wk(k - k0 + 1, 1) = fr * dx
           wk(k - k0 + 1, 2) = fr * dy
@@ -222,7 +224,7 @@ contains
           a2 = fw(2, j) - w2
           fw(1, j) = a1
           fw(2, j) = a2
-          c = abs(w1) + abs(w2) > 0d0        ! (one compare: no branch)
+          c = abs(w1) + abs(w2) > 0.0_real64        ! (one compare: no branch)
           kc(nchg + 1) = k
           nchg = nchg + merge(1, 0, c .neqv. was(k))
           flag(k) = c
@@ -240,7 +242,7 @@ contains
     end if
 
     if (measure /= 0) then                   ! (with tof /= 0)
-      fm2 = 0d0
+      fm2 = 0.0_real64
       do i = 1, n
         fm2 = max(fm2, f(i, 1)**2 + f(i, 2)**2)
       end do
@@ -265,13 +267,13 @@ contains
   subroutine pair_measure(n, x, npmax, k0, k1, pi, pj, shx, shy, ivs, alpha, eps, mode, &
                           wk, pm, status, bad)
     integer, intent(in) :: n, npmax, k0, k1, mode
-    real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax), alpha, eps
-    real(8), intent(in) :: wk(:, :)
+    real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax), alpha, eps
+    real(real64), intent(in) :: wk(:, :)
     integer, intent(in) :: pi(npmax), pj(npmax)
-    real(8), intent(inout) :: pm(5)
+    real(real64), intent(inout) :: pm(5)
     integer, intent(inout) :: status, bad
     integer :: i, j, k
-    real(8) :: dx, dy, r2, u, e, wxx, wxy, wyy, nc
+    real(real64) :: dx, dy, r2, u, e, wxx, wxy, wyy, nc
     e = pm(1); wxx = pm(2); wxy = pm(3); wyy = pm(4); nc = pm(5)
     do k = k0, k1
       i = pi(k)
@@ -279,24 +281,24 @@ contains
       dx = x(i, 1) - x(j, 1) + shx(k)
       dy = x(i, 2) - x(j, 2) + shy(k)
       r2 = dx * dx + dy * dy
-      if (r2 * ivs(k)**2 >= 1d0) cycle
-      if (r2 == 0d0 .and. status == st_ok) then
+      if (r2 * ivs(k)**2 >= 1.0_real64) cycle
+      if (r2 == 0.0_real64 .and. status == st_ok) then
         status = st_coincident
         bad = i
       end if
-      u = 1d0 - sqrt(r2) * ivs(k)
+      u = 1.0_real64 - sqrt(r2) * ivs(k)
       select case (mode)
       case (1)
         e = e + eps * u * u * sqrt(u) / alpha
       case (2)
-        e = e + 0.5d0 * eps * u * u
+        e = e + 0.5_real64 * eps * u * u
       case default
         e = e + eps * u**alpha / alpha
       end select
       wxx = wxx + dx * wk(k - k0 + 1, 1)
       wxy = wxy + dx * wk(k - k0 + 1, 2)
       wyy = wyy + dy * wk(k - k0 + 1, 2)
-      nc = nc + 1d0
+      nc = nc + 1.0_real64
     end do
     pm = [e, wxx, wxy, wyy, nc]
   end subroutine pair_measure
@@ -314,18 +316,18 @@ contains
                           sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
                           split, dtz, work, f, meas, status, bad)
     integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, split
-    real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
-    integer, intent(in) :: pi(npmax), pj(npmax)
-    real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, dtz
-    real(8), intent(inout) :: work(2, n)
-    real(8), intent(out) :: f(n, 2)
-    real(8), intent(inout) :: meas(:)
+    real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
+    integer(int32), intent(in) :: pi(npmax), pj(npmax)
+    real(real64), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, dtz
+    real(real64), intent(inout) :: work(2, n)
+    real(real64), intent(out) :: f(n, 2)
+    real(real64), intent(inout) :: meas(:)
     integer, intent(out) :: status, bad
 !f2py integer intent(hide), depend(x) :: n = shape(x, 0)
 !f2py integer intent(hide), depend(pi) :: npmax = len(pi)
 !f2py intent(hide) :: work
-    real(8), allocatable :: xt(:, :)
-    real(8) :: scratch(nmeas), cf(3), fm2
+    real(real64), allocatable :: xt(:, :)
+    real(real64) :: scratch(nmeas), cf(3), fm2
     integer :: i, nok(1), nchg, noi(1, 2)
     integer, parameter :: all(2) = [-1, -1]   ! walls and obstacle over every disk
     logical(1) :: nowas(1), nofl(1)      ! (no contact flags here)
@@ -353,7 +355,7 @@ contains
     meas(m_drag_y) = -cf(2)
     meas(m_sum_fx) = sum(f(:, 1))
     meas(m_sum_fy) = sum(f(:, 2))
-    fm2 = 0d0
+    fm2 = 0.0_real64
     do i = 1, n
       fm2 = max(fm2, f(i, 1)**2 + f(i, 2)**2)
     end do
@@ -372,17 +374,17 @@ contains
   subroutine boundary_substep(n, x, lx, ly, w, sigma_obs, kw, dtz, walls, obstacle, cf, &
                               status, bad)
     integer, intent(in) :: n, walls, obstacle
-    real(8), intent(inout) :: x(n, 2)
-    real(8), intent(in) :: lx, ly, w, sigma_obs, kw, dtz
-    real(8), intent(out) :: cf(3)
+    real(real64), intent(inout) :: x(n, 2)
+    real(real64), intent(in) :: lx, ly, w, sigma_obs, kw, dtz
+    real(real64), intent(out) :: cf(3)
     integer, intent(out) :: status, bad
     integer :: i, hit
-    real(8) :: ytop, rad, fx, fy, gap
+    real(real64) :: ytop, rad, fx, fy, gap
     status = st_ok
     bad = 0
-    cf = 0d0
+    cf = 0.0_real64
     ytop = ly - w
-    rad = 0.5d0 * sigma_obs
+    rad = 0.5_real64 * sigma_obs
     do i = 1, n
       if (walls /= 0) then
         if (x(i, 2) < w) then
@@ -390,7 +392,7 @@ contains
         else if (x(i, 2) > ytop) then
           fy = -kw * (x(i, 2) - ytop)
         else
-          fy = 0d0
+          fy = 0.0_real64
         end if
         x(i, 2) = x(i, 2) + dtz * fy
         cf(3) = cf(3) + fy
@@ -417,17 +419,17 @@ contains
   ! unwrapped) and in y when pery /= 0.  hit: 0 outside, 1 inside, 2 exactly at the
   ! centre (direction undefined: fx = fy = 0).  gap = r - rad (< 0 inside).
   pure subroutine obstacle_force(px, py, lx, ly, rad, kw, pery, hit, fx, fy, gap)
-    real(8), intent(in) :: px, py, lx, ly, rad, kw
+    real(real64), intent(in) :: px, py, lx, ly, rad, kw
     integer, intent(in) :: pery
     integer, intent(out) :: hit
-    real(8), intent(out) :: fx, fy, gap
-    real(8) :: cx, cy, dx, dy, r2, r
+    real(real64), intent(out) :: fx, fy, gap
+    real(real64) :: cx, cy, dx, dy, r2, r
     hit = 0
-    fx = 0d0
-    fy = 0d0
-    gap = 0d0
-    cx = 0.5d0 * lx
-    cy = 0.5d0 * ly
+    fx = 0.0_real64
+    fy = 0.0_real64
+    gap = 0.0_real64
+    cx = 0.5_real64 * lx
+    cy = 0.5_real64 * ly
     dy = py - cy
     if (pery /= 0) then
       if (dy > cy) then
@@ -447,7 +449,7 @@ contains
     if (r2 >= rad * rad) return
     r = sqrt(r2)
     gap = r - rad
-    if (r > 0d0) then
+    if (r > 0.0_real64) then
       hit = 1
       fx = -kw * gap * dx / r
       fy = -kw * gap * dy / r

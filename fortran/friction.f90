@@ -10,6 +10,7 @@
 ! module (run_steps keeps today's update).
 ! No state is kept between calls.
 module pyflow_friction
+  use, intrinsic :: iso_fortran_env, only: real64, int64, int32
   use pyflow_layout, only: st_ok, st_cg, hash_mod
   implicit none
   private
@@ -29,11 +30,11 @@ contains
   ! contacts, an unpredictable branch.
   subroutine contact_graph(n, x, npmax, npairs, pi, pj, shx, shy, ivs, ci, cj, nc)
     integer, intent(in) :: n, npmax, npairs
-    real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
+    real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
     integer, intent(out) :: ci(npmax), cj(npmax), nc
     integer :: k, i, j
-    real(8) :: dx, dy
+    real(real64) :: dx, dy
     nc = 0
     do k = 1, npairs
       i = pi(k)
@@ -42,7 +43,7 @@ contains
       dy = x(i, 2) - x(j, 2) + shy(k)
       ci(nc + 1) = i
       cj(nc + 1) = j
-      nc = nc + merge(1, 0, sqrt((dx * dx + dy * dy) * (ivs(k) * ivs(k))) < 1d0)
+      nc = nc + merge(1, 0, sqrt((dx * dx + dy * dy) * (ivs(k) * ivs(k))) < 1.0_real64)
     end do
   end subroutine contact_graph
 
@@ -52,7 +53,7 @@ contains
   pure subroutine contact_hash_update(npmax, pi, pj, flag, nchg, kc, h)
     integer, intent(in) :: npmax, pi(npmax), pj(npmax), nchg, kc(nchg)
     logical(1), intent(in) :: flag(npmax)
-    integer(8), intent(inout) :: h
+    integer(int64), intent(inout) :: h
     integer :: c, k
     do c = 1, nchg
       k = kc(c)
@@ -67,7 +68,7 @@ contains
   ! A fingerprint of a set of contacts: the sum of pair_hash over its pairs modulo
   ! hash_mod, whatever their order in the list.  run_steps keeps it in the state to
   ! tell whether the contacts of a step are those of the step before, across calls.
-  pure integer(8) function contact_set_hash(npmax, npairs, pi, pj, flag) result(h)
+  pure integer(int64) function contact_set_hash(npmax, npairs, pi, pj, flag) result(h)
     integer, intent(in) :: npmax, npairs, pi(npmax), pj(npmax)
     logical(1), intent(in) :: flag(npmax)
     integer :: k
@@ -79,13 +80,13 @@ contains
 
   ! The hash of the pair of disks i, j (either order), in [0, hash_mod): a product of
   ! two affine maps of the indices, no product above 2^62.
-  pure integer(8) function pair_hash(i, j)
+  pure integer(int64) function pair_hash(i, j)
     integer, intent(in) :: i, j
-    integer(8) :: lo, hi
+    integer(int64) :: lo, hi
     lo = min(i, j)
     hi = max(i, j)
-    pair_hash = mod(mod(lo * 48271_8 + 11_8, hash_mod) * &
-                    mod(hi * 69621_8 + 7_8, hash_mod), hash_mod)
+    pair_hash = mod(mod(lo * 48271_int64 + 11_int64, hash_mod) * &
+                    mod(hi * 69621_int64 + 7_int64, hash_mod), hash_mod)
   end function pair_hash
 
   ! The same edges from the contact flags of the list (pyflow_forces compute_forces'
@@ -114,15 +115,15 @@ contains
                                rh, rr, rrh)
     integer, intent(in) :: n, m, up(wl, n), dn(wl, n), ous(n + 1), ou(m), ods(n + 1), &
                            od(m)
-    real(8), intent(in) :: b, dg(n), di(n), sd(n), f(2, n), x(2, n + 1)
-    real(8), intent(out) :: yw(2, n + 1), rh(2, n), rr, rrh
+    real(real64), intent(in) :: b, dg(n), di(n), sd(n), f(2, n), x(2, n + 1)
+    real(real64), intent(out) :: yw(2, n + 1), rh(2, n), rr, rrh
     integer :: i, k, k1, k2, k3, k4, k5, l1, l2, l3, l4, l5
-    real(8) :: s1, s2, g1, g2, r1, r2, y1, y2, a1, a2, c1, c2
-    a1 = 0d0
-    a2 = 0d0
-    c1 = 0d0
-    c2 = 0d0
-    yw(:, n + 1) = 0d0
+    real(real64) :: s1, s2, g1, g2, r1, r2, y1, y2, a1, a2, c1, c2
+    a1 = 0.0_real64
+    a2 = 0.0_real64
+    c1 = 0.0_real64
+    c2 = 0.0_real64
+    yw(:, n + 1) = 0.0_real64
     do i = 1, n                ! (components as scalars: see sweep_back)
       k1 = up(1, i)
       k2 = up(2, i)
@@ -189,10 +190,10 @@ contains
   ! the rows below again.
   pure subroutine contact_rows(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, deg, dg)
     integer, intent(in) :: n, nc, ci(nc), cj(nc)
-    real(8), intent(in) :: zeta, b
+    real(real64), intent(in) :: zeta, b
     integer, intent(out) :: up(wl, n), dn(wl, n), ous(n + 1), ou(max(1, nc)), &
                             ods(n + 1), od(max(1, nc)), deg(n)
-    real(8), intent(out) :: dg(n)
+    real(real64), intent(out) :: dg(n)
     integer :: i, k, lo, hi, cu(n), cd(n)
     cu = 0
     cd = 0
@@ -276,10 +277,10 @@ contains
                               ods, od, nc, deg, dg, di, sd, dgmax, ok)
     integer, intent(in) :: n, npmax, pi(npmax), pj(npmax), nchg, kc(nchg)
     logical(1), intent(in) :: flag(npmax)
-    real(8), intent(in) :: zeta, b
+    real(real64), intent(in) :: zeta, b
     integer, intent(inout) :: up(wl, n), dn(wl, n), ous(n + 1), ou(:), ods(n + 1), &
                               od(:), nc, deg(n)
-    real(8), intent(inout) :: dg(n), di(n), sd(n), dgmax
+    real(real64), intent(inout) :: dg(n), di(n), sd(n), dgmax
     logical, intent(out) :: ok
     integer :: c, c2, k, i, ri, rj, lo, hi, dd, off(sgs_stride)
     call sweep_rank_offsets(n, off)
@@ -302,7 +303,7 @@ contains
         i = merge(lo, hi, c2 == 1)          ! contact_rows and rows_setup)
         dg(i) = zeta + b * deg(i)
         sd(i) = sqrt(dg(i))
-        di(i) = 1d0 / dg(i)
+        di(i) = 1.0_real64 / dg(i)
       end do
     end do
     dgmax = zeta + b * max(0, maxval(deg))   ! (as rows_setup: the same expression)
@@ -387,16 +388,16 @@ contains
   ! fused; with beta = 0 to z, whatever u held).
   pure subroutine sweep_back(n, m, up, ous, ou, b, di, sd, z, beta, u, t)
     integer, intent(in) :: n, m, up(wl, n), ous(n + 1), ou(m)
-    real(8), intent(in) :: b, di(n), sd(n), z(2, n), beta
-    real(8), intent(inout) :: u(2, n)
-    real(8), intent(out) :: t(2, n + 1)
+    real(real64), intent(in) :: b, di(n), sd(n), z(2, n), beta
+    real(real64), intent(inout) :: u(2, n)
+    real(real64), intent(out) :: t(2, n + 1)
     integer :: i, k, k1, k2, k3, k4, k5
-    real(8) :: s1, s2, u1, u2
+    real(real64) :: s1, s2, u1, u2
     ! (the two components as scalars: array sections of length 2 compiled to loops
     ! and shuffles, twice the time)
-    t(:, n + 1) = 0d0
+    t(:, n + 1) = 0.0_real64
     do i = n, 1, -1
-      if (beta /= 0d0) then
+      if (beta /= 0.0_real64) then
         u1 = z(1, i) + beta * u(1, i)
         u2 = z(2, i) + beta * u(2, i)
       else                     ! the first direction: z itself
@@ -426,13 +427,13 @@ contains
   ! product y = sd (t + yw), with p . y in pq.
   pure subroutine sweep_fwd(n, m, dn, ods, od, b, dg, di, sd, p, t, yw, y, pq)
     integer, intent(in) :: n, m, dn(wl, n), ods(n + 1), od(m)
-    real(8), intent(in) :: b, dg(n), di(n), sd(n), p(2, n), t(2, n + 1)
-    real(8), intent(out) :: yw(2, n + 1), y(2, n), pq
+    real(real64), intent(in) :: b, dg(n), di(n), sd(n), p(2, n), t(2, n + 1)
+    real(real64), intent(out) :: yw(2, n + 1), y(2, n), pq
     integer :: i, k, k1, k2, k3, k4, k5
-    real(8) :: w1, w2, s1, s2, a1, a2, y1, y2
-    yw(:, n + 1) = 0d0
-    a1 = 0d0
-    a2 = 0d0
+    real(real64) :: w1, w2, s1, s2, a1, a2, y1, y2
+    yw(:, n + 1) = 0.0_real64
+    a1 = 0.0_real64
+    a2 = 0.0_real64
     do i = 1, n
       w1 = sd(i) * p(1, i) - dg(i) * t(1, i)
       w2 = sd(i) * p(2, i) - dg(i) * t(2, i)
@@ -467,13 +468,13 @@ contains
   ! disks k < i (already written: one pass).
   pure subroutine true_res2(n, m, dn, ods, od, b, di, sd, rh, zw, s)
     integer, intent(in) :: n, m, dn(wl, n), ods(n + 1), od(m)
-    real(8), intent(in) :: b, di(n), sd(n), rh(2, n)
-    real(8), intent(out) :: zw(2, n + 1), s
-    real(8) :: o1, o2, g1, g2, a1, a2, w
+    real(real64), intent(in) :: b, di(n), sd(n), rh(2, n)
+    real(real64), intent(out) :: zw(2, n + 1), s
+    real(real64) :: o1, o2, g1, g2, a1, a2, w
     integer :: i, k, k1, k2, k3, k4, k5
-    zw(:, n + 1) = 0d0
-    a1 = 0d0
-    a2 = 0d0
+    zw(:, n + 1) = 0.0_real64
+    a1 = 0.0_real64
+    a2 = 0.0_real64
     do i = 1, n                ! (components as scalars: see sweep_back)
       k1 = dn(1, i)
       k2 = dn(2, i)
@@ -503,12 +504,12 @@ contains
   ! p: the direction in x's variables).
   pure subroutine update(n, al, p, q, x, r, rr)
     integer, intent(in) :: n
-    real(8), intent(in) :: al, p(2 * n), q(2 * n)
-    real(8), intent(inout) :: x(2 * n), r(2 * n)
-    real(8), intent(out) :: rr
-    real(8) :: a1, a2, a3, a4, r1, r2, r3, r4
+    real(real64), intent(in) :: al, p(2 * n), q(2 * n)
+    real(real64), intent(inout) :: x(2 * n), r(2 * n)
+    real(real64), intent(out) :: rr
+    real(real64) :: a1, a2, a3, a4, r1, r2, r3, r4
     integer :: i, m, m4
-    a1 = 0d0; a2 = 0d0; a3 = 0d0; a4 = 0d0
+    a1 = 0.0_real64; a2 = 0.0_real64; a3 = 0.0_real64; a4 = 0.0_real64
     m = 2 * n                  ! flat over both components, four partial sums
     m4 = m - mod(m, 4)
     do i = 1, m4, 4
@@ -566,27 +567,27 @@ contains
     integer, intent(in) :: n, nc, maxit
     integer, intent(in) :: up(wl, n), dn(wl, n), ous(n + 1), ou(max(1, nc)), &
                            ods(n + 1), od(max(1, nc)), perm(n)
-    real(8), intent(in) :: zeta, b, dg(n), di(n), sd(n), dgmax, tol
-    real(8), intent(inout) :: f(n, 2), x(2, n + 1)
+    real(real64), intent(in) :: zeta, b, dg(n), di(n), sd(n), dgmax, tol
+    real(real64), intent(inout) :: f(n, 2), x(2, n + 1)
     integer, intent(out) :: iters, status
-    real(8), intent(out) :: res
+    real(real64), intent(out) :: res
     integer :: i, j, off(sgs_stride)
-    real(8) :: fn2, target2, rr, rrh, rrn, pq, al, beta, kappa, ratio, sv(2)
-    real(8) :: a1, a2, a3, a4, g1, g2, g3, g4
+    real(real64) :: fn2, target2, rr, rrh, rrn, pq, al, beta, kappa, ratio, sv(2)
+    real(real64) :: a1, a2, a3, a4, g1, g2, g3, g4
     logical :: verified
     ! (2, n): rhs, transformed residual, direction, product, the direction in the
     ! original variables (sweep_back's t = C^(-T) p), sweeps' work (the solve's own: a
     ! work space kept by the caller across solves made a step 3% slower in paired
     ! timings, two rounds running, docs/benchmarks.md)
-    real(8), allocatable :: fb(:, :), rh(:, :), p(:, :), q(:, :), t(:, :), yw(:, :)
+    real(real64), allocatable :: fb(:, :), rh(:, :), p(:, :), q(:, :), t(:, :), yw(:, :)
     status = st_ok
     iters = 0
-    res = 0d0
+    res = 0.0_real64
     allocate (fb(2, n), rh(2, n), p(2, n), q(2, n), t(2, n + 1), yw(2, n + 1))
-    kappa = 1d0 + 2d0 * (dgmax - zeta) / zeta
+    kappa = 1.0_real64 + 2.0_real64 * (dgmax - zeta) / zeta
     ! into the sweeps' order, with ||f||^2 from the same pass (in four partial sums: a
     ! single running sum is one long chain of dependent additions; the order is fixed)
-    a1 = 0d0; a2 = 0d0; a3 = 0d0; a4 = 0d0
+    a1 = 0.0_real64; a2 = 0.0_real64; a3 = 0.0_real64; a4 = 0.0_real64
     do i = 1, n - 1, 2
       g1 = f(perm(i), 1)
       g2 = f(perm(i), 2)
@@ -610,8 +611,8 @@ contains
       a2 = a2 + g2 * g2
     end if
     fn2 = (a1 + a2) + (a3 + a4)
-    x(:, n + 1) = 0d0                           ! (the padding's zero, whatever the caller's)
-    if (.not. (fn2 <= huge(1d0))) then
+    x(:, n + 1) = 0.0_real64                    ! (the padding's zero, whatever the caller's)
+    if (.not. (fn2 <= huge(1.0_real64))) then
       do i = 1, n
         x(1, i) = fb(1, i) * di(i)
         x(2, i) = fb(2, i) * di(i)
@@ -621,9 +622,9 @@ contains
       res = fn2                                 ! (non-finite as f)
       return
     end if
-    if (fn2 == 0d0) then                        ! (f zero, or so small that its
-      x = 0d0                                   ! squares underflow: v = 0, and
-      f = 0d0                                   ! zeta v = 0 as before)
+    if (fn2 == 0.0_real64) then                        ! (f zero, or so small that its
+      x = 0.0_real64                                   ! squares underflow: v = 0, and
+      f = 0.0_real64                                   ! zeta v = 0 as before)
       return
     end if
     target2 = tol * tol * fn2
@@ -638,7 +639,7 @@ contains
         exit outer
       end if
       ratio = rr / rrh
-      beta = 0d0
+      beta = 0.0_real64
       do while (iters < maxit)
         call sweep_back(n, nc, up, ous, ou, b, di, sd, rh, beta, p, t)
         call sweep_fwd(n, nc, dn, ods, od, b, dg, di, sd, p, t, yw, q, pq)
@@ -649,7 +650,7 @@ contains
           call true_res2(n, nc, dn, ods, od, b, di, sd, rh, yw, rr)
           ratio = rr / rrn
           if (rr <= target2) then
-            verified = iters * epsilon(1d0) * kappa < 0.1d0 * tol
+            verified = iters * epsilon(1.0_real64) * kappa < 0.1_real64 * tol
             exit
           end if
         end if
@@ -665,7 +666,7 @@ contains
     sv = sv / (n * zeta)
     ! rr: ||r||^2 the stop was decided on (to the drift); the sum's removal takes
     ! n |zeta sv|^2 from it (r - mean r is orthogonal to the mean)
-    res = sqrt(max(0d0, rr - n * zeta**2 * (sv(1)**2 + sv(2)**2)) / fn2)
+    res = sqrt(max(0.0_real64, rr - n * zeta**2 * (sv(1)**2 + sv(2)**2)) / fn2)
     if (status /= st_ok) then
       do i = 1, n
         x(1, i) = x(1, i) + sv(1)
@@ -693,11 +694,11 @@ contains
   ! fixed, so the result is reproducible bit for bit.
   pure subroutine residual_sum(n, zeta, f, x, s)
     integer, intent(in) :: n
-    real(8), intent(in) :: zeta, f(2, n), x(2, n + 1)
-    real(8), intent(out) :: s(2)
-    real(8) :: a1, a2, c1, c2
+    real(real64), intent(in) :: zeta, f(2, n), x(2, n + 1)
+    real(real64), intent(out) :: s(2)
+    real(real64) :: a1, a2, c1, c2
     integer :: i
-    a1 = 0d0; a2 = 0d0; c1 = 0d0; c2 = 0d0
+    a1 = 0.0_real64; a2 = 0.0_real64; c1 = 0.0_real64; c2 = 0.0_real64
     do i = 1, n - 1, 2
       a1 = a1 + (f(1, i) - zeta * x(1, i))
       a2 = a2 + (f(2, i) - zeta * x(2, i))
@@ -727,10 +728,10 @@ contains
   pure subroutine rows_setup(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, deg, dg, di, &
                              sd, dgmax)
     integer, intent(in) :: n, nc, ci(nc), cj(nc)
-    real(8), intent(in) :: zeta, b
+    real(real64), intent(in) :: zeta, b
     integer, intent(out) :: up(wl, n), dn(wl, n), ous(n + 1), ou(max(1, nc)), &
                             ods(n + 1), od(max(1, nc)), deg(n)
-    real(8), intent(out) :: dg(n), di(n), sd(n), dgmax
+    real(real64), intent(out) :: dg(n), di(n), sd(n), dgmax
     integer :: i, k, ri(nc), rj(nc), off(sgs_stride)
     call sweep_rank_offsets(n, off)
     do k = 1, nc
@@ -740,7 +741,7 @@ contains
     call contact_rows(n, nc, ri, rj, zeta, b, up, dn, ous, ou, ods, od, deg, dg)
     do i = 1, n
       sd(i) = sqrt(dg(i))
-      di(i) = 1d0 / dg(i)
+      di(i) = 1.0_real64 / dg(i)
     end do
     dgmax = zeta + b * max(0, maxval(deg))   ! (the largest dg: it grows with deg)
   end subroutine rows_setup
@@ -748,14 +749,14 @@ contains
   ! solve_rows with its rows set up here (one solve), v in the disks' order.
   subroutine solve_velocities(n, nc, ci, cj, zeta, b, f, v, tol, maxit, iters, res, status)
     integer, intent(in) :: n, nc, ci(nc), cj(nc), maxit
-    real(8), intent(in) :: zeta, b, f(n, 2), tol
-    real(8), intent(inout) :: v(n, 2)
+    real(real64), intent(in) :: zeta, b, f(n, 2), tol
+    real(real64), intent(inout) :: v(n, 2)
     integer, intent(out) :: iters, status
-    real(8), intent(out) :: res
-    real(8), allocatable :: dg(:), di(:), sd(:), fw(:, :), x(:, :)
+    real(real64), intent(out) :: res
+    real(real64), allocatable :: dg(:), di(:), sd(:), fw(:, :), x(:, :)
     integer, allocatable :: up(:, :), dn(:, :), ous(:), ou(:), ods(:), od(:), deg(:)
     integer, allocatable :: perm(:)
-    real(8) :: dgmax
+    real(real64) :: dgmax
     integer :: i
     allocate (dg(n), di(n), sd(n), up(wl, n), dn(wl, n), ous(n + 1), ods(n + 1), &
               ou(max(1, nc)), od(max(1, nc)), deg(n), perm(n), fw(n, 2), x(2, n + 1))
@@ -789,8 +790,8 @@ contains
   ! Simulation.velocities calls extrapolate.
   subroutine extrapolate(n, hist, h, sol)
     integer, intent(in) :: n, h
-    real(8), intent(in) :: hist(n, 2, 3)
-    real(8), intent(out) :: sol(n, 2)
+    real(real64), intent(in) :: hist(n, 2, 3)
+    real(real64), intent(out) :: sol(n, 2)
 !f2py integer intent(hide), depend(hist) :: n = shape(hist, 0)
     call extrapolate_levels(2 * n, hist(:, :, 1), hist(:, :, 2), hist(:, :, 3), h, sol)
   end subroutine extrapolate
@@ -800,17 +801,17 @@ contains
   ! the start (extrapolate, run_steps, level_shift).
   pure subroutine extrapolate_levels(m, h1, h2, h3, h, sol)
     integer, intent(in) :: m, h
-    real(8), intent(in) :: h1(m), h2(m), h3(m)
-    real(8), intent(out) :: sol(m)
+    real(real64), intent(in) :: h1(m), h2(m), h3(m)
+    real(real64), intent(out) :: sol(m)
     select case (h)
     case (3:)
-      sol = 3d0 * (h1 - h2) + h3
+      sol = 3.0_real64 * (h1 - h2) + h3
     case (2)
-      sol = 2d0 * h1 - h2
+      sol = 2.0_real64 * h1 - h2
     case (1)
       sol = h1
     case default
-      sol = 0d0
+      sol = 0.0_real64
     end select
   end subroutine extrapolate_levels
 
@@ -829,9 +830,9 @@ contains
   ! benchmarks.md).
   pure subroutine level_shift(m, kind, h, h1, h2, h3, sol, w)
     integer, intent(in) :: m, kind, h
-    real(8), intent(inout) :: h1(m), h2(m)
-    real(8), intent(in) :: h3(m), sol(m)
-    real(8), intent(out) :: w(m)
+    real(real64), intent(inout) :: h1(m), h2(m)
+    real(real64), intent(in) :: h3(m), sol(m)
+    real(real64), intent(out) :: w(m)
     call extrapolate_levels(m, h1, h2, h3, h, w)
     w = sol - w
     if (kind == 1) then
@@ -864,7 +865,7 @@ contains
   ! the tests: perm(rank(j)) = j).
   subroutine sweep_order_ranks(n, perm, rank)
     integer, intent(in) :: n
-    integer, intent(out) :: perm(n), rank(n)
+    integer(int32), intent(out) :: perm(n), rank(n)
     integer :: j, off(sgs_stride)
     call sweep_order(n, perm)
     call sweep_rank_offsets(n, off)
@@ -897,12 +898,14 @@ contains
   ! another value returns nc = -1 and nothing else.
   subroutine rows_of_contacts(n, npmax, m, pi, pj, flags, zeta, b, slots, up, dn, ous, &
                               ou, ods, od, deg, dg, di, sd, dgmax, nc, ok)
-    integer, intent(in) :: n, npmax, m, pi(npmax), pj(npmax), slots
+    integer, intent(in) :: n, npmax, m, slots
+    integer(int32), intent(in) :: pi(npmax), pj(npmax)
     logical(1), intent(in) :: flags(npmax, m)
-    real(8), intent(in) :: zeta, b
-    integer, intent(out) :: up(slots, n), dn(slots, n), ous(n + 1), ou(npmax), &
-                            ods(n + 1), od(npmax), deg(n), nc
-    real(8), intent(out) :: dg(n), di(n), sd(n), dgmax
+    real(real64), intent(in) :: zeta, b
+    integer(int32), intent(out) :: up(slots, n), dn(slots, n), ous(n + 1), ou(npmax), &
+                                   ods(n + 1), od(npmax), deg(n)
+    integer, intent(out) :: nc
+    real(real64), intent(out) :: dg(n), di(n), sd(n), dgmax
     logical, intent(out) :: ok
 !f2py integer intent(hide), depend(pi) :: npmax = len(pi)
 !f2py integer intent(hide), depend(flags) :: m = shape(flags, 1)
@@ -942,12 +945,12 @@ contains
   subroutine friction_velocities(n, x, npmax, npairs, pi, pj, shx, shy, ivs, zeta, b, &
                                  f, v, tol, maxit, iters, res, status)
     integer, intent(in) :: n, npmax, npairs, maxit
-    real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax), zeta, b, tol
-    integer, intent(in) :: pi(npmax), pj(npmax)
-    real(8), intent(in) :: f(n, 2)
-    real(8), intent(inout) :: v(n, 2)
+    real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax), zeta, b, tol
+    integer(int32), intent(in) :: pi(npmax), pj(npmax)
+    real(real64), intent(in) :: f(n, 2)
+    real(real64), intent(inout) :: v(n, 2)
     integer, intent(out) :: iters, status
-    real(8), intent(out) :: res
+    real(real64), intent(out) :: res
 !f2py integer intent(hide), depend(x) :: n = shape(x, 0)
 !f2py integer intent(hide), depend(pi) :: npmax = len(pi)
     integer, allocatable :: ci(:), cj(:)

@@ -27,6 +27,7 @@
 ! r(t + dt) = r(t) + dt v; Heun solves again at the predictor.  b = 0 skips the solve:
 ! the update is the frictionless one, bit for bit.
 module pyflow_integrate
+  use, intrinsic :: iso_fortran_env, only: real64, int64, int32
   use pyflow_layout
   use pyflow_cells, only: wrap_x, build_list, boundary_list
   use pyflow_forces, only: compute_forces, sample_state, boundary_substep
@@ -73,41 +74,41 @@ contains
                        nsampled, steps_done, npairs, status, bad)
     integer, intent(in) :: n, maxpairs, mode, walls, obstacle, pery, pairy, split, method
     integer, intent(in) :: cg_maxit
-    real(8), intent(in) :: b, cg_tol
-    real(8), intent(inout) :: v(n, 2, 3)
-    real(8), intent(inout) :: x(n, 2), xref(n, 2), xs(n, 2)
-    integer, intent(inout) :: img(n, 2)
-    real(8), intent(in) :: d(n), lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, zeta, dt, skin
-    real(8), intent(in) :: mon(:)
-    real(8), intent(inout) :: est(:)
-    integer, intent(inout) :: pi(maxpairs), pj(maxpairs)
-    real(8), intent(inout) :: shx(maxpairs), shy(maxpairs), ivs(maxpairs)
+    real(real64), intent(in) :: b, cg_tol
+    real(real64), intent(inout) :: v(n, 2, 3)
+    real(real64), intent(inout) :: x(n, 2), xref(n, 2), xs(n, 2)
+    integer(int32), intent(inout) :: img(n, 2)
+    real(real64), intent(in) :: d(n), lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, zeta, dt, skin
+    real(real64), intent(in) :: mon(:)
+    real(real64), intent(inout) :: est(:)
+    integer(int32), intent(inout) :: pi(maxpairs), pj(maxpairs)
+    real(real64), intent(inout) :: shx(maxpairs), shy(maxpairs), ivs(maxpairs)
     ! the disks within reach of the walls and of the obstacle (pyflow_cells
     ! boundary_list), built with the list from xref; nb(1) < 0 (a restored state, whose
     ! list the caller rebuilt from xref): built from xref here, first
-    integer, intent(inout) :: nb(2), bnd(n, 2)
-    integer(8), intent(inout) :: ctr(:)
-    integer(8), intent(in) :: nsteps, sample_every
-    real(8), intent(inout) :: f(n, 2)
+    integer(int32), intent(inout) :: nb(2), bnd(n, 2)
+    integer(int64), intent(inout) :: ctr(:)
+    integer(int64), intent(in) :: nsteps, sample_every
+    real(real64), intent(inout) :: f(n, 2)
     ! samples(nsq, nsmp): column k the k-th sample of this call (columns past
     ! nsampled are left as they were)
-    real(8), intent(inout) :: samples(:, :)
+    real(real64), intent(inout) :: samples(:, :)
     integer, intent(out) :: nsampled, npairs, status, bad
-    integer(8), intent(out) :: steps_done
+    integer(int64), intent(out) :: steps_done
 !f2py integer intent(hide), depend(x) :: n = shape(x, 0)
 !f2py integer intent(hide), depend(pi) :: maxpairs = len(pi)
-    real(8) :: meas(nmeas), dtz, half2, d2, sk
-    real(8) :: cf(3)
+    real(real64) :: meas(nmeas), dtz, half2, d2, sk
+    real(real64) :: cf(3)
     integer :: i, np, perl, wstep, ostep, nsmp, nchg
     logical :: fresh, enlarge, redo, fric, over
     ! fset: fw holds (f_ext, 0), the start of the next force sum (the Euler move's
     ! doing); fsmp: fw holds the forces at x (a sample's)
     logical :: fset, fsmp
-    real(8), allocatable :: xp(:, :), fp(:, :)
+    real(real64), allocatable :: xp(:, :), fp(:, :)
     ! the forces as compute_forces sums them (components side by side); a plain
     ! Euler step (no friction, not Heun) moves from them directly, the others from
     ! their copy in f(n, 2)
-    real(8), allocatable :: fw(:, :)
+    real(real64), allocatable :: fw(:, :)
     logical :: plain
     integer, allocatable :: ci(:), cj(:)
     ! the friction solve's contact rows, degrees and diagonal (pyflow_friction
@@ -117,10 +118,10 @@ contains
     ! nc contacts
     integer, allocatable :: up(:, :), dn(:, :), ous(:), ou(:), ods(:), od(:), perm(:), &
                             deg(:), kc(:)
-    real(8), allocatable :: dg(:), di(:), sd(:)
-    real(8) :: dgmax
+    real(real64), allocatable :: dg(:), di(:), sd(:)
+    real(real64) :: dgmax
     logical(1), allocatable :: cflag(:, :)
-    integer(8) :: rows_build
+    integer(int64) :: rows_build
     integer :: nc
     logical :: rows_ok
     ! the contacts' fingerprint (pyflow_friction contact_set_hash): cfp that of the
@@ -130,7 +131,7 @@ contains
     ! and fp_step that of the
     ! step's own solve, stored in ctr(c_contact_hash) when the step is taken; the
     ! history is shifted at a change (pyflow_friction level_shift)
-    integer(8) :: flags_build, cfp, fp_step
+    integer(int64) :: flags_build, cfp, fp_step
     integer :: cur, shift
     logical :: jump
     ! the history v in the sweeps' order (pyflow_friction sweep_order), as the solve
@@ -139,7 +140,7 @@ contains
     ! new level, spare(2) Heun's corrector's, and level_shift's work once the step is
     ! taken).  Taking a step rotates the slots (no copy); v is read at the start of the
     ! call and written back at its end.
-    real(8), allocatable :: hs(:, :, :)
+    real(real64), allocatable :: hs(:, :, :)
     integer :: lvl(3), spare(2), k
 
     status = st_ok
@@ -159,7 +160,7 @@ contains
       status = st_method
       return
     end if
-    fric = b > 0d0
+    fric = b > 0.0_real64
     if (fric .and. split /= 0) then
       status = st_cg
       return
@@ -181,7 +182,7 @@ contains
           hs(2, i, k) = v(perm(i), 2, k)
         end do
       end do
-      hs(:, n + 1, :) = 0d0
+      hs(:, n + 1, :) = 0.0_real64
       lvl = [1, 2, 3]
       spare = [4, 5]
     end if
@@ -201,12 +202,12 @@ contains
       ostep = 0
     end if
     sk = skin
-    if (est(e_skin) > 0d0) sk = est(e_skin)
-    half2 = (0.5d0 * sk)**2
+    if (est(e_skin) > 0.0_real64) sk = est(e_skin)
+    half2 = (0.5_real64 * sk)**2
     fresh = .false.
     fset = .false.
     fsmp = .false.
-    enlarge = est(e_pending) /= 0d0
+    enlarge = est(e_pending) /= 0.0_real64
 
     if (ctr(c_rebuild) == 0 .and. nb(1) < 0) &
       call boundary_list(n, xref, lx, ly, w, sigma_obs, sk, wstep, ostep, pery, nb, bnd)
@@ -276,7 +277,7 @@ contains
         lvl(2) = lvl(1)
         lvl(1) = spare(1)
         spare(1) = k
-        ctr(c_vhist) = min(3_8, ctr(c_vhist) + 1)
+        ctr(c_vhist) = min(3_int64, ctr(c_vhist) + 1)
       end if
       if (split /= 0 .and. bad == 0) then
         call boundary_substep(n, x, lx, ly, w, sigma_obs, kw, dtz, walls, obstacle, cf, &
@@ -310,10 +311,10 @@ contains
 
     ! Wrap x and build the list from it (xref = x), with the skin in force.
     subroutine rebuild()
-      if (.not. enlarge .and. est(e_skin) > 0d0) then   ! back to the nominal skin
-        est(e_skin) = 0d0
+      if (.not. enlarge .and. est(e_skin) > 0.0_real64) then   ! back to the nominal skin
+        est(e_skin) = 0.0_real64
         sk = skin
-        half2 = (0.5d0 * sk)**2
+        half2 = (0.5_real64 * sk)**2
       end if
       call wrap_x(n, x, img, lx, ly, pery, status, bad)
       if (status /= st_ok) return
@@ -323,7 +324,7 @@ contains
       if (status /= st_ok) return
       call boundary_list(n, xref, lx, ly, w, sigma_obs, sk, wstep, ostep, pery, nb, bnd)
       enlarge = .false.
-      est(e_pending) = 0d0
+      est(e_pending) = 0.0_real64
       np = npairs
       ctr(c_pairs) = np
       ctr(c_rebuild) = 0
@@ -335,7 +336,7 @@ contains
     ! monitors on it, and make xs its unwrapped positions.
     subroutine take_sample()
       integer :: j
-      real(8) :: dm2, e2, vx, vy
+      real(real64) :: dm2, e2, vx, vy
       if (nsampled >= nsmp) then
         status = st_samples
         return
@@ -347,7 +348,7 @@ contains
       call monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
                    status, bad)
       if (status /= st_ok) return
-      dm2 = 0d0
+      dm2 = 0.0_real64
       do j = 1, n
         vx = x(j, 1) + img(j, 1) * lx
         vy = x(j, 2) + img(j, 2) * ly
@@ -357,12 +358,12 @@ contains
         xs(j, 2) = vy
       end do
       nsampled = nsampled + 1
-      samples(s_cg_iters, nsampled) = 0d0
+      samples(s_cg_iters, nsampled) = 0.0_real64
       if (ctr(c_sampled) >= 0 .and. ctr(c_step) > ctr(c_sampled)) &
-        samples(s_cg_iters, nsampled) = real(ctr(c_cg) - ctr(c_cg_mark), 8) / &
-                                  real(ctr(c_step) - ctr(c_sampled), 8)
+        samples(s_cg_iters, nsampled) = real(ctr(c_cg) - ctr(c_cg_mark), real64) / &
+                                  real(ctr(c_step) - ctr(c_sampled), real64)
       ctr(c_cg_mark) = ctr(c_cg)
-      samples(s_step, nsampled) = real(ctr(c_step), 8)
+      samples(s_step, nsampled) = real(ctr(c_step), real64)
       samples(s_max_disp, nsampled) = sqrt(dm2)
       samples(s_meas:s_meas + nmeas - 1, nsampled) = meas
       ctr(c_sampled) = ctr(c_step)
@@ -374,15 +375,15 @@ contains
     subroutine heun_average(redo)
       logical, intent(out) :: redo
       integer :: j
-      real(8) :: dm2, e2
+      real(real64) :: dm2, e2
       redo = .false.
-      dm2 = 0d0
+      dm2 = 0.0_real64
       do j = 1, n
         xp(j, 1) = x(j, 1) + dtz * f(j, 1)
         xp(j, 2) = x(j, 2) + dtz * f(j, 2)
         e2 = (xp(j, 1) - xref(j, 1))**2 + (xp(j, 2) - xref(j, 2))**2
         if (e2 > dm2) dm2 = e2
-        if (.not. (e2 <= huge(1d0))) bad = j
+        if (.not. (e2 <= huge(1.0_real64))) bad = j
       end do
       if (bad /= 0) then
         status = st_nonfinite
@@ -390,11 +391,11 @@ contains
       end if
       if (dm2 > half2) then
         if (fresh) then
-          est(e_skin) = max(skin, 2.5d0 * sqrt(dm2))
+          est(e_skin) = max(skin, 2.5_real64 * sqrt(dm2))
           sk = est(e_skin)
-          half2 = (0.5d0 * sk)**2
+          half2 = (0.5_real64 * sk)**2
           enlarge = .true.
-          est(e_pending) = 1d0
+          est(e_pending) = 1.0_real64
         end if
         ctr(c_rebuild) = 1
         redo = .true.
@@ -411,8 +412,8 @@ contains
         if (status /= st_ok) return
       end if
       do j = 1, n
-        f(j, 1) = 0.5d0 * (f(j, 1) + fp(j, 1))
-        f(j, 2) = 0.5d0 * (f(j, 2) + fp(j, 2))
+        f(j, 1) = 0.5_real64 * (f(j, 1) + fp(j, 1))
+        f(j, 2) = 0.5_real64 * (f(j, 2) + fp(j, 2))
       end do
     end subroutine heun_average
 
@@ -424,15 +425,15 @@ contains
     ! x + dt v).  ahead: the corrector's solve, whose history is one level ahead (the
     ! predictor's solution, at x(t)).
     subroutine friction_solve(xa, fa, slot, ahead)
-      real(8), intent(in) :: xa(n, 2)
-      real(8), intent(inout) :: fa(n, 2)
+      real(real64), intent(in) :: xa(n, 2)
+      real(real64), intent(inout) :: fa(n, 2)
       integer, intent(in) :: slot
       logical, intent(in) :: ahead
       integer :: it
-      real(8) :: res
+      real(real64) :: res
       if (ahead) then                  ! the levels: spare(1), lvl(1), lvl(2)
         call extrapolate_levels(2 * (n + 1), hs(:, :, spare(1)), hs(:, :, lvl(1)), &
-                                hs(:, :, lvl(2)), int(min(3_8, ctr(c_vhist) + 1)), &
+                                hs(:, :, lvl(2)), int(min(3_int64, ctr(c_vhist) + 1)), &
                                 hs(:, :, slot))
       else
         call extrapolate_levels(2 * (n + 1), hs(:, :, lvl(1)), hs(:, :, lvl(2)), &
@@ -477,24 +478,24 @@ contains
   ! the stack (measured: 30 us per step at N = 14,400).
   pure subroutine euler_move(n, dtz, half2, f_ext, f, fw, xref, x, over, bad)
     integer, intent(in) :: n
-    real(8), intent(in) :: dtz, half2, f_ext, f(n, 2), xref(n, 2)
-    real(8), intent(inout) :: fw(2, n), x(n, 2)
+    real(real64), intent(in) :: dtz, half2, f_ext, f(n, 2), xref(n, 2)
+    real(real64), intent(inout) :: fw(2, n), x(n, 2)
     logical, intent(out) :: over
     integer, intent(inout) :: bad
-    real(8) :: x1, x2, ddx, ddy, d2, flag
+    real(real64) :: x1, x2, ddx, ddy, d2, flag
     integer :: i
-    flag = 0d0
+    flag = 0.0_real64
     do i = 1, n
       x1 = x(i, 1) + dtz * f(i, 1)
       x2 = x(i, 2) + dtz * f(i, 2)
       x(i, 1) = x1
       x(i, 2) = x2
       fw(1, i) = f_ext
-      fw(2, i) = 0d0
+      fw(2, i) = 0.0_real64
       ddx = x1 - xref(i, 1)
       ddy = x2 - xref(i, 2)
       d2 = ddx * ddx + ddy * ddy
-      flag = max(flag, merge(1d0, 0d0, .not. (d2 <= half2)))
+      flag = max(flag, merge(1.0_real64, 0.0_real64, .not. (d2 <= half2)))
     end do
     call move_check(n, half2, flag, xref, x, over, bad)
   end subroutine euler_move
@@ -503,24 +504,24 @@ contains
   ! step: no copy into f(n, 2))
   pure subroutine euler_move_w(n, dtz, half2, f_ext, fw, xref, x, over, bad)
     integer, intent(in) :: n
-    real(8), intent(in) :: dtz, half2, f_ext, xref(n, 2)
-    real(8), intent(inout) :: fw(2, n), x(n, 2)
+    real(real64), intent(in) :: dtz, half2, f_ext, xref(n, 2)
+    real(real64), intent(inout) :: fw(2, n), x(n, 2)
     logical, intent(out) :: over
     integer, intent(inout) :: bad
-    real(8) :: x1, x2, ddx, ddy, d2, flag
+    real(real64) :: x1, x2, ddx, ddy, d2, flag
     integer :: i
-    flag = 0d0
+    flag = 0.0_real64
     do i = 1, n
       x1 = x(i, 1) + dtz * fw(1, i)
       x2 = x(i, 2) + dtz * fw(2, i)
       x(i, 1) = x1
       x(i, 2) = x2
       fw(1, i) = f_ext
-      fw(2, i) = 0d0
+      fw(2, i) = 0.0_real64
       ddx = x1 - xref(i, 1)
       ddy = x2 - xref(i, 2)
       d2 = ddx * ddx + ddy * ddy
-      flag = max(flag, merge(1d0, 0d0, .not. (d2 <= half2)))
+      flag = max(flag, merge(1.0_real64, 0.0_real64, .not. (d2 <= half2)))
     end do
     call move_check(n, half2, flag, xref, x, over, bad)
   end subroutine euler_move_w
@@ -528,19 +529,19 @@ contains
   ! The Euler moves' check when their flag is set: over and bad from the moved x.
   pure subroutine move_check(n, half2, flag, xref, x, over, bad)
     integer, intent(in) :: n
-    real(8), intent(in) :: half2, flag, xref(n, 2), x(n, 2)
+    real(real64), intent(in) :: half2, flag, xref(n, 2), x(n, 2)
     logical, intent(out) :: over
     integer, intent(inout) :: bad
-    real(8) :: ddx, ddy, d2
+    real(real64) :: ddx, ddy, d2
     integer :: i
     over = .false.
-    if (flag == 0d0) return
+    if (flag == 0.0_real64) return
     do i = 1, n                          ! the same d2 from the moved x
       ddx = x(i, 1) - xref(i, 1)
       ddy = x(i, 2) - xref(i, 2)
       d2 = ddx * ddx + ddy * ddy
       if (d2 > half2) over = .true.
-      if (.not. (d2 <= huge(1d0))) bad = i
+      if (.not. (d2 <= huge(1.0_real64))) bad = i
     end do
   end subroutine move_check
 
@@ -548,12 +549,12 @@ contains
   subroutine monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
                      status, bad)
     integer, intent(in) :: n, walls, obstacle, pery
-    real(8), intent(in) :: x(n, 2), lx, ly, sigma_obs, mon(nmon), meas(nmeas)
-    real(8), intent(inout) :: est(nest)
+    real(real64), intent(in) :: x(n, 2), lx, ly, sigma_obs, mon(nmon), meas(nmeas)
+    real(real64), intent(inout) :: est(nest)
     integer, intent(inout) :: status, bad
     integer :: i
-    real(8) :: dx, dy, r2, lim, e
-    if (walls /= 0 .and. mon(o_wall_tol) > 0d0) then
+    real(real64) :: dx, dy, r2, lim, e
+    if (walls /= 0 .and. mon(o_wall_tol) > 0.0_real64) then
       do i = 1, n
         if (x(i, 2) < -mon(o_wall_tol) .or. x(i, 2) > ly + mon(o_wall_tol)) then
           status = st_wall
@@ -562,16 +563,16 @@ contains
         end if
       end do
     end if
-    if (obstacle /= 0 .and. mon(o_obstacle_tol) > 0d0 .and. &
-        mon(o_obstacle_tol) < 0.5d0 * sigma_obs) then
-      lim = (0.5d0 * sigma_obs - mon(o_obstacle_tol))**2
+    if (obstacle /= 0 .and. mon(o_obstacle_tol) > 0.0_real64 .and. &
+        mon(o_obstacle_tol) < 0.5_real64 * sigma_obs) then
+      lim = (0.5_real64 * sigma_obs - mon(o_obstacle_tol))**2
       do i = 1, n
-        dy = x(i, 2) - 0.5d0 * ly
-        if (pery /= 0 .and. dy > 0.5d0 * ly) dy = dy - ly
-        if (pery /= 0 .and. dy < -0.5d0 * ly) dy = dy + ly
-        dx = x(i, 1) - 0.5d0 * lx
-        if (dx > 0.5d0 * lx) dx = dx - lx
-        if (dx < -0.5d0 * lx) dx = dx + lx
+        dy = x(i, 2) - 0.5_real64 * ly
+        if (pery /= 0 .and. dy > 0.5_real64 * ly) dy = dy - ly
+        if (pery /= 0 .and. dy < -0.5_real64 * ly) dy = dy + ly
+        dx = x(i, 1) - 0.5_real64 * lx
+        if (dx > 0.5_real64 * lx) dx = dx - lx
+        if (dx < -0.5_real64 * lx) dx = dx + lx
         r2 = dx * dx + dy * dy
         if (r2 < lim) then
           status = st_obstacle
@@ -582,7 +583,7 @@ contains
     end if
     e = meas(m_e_pair) + meas(m_e_wall) + meas(m_e_obs)
     ! est(e_energy) is NaN before the first sample
-    if (mon(o_energy_jump) > 0d0 .and. est(e_energy) == est(e_energy)) then
+    if (mon(o_energy_jump) > 0.0_real64 .and. est(e_energy) == est(e_energy)) then
       if ((e - est(e_energy)) / n > mon(o_energy_jump)) then
         status = st_energy_jump
         bad = 0

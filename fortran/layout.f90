@@ -4,6 +4,7 @@
 ! defines the same tables once on the Python side and compares them, name by name,
 ! with kernel_layout's listing when it is imported (f2py does not expose parameters).
 module pyflow_layout
+  use, intrinsic :: iso_fortran_env, only: int64
   implicit none
   private
   public :: kernel_layout
@@ -24,7 +25,7 @@ module pyflow_layout
   integer, parameter, public :: s_step = 1, s_max_disp = 2, s_meas = 3, &
     s_cg_iters = 3 + nmeas, nsq = 3 + nmeas
 
-  ! ctr(:) (integer(8)): step count; step of the last sample (-1: none); build needed
+  ! ctr(:) (integer(int64)): step count; step of the last sample (-1: none); build needed
   ! (0/1); builds so far; pairs in the current list; friction-solve iterations so far;
   ! that count at the last sample; friction velocity levels held in v (0 to 3); the
   ! fingerprint of the contacts of the last friction step (pyflow_friction
@@ -44,7 +45,7 @@ module pyflow_layout
 
   ! the modulus of the contacts' fingerprint in ctr(c_contact_hash) (pyflow_friction
   ! contact_set_hash): 2^31 - 1, a prime
-  integer(8), parameter, public :: hash_mod = 2147483647_8
+  integer(int64), parameter, public :: hash_mod = 2147483647_int64
 
   ! mon(:): the run-time monitor tolerances (<= 0 switches one off)
   integer, parameter, public :: o_wall_tol = 1, o_obstacle_tol = 2, o_energy_jump = 3, &
