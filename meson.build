@@ -31,8 +31,10 @@ kernel_sources = files('fortran/layout.f90', 'fortran/cells.f90', 'fortran/force
 
 # Python sees only the entry points pyflow/engine/kernels.py calls (and
 # sweep_order_ranks and rows_of_contacts, for the tests); their sizes and
-# scratch arrays are hidden by the !f2py lines beside each declaration
-kernel_entry_points = ['kernel_layout', 'wrap_x', 'build_list', 'sample_state',
+# scratch arrays are hidden by the !f2py lines beside each declaration.  The modules'
+# public parameters (fortran/layout.f90's constants) are attributes of the modules,
+# whatever the list.
+kernel_entry_points = ['wrap_x', 'build_list', 'sample_state',
                        'friction_velocities', 'extrapolate', 'sweep_order_ranks',
                        'rows_of_contacts', 'run_steps']
 

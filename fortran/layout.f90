@@ -2,12 +2,12 @@
 ! the slots of the packed arrays the caller keeps between calls (ctr, est, mon), the
 ! measurement slots (meas) and the rows of a sample record.  pyflow/engine/kernels.py
 ! defines the same tables once on the Python side and compares them, name by name,
-! with kernel_layout's listing when it is imported (f2py does not expose parameters).
+! with these parameters when it is imported (f2py exposes them as attributes of
+! _kernels.pyflow_layout): every public parameter here must have its Python entry.
 module pyflow_layout
   use, intrinsic :: iso_fortran_env, only: int64
   implicit none
   private
-  public :: kernel_layout
 
   ! status codes (pyflow/engine/kernels.py Status holds the message of each)
   integer, parameter, public :: st_ok = 0, st_capacity = 1, st_nonfinite = 2, st_box = 3, &
@@ -50,83 +50,5 @@ module pyflow_layout
   ! mon(:): the run-time monitor tolerances (<= 0 switches one off)
   integer, parameter, public :: o_wall_tol = 1, o_obstacle_tol = 2, o_energy_jump = 3, &
     nmon = 3
-
-contains
-
-  ! Every constant above as "table.name=value" tokens separated by blanks (the names
-  ! are the Python ones), for the import-time check of pyflow/engine/kernels.py.
-  subroutine kernel_layout(text)
-    character(len=4096), intent(out) :: text   ! a literal: f2py reads no parameter here
-    integer :: pos
-    text = ' '
-    pos = 1
-    call put(text, pos, 'status.ok', st_ok)
-    call put(text, pos, 'status.capacity', st_capacity)
-    call put(text, pos, 'status.nonfinite', st_nonfinite)
-    call put(text, pos, 'status.box', st_box)
-    call put(text, pos, 'status.coincident', st_coincident)
-    call put(text, pos, 'status.obstacle_centre', st_obstacle_centre)
-    call put(text, pos, 'status.samples', st_samples)
-    call put(text, pos, 'status.wall', st_wall)
-    call put(text, pos, 'status.obstacle', st_obstacle)
-    call put(text, pos, 'status.energy_jump', st_energy_jump)
-    call put(text, pos, 'status.method', st_method)
-    call put(text, pos, 'status.layout', st_layout)
-    call put(text, pos, 'status.range', st_range)
-    call put(text, pos, 'status.cg', st_cg)
-    call put(text, pos, 'meas.e_pair', m_e_pair)
-    call put(text, pos, 'meas.e_wall', m_e_wall)
-    call put(text, pos, 'meas.e_obs', m_e_obs)
-    call put(text, pos, 'meas.drag_x', m_drag_x)
-    call put(text, pos, 'meas.drag_y', m_drag_y)
-    call put(text, pos, 'meas.sum_fx', m_sum_fx)
-    call put(text, pos, 'meas.sum_fy', m_sum_fy)
-    call put(text, pos, 'meas.f_max', m_f_max)
-    call put(text, pos, 'meas.W_xx', m_w_xx)
-    call put(text, pos, 'meas.W_xy', m_w_xy)
-    call put(text, pos, 'meas.W_yy', m_w_yy)
-    call put(text, pos, 'meas.contacts', m_contacts)
-    call put(text, pos, 'meas.size', nmeas)
-    call put(text, pos, 'sample.step', s_step)
-    call put(text, pos, 'sample.max_disp', s_max_disp)
-    call put(text, pos, 'sample.meas', s_meas)
-    call put(text, pos, 'sample.cg_iters', s_cg_iters)
-    call put(text, pos, 'sample.size', nsq)
-    call put(text, pos, 'ctr.step', c_step)
-    call put(text, pos, 'ctr.sampled', c_sampled)
-    call put(text, pos, 'ctr.rebuild', c_rebuild)
-    call put(text, pos, 'ctr.builds', c_builds)
-    call put(text, pos, 'ctr.pairs', c_pairs)
-    call put(text, pos, 'ctr.cg', c_cg)
-    call put(text, pos, 'ctr.cg_mark', c_cg_mark)
-    call put(text, pos, 'ctr.vhist', c_vhist)
-    call put(text, pos, 'ctr.contact_hash', c_contact_hash)
-    call put(text, pos, 'ctr.contact_jump', c_contact_jump)
-    call put(text, pos, 'hash.mod', int(hash_mod))
-    call put(text, pos, 'ctr.size', nctr)
-    call put(text, pos, 'est.energy', e_energy)
-    call put(text, pos, 'est.skin', e_skin)
-    call put(text, pos, 'est.pending', e_pending)
-    call put(text, pos, 'est.size', nest)
-    call put(text, pos, 'mon.wall_tol', o_wall_tol)
-    call put(text, pos, 'mon.obstacle_tol', o_obstacle_tol)
-    call put(text, pos, 'mon.energy_jump', o_energy_jump)
-    call put(text, pos, 'mon.size', nmon)
-    call put(text, pos, 'wrap.log2_periods', wrap_log2)
-  end subroutine kernel_layout
-
-  ! Append "name=value " at pos (a token past the end is dropped: Python then reports
-  ! the missing name).
-  subroutine put(text, pos, name, value)
-    character(len=*), intent(inout) :: text
-    integer, intent(inout) :: pos
-    character(len=*), intent(in) :: name
-    integer, intent(in) :: value
-    character(len=16) :: num
-    write (num, '(i0)') value
-    if (pos + len(name) + len_trim(num) > len(text)) return
-    text(pos:) = name // '=' // trim(num)
-    pos = pos + len(name) + len_trim(num) + 2
-  end subroutine put
 
 end module pyflow_layout

@@ -11,7 +11,7 @@ from pyflow.engine.kernels import CTR, EST, MEAS, MON, SAMPLE, Status
 
 from reference import contacts, forces_energy, pair_separations
 
-ENTRY_POINTS = {"pyflow_layout": {"kernel_layout"}, "pyflow_cells": {"wrap_x", "build_list"},
+ENTRY_POINTS = {"pyflow_layout": set(), "pyflow_cells": {"wrap_x", "build_list"},
                 "pyflow_forces": {"sample_state"}, "pyflow_integrate": {"run_steps"}}
 
 
@@ -28,53 +28,45 @@ def _signature(routine) -> tuple[list[str], list[str]]:
     return [a for a in args.split(",") if a], [o for o in outs.split(",") if o]
 
 
-def test_kernel_listing_equals_the_python_tables():
-    listing = kernels.kernel_listing()
-    assert listing == kernels._python_listing()
-    assert listing["meas.size"] == MEAS.size == 12 and listing["sample.size"] == SAMPLE.size
-    m = listing["sample.meas"] - 1
+def test_compiled_constants_equal_the_python_tables():
+    compiled = kernels.kernel_constants()
+    assert compiled == {k: v for k, (v, _) in kernels.python_constants().items()}
+    assert compiled["nmeas"] == MEAS.size == 12 and compiled["nsq"] == SAMPLE.size
+    m = compiled["s_meas"] - 1
     assert SAMPLE.names[m:m + MEAS.size] == MEAS.names
-    assert SAMPLE.names[listing["sample.cg_iters"] - 1] == "cg_iters"
+    assert SAMPLE.names[compiled["s_cg_iters"] - 1] == "cg_iters"
+    assert compiled["st_cg"] == Status.CG == int(_kernels.pyflow_layout.st_cg) == 14
 
 
-def test_kernel_listing_names_the_compiled_parameters():
-    """kernel_layout's hand-written name = value pairs against the parameters as
-    compiled (f2py exposes a module's public parameters)."""
+def test_every_compiled_parameter_is_known_to_python():
+    """Every public parameter of fortran/layout.f90 (f2py's attributes of
+    pyflow_layout) has its Python entry, and one Python does not know is refused."""
     lay = _kernels.pyflow_layout
-    prefix = {"status": "st_", "meas": "m_", "sample": "s_", "ctr": "c_", "est": "e_",
-              "mon": "o_"}
-    size = {"meas": "nmeas", "sample": "nsq", "ctr": "nctr", "est": "nest", "mon": "nmon"}
-    listing = kernels.kernel_listing()
-    for key, value in listing.items():
-        table, name = key.split(".")
-        if key == "wrap.log2_periods":
-            fname = "wrap_log2"
-        elif key == "hash.mod":
-            fname = "hash_mod"
-        elif name == "size":
-            fname = size[table]
-        else:
-            fname = prefix[table] + name.lower()
-        assert int(getattr(lay, fname)) == value, key
-    compiled = [n for n in dir(lay) if not n.startswith("_") and n != "kernel_layout"]
-    assert len(compiled) == len(listing)            # every parameter is listed
+    compiled = {n for n in dir(lay) if not n.startswith("_")}
+    assert compiled == set(kernels.python_constants())
+    assert not _routines(lay)                       # constants only
+    planted = {**kernels.kernel_constants(), "st_new": 99}
+    with pytest.raises(ImportError, match=r"st_new \(no Python table\): Python absent, "
+                                          r"kernels 99"):
+        kernels.check_layout(planted)
 
 
 @pytest.mark.parametrize("change", [
-    {"meas.drag_x": 5, "meas.drag_y": 4},           # two columns swapped in Fortran
-    {"meas.size": 13, "meas.extra": 13},            # a column added on one side only
-    {"status.wall": 7},                             # a status code renumbered
-    {"ctr.builds": 5, "ctr.pairs": 4},              # packed slots swapped
+    {"m_drag_x": 5, "m_drag_y": 4},                 # two columns swapped in Fortran
+    {"nmeas": 13, "m_extra": 13},                   # a column added on one side only
+    {"st_wall": 7},                                 # a status code renumbered
+    {"c_builds": 5, "c_pairs": 4},                  # packed slots swapped
 ])
 def test_a_differing_kernel_is_refused_naming_the_constant(change):
-    listing = {**kernels.kernel_listing(), **change}
+    compiled = {**kernels.kernel_constants(), **change}
     with pytest.raises(ImportError, match="differs from the compiled kernels") as exc:
-        kernels.check_layout(listing)
+        kernels.check_layout(compiled)
     for key in change:
         assert key in str(exc.value)
-    missing = dict(kernels.kernel_listing())
-    del missing["mon.energy_jump"]
-    with pytest.raises(ImportError, match="mon.energy_jump: Python 3, kernels absent"):
+    missing = dict(kernels.kernel_constants())
+    del missing["o_energy_jump"]
+    with pytest.raises(ImportError, match=r"o_energy_jump \(mon.energy_jump\): Python 3, "
+                                          "kernels absent"):
         kernels.check_layout(missing)
 
 

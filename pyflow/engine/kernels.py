@@ -1,9 +1,10 @@
 """The kernel interface, defined once on the Python side.
 
-fortran/layout.f90 defines the same constants once on the Fortran side.  When this
-module is imported it compares the two, name by name, through the kernels' own listing
-(kernel_layout) and refuses to load on any difference: a measurement added, moved or
-renamed on one side only is an ImportError here, never shifted numbers.
+fortran/layout.f90 defines the same constants once on the Fortran side, as module
+parameters that f2py exposes as attributes of _kernels.pyflow_layout.  When this module
+is imported it compares the two, name by name (python_constants against
+kernel_constants), and refuses to load on any difference: a measurement added, moved
+or renamed on one side only is an ImportError here, never shifted numbers.
 
 - Status: the kernels' status codes, the message beside each code.
 - MEAS (the measurements of one state), SAMPLE (one sample record: step, max_disp,
@@ -28,9 +29,8 @@ from .observables import total_energy
 
 __all__ = ["Status", "SimulationError", "status_error", "Layout", "Packed", "PairList",
            "MEAS", "SAMPLE", "SAMPLE_COLUMNS", "CTR", "CONTACT_HASH_MOD", "EST", "MON",
-           "STATE", "Samples",
-           "check_layout", "check_state", "check_positions", "cells", "forces", "friction",
-           "integrate"]
+           "STATE", "Samples", "check_layout", "python_constants", "kernel_constants",
+           "check_state", "check_positions", "cells", "forces", "friction", "integrate"]
 
 cells = _kernels.pyflow_cells            # wrap_x, build_list
 forces = _kernels.pyflow_forces          # sample_state
@@ -109,12 +109,19 @@ def status_error(status: int, bad: int, step: int) -> SimulationError:
 
 class Layout:
     """The named slots of one packed kernel array, in the kernels' order (0-based
-    here; the Fortran slot is index + 1)."""
+    here; the Fortran slot is index + 1).
 
-    def __init__(self, name: str, names, dtype=np.float64):
+    fortran: (prefix, size) of its parameters in fortran/layout.f90, slot k being the
+    parameter prefix + k.lower() and the slot count the parameter size; None where
+    the Fortran side names the slots otherwise (SAMPLE).
+    """
+
+    def __init__(self, name: str, names, dtype=np.float64,
+                 fortran: tuple[str, str] | None = None):
         self.name, self.names, self.dtype = name, tuple(names), np.dtype(dtype)
+        self.fortran = fortran
         self.index = {k: i for i, k in enumerate(self.names)}
-        if len(self.index) != len(self.names):
+        if len({k.lower() for k in self.names}) != len(self.names):   # Fortran ignores case
             raise ValueError(f"layout {name}: repeated slot names {self.names}")
 
     @property
@@ -184,7 +191,7 @@ class PairList:
 #: the measurements of one state (meas of fortran/forces.f90): potential energy parts,
 #: force on the obstacle, sum of the forces, largest |f_i|, pair virial, contacts
 MEAS = Layout("meas", ("e_pair", "e_wall", "e_obs", "drag_x", "drag_y", "sum_fx", "sum_fy",
-                       "f_max", "W_xx", "W_xy", "W_yy", "contacts"))
+                       "f_max", "W_xx", "W_xy", "W_yy", "contacts"), fortran=("m_", "nmeas"))
 #: one sample record (a column of run_steps' samples): the step, the largest
 #: displacement since the previous sample, the measurements, then the friction solve's
 #: iterations per step since the previous sample (0 without friction)
@@ -197,45 +204,58 @@ SAMPLE_COLUMNS = SAMPLE.names
 #: contact_set_hash, 0 <= h < CONTACT_HASH_MOD; -1: none) and whether they differed
 #: from the step before's (0/1): the kernel shifts its history at such a change
 CTR = Layout("ctr", ("step", "sampled", "rebuild", "builds", "pairs", "cg", "cg_mark",
-                    "vhist", "contact_hash", "contact_jump"), np.int64)
+                    "vhist", "contact_hash", "contact_jump"), np.int64, fortran=("c_", "nctr"))
 #: the fingerprint's modulus (fortran/layout.f90 hash_mod: 2^31 - 1)
 CONTACT_HASH_MOD = 2**31 - 1
 #: estimates: energy of the previous sample (NaN: none), the skin in force after a Heun
 #: predictor outran a fresh list (0: the nominal skin), an enlarged build pending (0/1)
-EST = Layout("est", ("energy", "skin", "pending"))
+EST = Layout("est", ("energy", "skin", "pending"), fortran=("e_", "nest"))
 #: the run-time monitor tolerances (0 switches one off)
-MON = Layout("mon", ("wall_tol", "obstacle_tol", "energy_jump"))
+MON = Layout("mon", ("wall_tol", "obstacle_tol", "energy_jump"), fortran=("o_", "nmon"))
 
 
-def _python_listing() -> dict[str, int]:
-    """The constants as kernel_layout lists them, from the tables above."""
-    out = {f"status.{s.cause}": int(s) for s in Status}
-    for lay in (MEAS, CTR, EST, MON):
-        out.update({f"{lay.name}.{k}": i + 1 for k, i in lay.index.items()})
-        out[f"{lay.name}.size"] = lay.size
-    out.update({"sample.step": SAMPLE.index["step"] + 1,
-                "sample.max_disp": SAMPLE.index["max_disp"] + 1,
-                "sample.meas": SAMPLE.index[MEAS.names[0]] + 1, "sample.size": SAMPLE.size,
-                "sample.cg_iters": SAMPLE.index["cg_iters"] + 1,
-                "wrap.log2_periods": _WRAP_LOG2,
-                "hash.mod": CONTACT_HASH_MOD})
+#: the layouts whose slots fortran/layout.f90 names one by one (Layout.fortran)
+_NAMED = (MEAS, CTR, EST, MON)
+#: SAMPLE's rows as fortran/layout.f90 names them: the first of the MEAS block only
+_SAMPLE_ROWS = {"s_step": "step", "s_max_disp": "max_disp", "s_meas": MEAS.names[0],
+                "s_cg_iters": "cg_iters"}
+
+
+def python_constants() -> dict[str, tuple[int, str]]:
+    """Every constant of fortran/layout.f90 by its Fortran name, as the Python tables
+    define it, with where: {'m_e_pair': (1, 'meas.e_pair'), 'st_cg': (14, 'Status.CG'),
+    ...}."""
+    out = {f"st_{s.cause}": (int(s), f"Status.{s.name}") for s in Status}
+    for lay in _NAMED:
+        prefix, size = lay.fortran
+        out.update({prefix + k.lower(): (i + 1, f"{lay.name}.{k}")
+                    for k, i in lay.index.items()})
+        out[size] = (lay.size, f"{lay.name} size")
+    out.update({k: (SAMPLE.index[v] + 1, f"sample.{v}") for k, v in _SAMPLE_ROWS.items()})
+    out.update(nsq=(SAMPLE.size, "sample size"), wrap_log2=(_WRAP_LOG2, "_WRAP_LOG2"),
+               hash_mod=(CONTACT_HASH_MOD, "CONTACT_HASH_MOD"))
     return out
 
 
-def kernel_listing() -> dict[str, int]:
-    """The kernels' own constants: {'meas.e_pair': 1, ...} (fortran/layout.f90)."""
-    raw = _kernels.pyflow_layout.kernel_layout()
-    text = raw.decode("ascii") if isinstance(raw, bytes) else str(raw)
-    return {k: int(v) for k, v in (tok.split("=") for tok in text.split())}
+def kernel_constants() -> dict[str, int]:
+    """The compiled constants: every parameter of fortran/layout.f90, as f2py exposes
+    it on _kernels.pyflow_layout ({'m_e_pair': 1, ...})."""
+    lay = _kernels.pyflow_layout
+    return {k: int(getattr(lay, k)) for k in dir(lay)
+            if not k.startswith("_") and isinstance(getattr(lay, k), np.ndarray)}
 
 
-def check_layout(listing: dict[str, int] | None = None) -> None:
-    """Raise ImportError naming every constant on which Python and the kernels (or
-    the given listing) differ."""
-    kern = kernel_listing() if listing is None else listing
-    mine = _python_listing()
-    bad = [f"{k}: Python {mine.get(k, 'absent')}, kernels {kern.get(k, 'absent')}"
-           for k in sorted(set(kern) | set(mine)) if kern.get(k) != mine.get(k)]
+def check_layout(compiled: dict[str, int] | None = None) -> None:
+    """Raise ImportError naming every constant on which Python and the compiled kernels
+    (or the given {Fortran name: value}) differ, one present on one side only
+    included."""
+    kern = kernel_constants() if compiled is None else compiled
+    mine = python_constants()
+    bad = []
+    for k in sorted(set(kern) | set(mine)):
+        value, where = mine.get(k, ("absent", "no Python table"))
+        if kern.get(k, "absent") != value:
+            bad.append(f"{k} ({where}): Python {value}, kernels {kern.get(k, 'absent')}")
     if bad:
         raise ImportError("pyflow's kernel interface differs from the compiled kernels "
                           "(pyflow/engine/kernels.py against fortran/layout.f90): "
