@@ -13,29 +13,39 @@
 ! calls.
 module pyflow_cells
   use, intrinsic :: iso_fortran_env, only: real64, int32
-  use pyflow_layout, only: st_ok, st_capacity, st_nonfinite, st_box, st_range, wrap_log2
+  use pyflow_layout, only: st_ok, st_capacity, st_nonfinite, st_box, st_layout, st_range, &
+    wrap_log2, nprm, p_lx, p_ly, p_w, p_sigma_obs, p_skin, nsw, w_walls, w_obstacle, &
+    w_pery, w_pairy, nest, e_skin
   implicit none
   private
-  public :: wrap_x, build_list, boundary_list
+  public :: wrap_x, build_list, boundary_list, skin_in_force, y_images
 
 contains
 
-  ! Wrap x into [0, lx) (and y into [0, ly) when pery /= 0), counting the periods
-  ! crossed in img (unwrapped x = x + img(:,1) lx, y = y + img(:,2) ly).
+  ! Wrap x into [0, lx) (and y into [0, ly) when sw(w_pery) /= 0; lx, ly from prm),
+  ! counting the periods crossed in img (unwrapped x = x + img(:,1) lx, y = y +
+  ! img(:,2) ly).
   ! status: 0 ok; 2 a non-finite coordinate (bad = particle); 13 a coordinate
   ! 2^wrap_log2 periods or more from the box (its period count would overflow).  Both
-  ! are checked before any floor(), undefined there; nothing is changed then.
-  subroutine wrap_x(n, x, img, lx, ly, pery, status, bad)
-    integer, intent(in) :: n, pery
+  ! are checked before any floor(), undefined there; nothing is changed then.  12:
+  ! prm or sw of the wrong size (nothing done).
+  subroutine wrap_x(n, x, img, prm, sw, status, bad)
+    integer, intent(in) :: n
     real(real64), intent(inout) :: x(n, 2)
     integer(int32), intent(inout) :: img(n, 2)
-    real(real64), intent(in) :: lx, ly
+    real(real64), intent(in) :: prm(:)
+    integer(int32), intent(in) :: sw(:)
     integer, intent(out) :: status, bad
 !f2py integer intent(hide), depend(x) :: n = shape(x, 0)
     integer :: i, a, na
-    real(real64) :: per(2)
+    real(real64) :: lx, ly, per(2)
+    bad = 0
+    status = st_layout
+    if (size(prm) /= nprm .or. size(sw) /= nsw) return
+    lx = prm(p_lx)
+    ly = prm(p_ly)
     per = [lx, ly]
-    na = merge(2, 1, pery /= 0)
+    na = merge(2, 1, sw(w_pery) /= 0)
     call check_range(n, x, lx, ly, status, bad)
     if (status /= st_ok) return
     do a = 1, na
@@ -91,7 +101,8 @@ contains
     k = k + m
   end subroutine wrap1
 
-  ! Build the half list from positions xb (x already in [0, lx)).
+  ! Build the half list from positions xb (x already in [0, lx)), with the skin in
+  ! force (skin_in_force), periodic in y where the list holds the y images (y_images).
   ! Particles are counting-sorted by cell so each cell's members are contiguous; each
   ! particle i then scans the members after it in its own cell and all members of the
   ! four forward cells (0,+1), (+1,-1), (+1,0), (+1,+1): every pair image is met once.
@@ -101,27 +112,39 @@ contains
   ! status (pyflow_layout): 0 ok; 1 list capacity maxpairs too small (npairs returns
   ! the size needed, nothing is truncated silently); 2 non-finite position (bad =
   ! particle); 3 box too short in x for the minimum image (lx < 2 (sigma_max + skin));
-  ! 13 a coordinate too far from the box for the cell index (as wrap_x).
+  ! 13 a coordinate too far from the box for the cell index (as wrap_x); 12 prm, sw or
+  ! est of the wrong size (nothing done).
   ! (Over 60 lines: the counting sort's arrays feed the scan directly; split, the two
   ! halves would share ten arrays through their argument lists.)
-  subroutine build_list(n, xb, d, lx, ly, skin, pery, maxpairs, pi, pj, shx, shy, ivs, &
-                        npairs, status, bad)
-    integer, intent(in) :: n, maxpairs, pery
-    real(real64), intent(in) :: xb(n, 2), d(n), lx, ly, skin
+  subroutine build_list(n, xb, d, prm, sw, est, maxpairs, pi, pj, shx, shy, ivs, npairs, &
+                        status, bad)
+    integer, intent(in) :: n, maxpairs
+    real(real64), intent(in) :: xb(n, 2), d(n)
+    real(real64), intent(in) :: prm(:), est(:)
+    integer(int32), intent(in) :: sw(:)
     integer(int32), intent(inout) :: pi(maxpairs), pj(maxpairs)
     real(real64), intent(inout) :: shx(maxpairs), shy(maxpairs), ivs(maxpairs)
     integer, intent(out) :: npairs, status, bad
 !f2py integer intent(hide), depend(xb) :: n = shape(xb, 0)
 !f2py integer intent(hide), depend(pi) :: maxpairs = len(pi)
     integer, parameter :: sx(5) = [0, 0, 1, 1, 1], sy(5) = [0, 1, -1, 0, 1]
-    integer :: ncx, ncy, nc, i, j, k, cx, cy, jx, jy, c, s, r, nr, kr(2, 5)
+    integer :: ncx, ncy, nc, i, j, k, cx, cy, jx, jy, c, s, r, nr, kr(2, 5), pery
     real(real64) :: rc, wx, wy, dmax, xi, yi, di, dx, dy, cut, shift, shiftv, sr(2, 5)
+    real(real64) :: lx, ly, skin
     integer, allocatable :: icell(:), cstart(:), perm(:), rank(:)
     real(real64), allocatable :: cxs(:), cys(:), cds(:)
 
     status = st_ok
     bad = 0
     npairs = 0
+    if (size(prm) /= nprm .or. size(sw) /= nsw .or. size(est) /= nest) then
+      status = st_layout
+      return
+    end if
+    lx = prm(p_lx)
+    ly = prm(p_ly)
+    skin = skin_in_force(prm, est)
+    pery = y_images(sw)
     if (n < 1) return
     call check_range(n, xb, lx, ly, status, bad)
     if (status /= st_ok) return
@@ -261,14 +284,23 @@ contains
   ! rule's test cannot leave one out.  nb(1) disks bnd(1:nb(1), 1) for the walls
   ! (walls /= 0), nb(2) disks bnd(1:nb(2), 2) for the obstacle (obstacle /= 0), each
   ! ascending, so that the forces' sums over them are those over all disks, bit for
-  ! bit (pyflow_forces compute_forces).  A function of xb and skin alone.
-  pure subroutine boundary_list(n, xb, lx, ly, w, sigma_obs, skin, walls, obstacle, &
-                                pery, nb, bnd)
-    integer, intent(in) :: n, walls, obstacle, pery
-    real(real64), intent(in) :: xb(n, 2), lx, ly, w, sigma_obs, skin
+  ! bit (pyflow_forces compute_forces).  A function of xb and the skin in force alone
+  ! (skin_in_force).  sw: the switches of the step's forces (run_steps: walls and
+  ! obstacle off under the sub-step).
+  pure subroutine boundary_list(n, xb, prm, sw, est, nb, bnd)
+    integer, intent(in) :: n, sw(nsw)
+    real(real64), intent(in) :: xb(n, 2), prm(nprm), est(nest)
     integer, intent(out) :: nb(2), bnd(n, 2)
-    integer :: i
-    real(real64) :: ylo, yhi, cx, cy, dx, dy, reach2
+    integer :: i, walls, obstacle, pery
+    real(real64) :: ylo, yhi, cx, cy, dx, dy, reach2, lx, ly, w, sigma_obs, skin
+    lx = prm(p_lx)
+    ly = prm(p_ly)
+    w = prm(p_w)
+    sigma_obs = prm(p_sigma_obs)
+    skin = skin_in_force(prm, est)
+    walls = sw(w_walls)
+    obstacle = sw(w_obstacle)
+    pery = sw(w_pery)
     nb = 0
     if (walls /= 0) then
       ylo = w + skin
@@ -306,5 +338,21 @@ contains
       end do
     end if
   end subroutine boundary_list
+
+  ! The skin the list is built with: est(e_skin) while a Heun predictor's enlarged
+  ! skin is in force (pyflow_integrate run_steps), else the nominal prm(p_skin).
+  pure real(real64) function skin_in_force(prm, est)
+    real(real64), intent(in) :: prm(nprm), est(nest)
+    skin_in_force = prm(p_skin)
+    if (est(e_skin) > 0.0_real64) skin_in_force = est(e_skin)
+  end function skin_in_force
+
+  ! 1 if the list holds the pairs' y images: the bulk box (periodic in y), or walls
+  ! with pairs interacting through the y boundary all the same (sw(w_pairy), the
+  ! seed-code scene).
+  pure integer function y_images(sw)
+    integer, intent(in) :: sw(nsw)
+    y_images = max(sw(w_pery), sw(w_pairy))
+  end function y_images
 
 end module pyflow_cells

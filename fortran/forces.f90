@@ -12,7 +12,9 @@ module pyflow_forces
   use, intrinsic :: iso_fortran_env, only: real64, int32
   use pyflow_layout, only: st_ok, st_coincident, st_obstacle_centre, st_layout, nmeas, &
     m_e_pair, m_e_wall, m_e_obs, m_drag_x, m_drag_y, m_sum_fx, m_sum_fy, m_f_max, &
-    m_w_xx, m_w_xy, m_w_yy, m_contacts
+    m_w_xx, m_w_xy, m_w_yy, m_contacts, nprm, p_lx, p_ly, p_w, p_sigma_obs, p_kw, &
+    p_alpha, p_eps, p_f_ext, p_zeta, p_dt, nsw, w_mode, w_walls, w_obstacle, w_pery, &
+    w_split
   implicit none
   private
   public :: compute_forces, sample_state, boundary_substep
@@ -23,10 +25,12 @@ module pyflow_forces
 contains
 
   ! Total forces f (and, with measure /= 0, the measurements meas).
-  ! mode: 1 Hertz (alpha = 5/2), 2 harmonic (alpha = 2), 0 general alpha > 1.
-  ! walls, obstacle: 0 leaves that term out (a scene without it); pery /= 0: periodic
-  ! in y as well (the bulk box; shy holds the pairs' y offsets).  ysh = 0: the list
-  ! has no y offsets (built without y images: every shy is zero), and shy is not read
+  ! prm, sw: the model (slots p_* and w_* of pyflow_layout), unpacked on entry into
+  ! the scalars the loops use.  mode: 1 Hertz (alpha = 5/2), 2 harmonic (alpha = 2),
+  ! 0 general alpha > 1.  walls, obstacle: 0 leaves that term out (a scene without it,
+  ! or the pair step under the sub-step).  pery /= 0: periodic in y as well (the bulk
+  ! box; shy holds the pairs' y offsets).  ysh = 0: the list has no y offsets (built
+  ! without y images: every shy is zero), and shy is not read
   ! (1.4 MB a step fewer at N = 57,600; dy + 0 changes no bit of a force).
   ! fw(2, n): the forces, summed with their two components side by side; tof /= 0
   ! copies them into f(n, 2) at the end (needed with measure /= 0), else f is not
@@ -46,16 +50,15 @@ contains
   ! = the first); 5 a particle exactly at the obstacle centre (bad = particle).
   ! (Over 60 lines on purpose: one branch-free pair loop per force law, the choice of
   ! law outside the loops, so that each loop vectorises.)
-  subroutine compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
-                            sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                            ysh, measure, fw, f, tof, meas, status, bad, flags, was, flag, &
-                            kc, nchg, init, nb, bnd)
-    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, ysh, measure
+  subroutine compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, prm, sw, ysh, &
+                            measure, fw, f, tof, meas, status, bad, flags, was, flag, kc, &
+                            nchg, init, nb, bnd)
+    integer, intent(in) :: n, npmax, npairs, sw(nsw), ysh, measure
     integer, intent(in) :: flags, init, tof
     integer, intent(in) :: nb(2), bnd(:, :)
     real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
-    real(real64), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
+    real(real64), intent(in) :: prm(nprm)
     real(real64), intent(inout) :: fw(2, n), f(n, 2)
     real(real64), intent(out) :: meas(nmeas)
     integer, intent(out) :: status, bad
@@ -73,10 +76,23 @@ contains
     integer :: i, j, k, k0, m, nv
     real(real64) :: dx, dy, u, fr, fx, fy, is2, rho, am1, fm2, a1, a2, w1, w2
     real(real64) :: e_wall, e_obs, dragx, dragy, ytop, rad, gap, yi, pm(5)
-    integer :: hit
+    real(real64) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
+    integer :: hit, mode, walls, obstacle, pery
     ! rho = 0 only for coincident particles
     real(real64), parameter :: tiny_rho = 1.0e-150_real64
 
+    lx = prm(p_lx)
+    ly = prm(p_ly)
+    w = prm(p_w)
+    sigma_obs = prm(p_sigma_obs)
+    kw = prm(p_kw)
+    alpha = prm(p_alpha)
+    eps = prm(p_eps)
+    f_ext = prm(p_f_ext)
+    mode = sw(w_mode)
+    walls = sw(w_walls)
+    obstacle = sw(w_obstacle)
+    pery = sw(w_pery)
     status = st_ok
     bad = 0
     meas = 0.0_real64
@@ -306,19 +322,20 @@ contains
   ! Forces and measurements of one state: Simulation.forces/energy/... and the step
   ! loop's sampler (which passes its own scratch work(2, n); from Python the f2py
   ! wrapper allocates it).
-  ! split /= 0 (the seed-code scene, see boundary_substep): energies, virial and
+  ! sw(w_split) /= 0 (the seed-code scene, see boundary_substep): energies, virial and
   ! contacts are those of the state x; f returns the effective force of the next
   ! step, zeta (r(t+dt) - r(t)) / dt, and drag and sum f (and max |f_i|) are taken
   ! from it, so the obstacle drag is the constraint force the sub-step applies (the
   ! soft obstacle force at a projected state is ~0 and would read as no drag).
-  ! meas(:) must have nmeas slots (status 12 otherwise: nothing is computed).
-  subroutine sample_state(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
-                          sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                          split, dtz, work, f, meas, status, bad)
-    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, split
+  ! meas(:) must have nmeas slots, prm and sw theirs (status 12 otherwise: nothing is
+  ! computed).
+  subroutine sample_state(n, x, npmax, npairs, pi, pj, shx, shy, ivs, prm, sw, work, f, &
+                          meas, status, bad)
+    integer, intent(in) :: n, npmax, npairs
     real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer(int32), intent(in) :: pi(npmax), pj(npmax)
-    real(real64), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, dtz
+    real(real64), intent(in) :: prm(:)
+    integer(int32), intent(in) :: sw(:)
     real(real64), intent(inout) :: work(2, n)
     real(real64), intent(out) :: f(n, 2)
     real(real64), intent(inout) :: meas(:)
@@ -327,28 +344,28 @@ contains
 !f2py integer intent(hide), depend(pi) :: npmax = len(pi)
 !f2py intent(hide) :: work
     real(real64), allocatable :: xt(:, :)
-    real(real64) :: scratch(nmeas), cf(3), fm2
-    integer :: i, nok(1), nchg, noi(1, 2)
+    real(real64) :: scratch(nmeas), cf(3), fm2, dtz
+    integer :: i, nok(1), nchg, noi(1, 2), pair(nsw)
     integer, parameter :: all(2) = [-1, -1]   ! walls and obstacle over every disk
     logical(1) :: nowas(1), nofl(1)      ! (no contact flags here)
-    if (size(meas) /= nmeas) then
+    if (size(meas) /= nmeas .or. size(prm) /= nprm .or. size(sw) /= nsw) then
       status = st_layout
       bad = 0
       return
     end if
-    call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
-                        sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 1, 1, &
-                        work, f, 1, meas, status, bad, 0, nowas, nofl, nok, nchg, 1, all, noi)
-    if (split == 0 .or. status /= 0) return
-    call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
-                        sigma_obs, kw, alpha, eps, f_ext, mode, 0, 0, pery, 1, 0, &
-                        work, f, 1, scratch, status, bad, 0, nowas, nofl, nok, nchg, 1, all, &
-                        noi)
+    call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, prm, sw, 1, 1, work, &
+                        f, 1, meas, status, bad, 0, nowas, nofl, nok, nchg, 1, all, noi)
+    if (sw(w_split) == 0 .or. status /= 0) return
+    pair = sw                             ! the pair step's forces: no walls, no obstacle
+    pair(w_walls) = 0
+    pair(w_obstacle) = 0
+    call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, prm, pair, 1, 0, work, &
+                        f, 1, scratch, status, bad, 0, nowas, nofl, nok, nchg, 1, all, noi)
     if (status /= 0) return
+    dtz = prm(p_dt) / prm(p_zeta)
     allocate (xt(n, 2))
     xt = x + dtz * f
-    call boundary_substep(n, xt, lx, ly, w, sigma_obs, kw, dtz, walls, obstacle, cf, &
-                          status, bad)
+    call boundary_substep(n, xt, prm, sw, cf, status, bad)
     if (status /= 0) return
     f = (xt - x) / dtz
     meas(m_drag_x) = -cf(1)
@@ -371,15 +388,22 @@ contains
   ! so that with K dt / zeta = 1 both are projections onto the surfaces (hard
   ! constraints).  cf(1:2) returns the summed obstacle force on the particles, cf(3)
   ! the summed wall force (y).  status 5: a particle exactly at the obstacle centre.
-  subroutine boundary_substep(n, x, lx, ly, w, sigma_obs, kw, dtz, walls, obstacle, cf, &
-                              status, bad)
-    integer, intent(in) :: n, walls, obstacle
+  subroutine boundary_substep(n, x, prm, sw, cf, status, bad)
+    integer, intent(in) :: n, sw(nsw)
     real(real64), intent(inout) :: x(n, 2)
-    real(real64), intent(in) :: lx, ly, w, sigma_obs, kw, dtz
+    real(real64), intent(in) :: prm(nprm)
     real(real64), intent(out) :: cf(3)
     integer, intent(out) :: status, bad
-    integer :: i, hit
-    real(real64) :: ytop, rad, fx, fy, gap
+    integer :: i, hit, walls, obstacle
+    real(real64) :: ytop, rad, fx, fy, gap, lx, ly, w, sigma_obs, kw, dtz
+    lx = prm(p_lx)
+    ly = prm(p_ly)
+    w = prm(p_w)
+    sigma_obs = prm(p_sigma_obs)
+    kw = prm(p_kw)
+    dtz = prm(p_dt) / prm(p_zeta)
+    walls = sw(w_walls)
+    obstacle = sw(w_obstacle)
     status = st_ok
     bad = 0
     cf = 0.0_real64

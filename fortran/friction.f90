@@ -11,7 +11,8 @@
 ! No state is kept between calls.
 module pyflow_friction
   use, intrinsic :: iso_fortran_env, only: real64, int64, int32
-  use pyflow_layout, only: st_ok, st_cg, hash_mod
+  use pyflow_layout, only: st_ok, st_cg, st_layout, hash_mod, nprm, p_zeta, p_b, p_cg_tol, &
+    nsw, w_cg_maxit
   implicit none
   private
   public :: contact_graph, contacts_from_flags, rows_setup, rows_update, solve_rows, &
@@ -941,11 +942,14 @@ contains
 
   ! The velocities of the friction model at the state x for the forces f (Python's
   ! Simulation.velocities and the tests): contacts from the list, then the solve from
-  ! the given v.  res and status as solve_rows'.
-  subroutine friction_velocities(n, x, npmax, npairs, pi, pj, shx, shy, ivs, zeta, b, &
-                                 f, v, tol, maxit, iters, res, status)
-    integer, intent(in) :: n, npmax, npairs, maxit
-    real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax), zeta, b, tol
+  ! the given v, with zeta, b, cg_tol of prm and cg_maxit of sw (pyflow_layout).  res
+  ! and status as solve_rows'; status 12: prm or sw of the wrong size (nothing done).
+  subroutine friction_velocities(n, x, npmax, npairs, pi, pj, shx, shy, ivs, prm, sw, f, &
+                                 v, iters, res, status)
+    integer, intent(in) :: n, npmax, npairs
+    real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
+    real(real64), intent(in) :: prm(:)
+    integer(int32), intent(in) :: sw(:)
     integer(int32), intent(in) :: pi(npmax), pj(npmax)
     real(real64), intent(in) :: f(n, 2)
     real(real64), intent(inout) :: v(n, 2)
@@ -955,10 +959,16 @@ contains
 !f2py integer intent(hide), depend(pi) :: npmax = len(pi)
     integer, allocatable :: ci(:), cj(:)
     integer :: nc
+    iters = 0
+    res = 0.0_real64
+    if (size(prm) /= nprm .or. size(sw) /= nsw) then
+      status = st_layout
+      return
+    end if
     allocate (ci(npmax), cj(npmax))
     call contact_graph(n, x, npmax, npairs, pi, pj, shx, shy, ivs, ci, cj, nc)
-    call solve_velocities(n, nc, ci(1:nc), cj(1:nc), zeta, b, f, v, tol, maxit, iters, &
-                          res, status)
+    call solve_velocities(n, nc, ci(1:nc), cj(1:nc), prm(p_zeta), prm(p_b), f, v, &
+                          prm(p_cg_tol), sw(w_cg_maxit), iters, res, status)
   end subroutine friction_velocities
 
 end module pyflow_friction

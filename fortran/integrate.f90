@@ -13,6 +13,8 @@
 !   xref(n,2)  positions at the last build (the list is a function of xref alone)
 !   xs(n,2)    unwrapped positions at the last sample
 !   ctr, est   the packed counters and estimates (slots c_* and e_* of pyflow_layout)
+!   prm, sw    the model's parameters and switches (slots p_* and w_*; read only),
+!              unpacked into scalars on entry
 !   v(n,2,3)   the friction solve's history levels (b > 0 only; ctr(c_vhist) of them
 !              valid): the velocities of the last three steps, the older ones moved
 !              where the contacts changed (pyflow_friction level_shift); the next
@@ -29,7 +31,7 @@
 module pyflow_integrate
   use, intrinsic :: iso_fortran_env, only: real64, int64, int32
   use pyflow_layout
-  use pyflow_cells, only: wrap_x, build_list, boundary_list
+  use pyflow_cells, only: wrap_x, build_list, boundary_list, skin_in_force, y_images
   use pyflow_forces, only: compute_forces, sample_state, boundary_substep
   use pyflow_friction, only: contacts_from_flags, rows_setup, rows_update, solve_rows, &
                              sweep_order, extrapolate_levels, level_shift, &
@@ -49,36 +51,35 @@ contains
   ! obstacle; 10 the energy rose by more than mon(o_energy_jump) per particle between
   ! two samples.  For 8-10 bad = particle (0 for 10), and the sampled state is the
   ! state at the step ctr(c_step).  11: split /= 0 with method /= 1 (refused).
-  ! 12: a packed array (ctr, est, mon, samples' rows) of the wrong size (nothing done).
-  ! 13: a coordinate 2^wrap_log2 periods or more from the box (bad = particle).
+  ! 12: a packed array (prm, sw, ctr, est, mon, samples' rows) of the wrong size
+  ! (nothing done).  13: a coordinate 2^wrap_log2 periods or more from the box (bad = particle).
   ! 14: the friction solve did not reach cg_tol in cg_maxit iterations (the step is
   ! not taken; the state is that of step ctr(c_step)); also refused (nothing done)
   ! for b > 0 with split /= 0.
-  ! method: 1 explicit Euler, 2 Heun (explicit trapezoid, second order):
+  ! sw(w_method): 1 explicit Euler, 2 Heun (explicit trapezoid, second order):
   !   r* = r + dt f(r)/zeta,  r(t+dt) = r + dt (f(r) + f(r*)) / (2 zeta).
   ! est(e_skin) > 0 is the skin in force; est(e_pending) /= 0 survives a list-growth
   ! retry; all kept by the caller.
   ! (In the transient from a Poisson start one predictor step can move a disk farther
   ! than skin/2; the list is then rebuilt with a skin 2.5 times that move, and the next
   ! ordinary rebuild returns to the nominal skin.)
-  ! pairy /= 0: pairs interact through the y boundary (minimum image in y) although
-  ! walls confine (the seed-code scene); split /= 0: walls and obstacle act as a
-  ! sub-step after the pair step (pyflow_forces boundary_substep; Euler only).
+  ! sw(w_pairy) /= 0: pairs interact through the y boundary (minimum image in y)
+  ! although walls confine (the seed-code scene); sw(w_split) /= 0: walls and obstacle
+  ! act as a sub-step after the pair step (pyflow_forces boundary_substep; Euler only).
+  ! b = prm(p_b) > 0: friction, solved to prm(p_cg_tol) in sw(w_cg_maxit) iterations.
   ! steps_done counts the steps taken in this call.
   ! (Over 60 lines: the declarations and argument checks; the step loop itself is ~50
   ! lines, with the rebuild, the sample and the Heun average as internal procedures.)
-  subroutine run_steps(n, x, img, xref, xs, d, lx, ly, w, sigma_obs, kw, alpha, eps, &
-                       f_ext, zeta, dt, skin, mode, walls, obstacle, pery, pairy, split, &
-                       method, b, cg_tol, cg_maxit, v, mon, est, maxpairs, pi, pj, shx, &
-                       shy, ivs, nb, bnd, ctr, nsteps, sample_every, f, samples, &
+  subroutine run_steps(n, x, img, xref, xs, d, prm, sw, v, mon, est, maxpairs, pi, pj, &
+                       shx, shy, ivs, nb, bnd, ctr, nsteps, sample_every, f, samples, &
                        nsampled, steps_done, npairs, status, bad)
-    integer, intent(in) :: n, maxpairs, mode, walls, obstacle, pery, pairy, split, method
-    integer, intent(in) :: cg_maxit
-    real(real64), intent(in) :: b, cg_tol
+    integer, intent(in) :: n, maxpairs
     real(real64), intent(inout) :: v(n, 2, 3)
     real(real64), intent(inout) :: x(n, 2), xref(n, 2), xs(n, 2)
     integer(int32), intent(inout) :: img(n, 2)
-    real(real64), intent(in) :: d(n), lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, zeta, dt, skin
+    real(real64), intent(in) :: d(n)
+    real(real64), intent(in) :: prm(:)
+    integer(int32), intent(in) :: sw(:)
     real(real64), intent(in) :: mon(:)
     real(real64), intent(inout) :: est(:)
     integer(int32), intent(inout) :: pi(maxpairs), pj(maxpairs)
@@ -99,7 +100,11 @@ contains
 !f2py integer intent(hide), depend(pi) :: maxpairs = len(pi)
     real(real64) :: meas(nmeas), dtz, half2, d2, sk
     real(real64) :: cf(3)
-    integer :: i, np, perl, wstep, ostep, nsmp, nchg
+    integer :: i, np, perl, nsmp, nchg
+    ! the model's scalars the step uses (prm, sw), and the switches of the step's
+    ! forces, sws: walls and obstacle off where they act as the sub-step
+    real(real64) :: lx, ly, f_ext, zeta, dt, skin, b, cg_tol
+    integer :: pery, split, method, cg_maxit, sws(nsw)
     logical :: fresh, enlarge, redo, fric, over
     ! fset: fw holds (f_ext, 0), the start of the next force sum (the Euler move's
     ! doing); fsmp: fw holds the forces at x (a sample's)
@@ -149,10 +154,22 @@ contains
     steps_done = 0
     npairs = 0
     if (size(ctr) /= nctr .or. size(est) /= nest .or. size(mon) /= nmon .or. &
-        size(samples, 1) /= nsq) then
+        size(samples, 1) /= nsq .or. size(prm) /= nprm .or. size(sw) /= nsw) then
       status = st_layout
       return
     end if
+    lx = prm(p_lx)
+    ly = prm(p_ly)
+    f_ext = prm(p_f_ext)
+    zeta = prm(p_zeta)
+    dt = prm(p_dt)
+    skin = prm(p_skin)
+    b = prm(p_b)
+    cg_tol = prm(p_cg_tol)
+    pery = sw(w_pery)
+    split = sw(w_split)
+    method = sw(w_method)
+    cg_maxit = sw(w_cg_maxit)
     nsmp = size(samples, 2)
     np = int(ctr(c_pairs))
     npairs = np
@@ -194,15 +211,13 @@ contains
     allocate (fw(2, n))
     plain = .not. fric .and. method == 1
     dtz = dt / zeta
-    perl = max(pery, pairy)            ! the list sees the y images
-    wstep = walls                      ! walls and obstacle in the force of the step
-    ostep = obstacle
+    perl = y_images(sw)                ! the list sees the y images
+    sws = sw
     if (split /= 0) then
-      wstep = 0
-      ostep = 0
+      sws(w_walls) = 0
+      sws(w_obstacle) = 0
     end if
-    sk = skin
-    if (est(e_skin) > 0.0_real64) sk = est(e_skin)
+    sk = skin_in_force(prm, est)
     half2 = (0.5_real64 * sk)**2
     fresh = .false.
     fset = .false.
@@ -210,7 +225,7 @@ contains
     enlarge = est(e_pending) /= 0.0_real64
 
     if (ctr(c_rebuild) == 0 .and. nb(1) < 0) &
-      call boundary_list(n, xref, lx, ly, w, sigma_obs, sk, wstep, ostep, pery, nb, bnd)
+      call boundary_list(n, xref, prm, sws, est, nb, bnd)
     do
       if (ctr(c_rebuild) /= 0) then
         call rebuild()
@@ -231,9 +246,8 @@ contains
 
       if (fric) cur = 3 - cur
       if (.not. fsmp) &
-        call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, sigma_obs, &
-                            kw, alpha, eps, f_ext, mode, wstep, ostep, pery, perl, 0, fw, f, &
-                            merge(0, 1, plain), meas, status, bad, merge(1, 0, fric), &
+        call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, prm, sws, perl, 0, fw, &
+                            f, merge(0, 1, plain), meas, status, bad, merge(1, 0, fric), &
                             cflag(:, 3 - cur), cflag(:, cur), kc, nchg, merge(0, 1, fset), &
                             nb, bnd)
       fset = .false.
@@ -280,8 +294,7 @@ contains
         ctr(c_vhist) = min(3_int64, ctr(c_vhist) + 1)
       end if
       if (split /= 0 .and. bad == 0) then
-        call boundary_substep(n, x, lx, ly, w, sigma_obs, kw, dtz, walls, obstacle, cf, &
-                              status, bad)
+        call boundary_substep(n, x, prm, sw, cf, status, bad)
         if (status /= st_ok) exit
         over = .false.
         do i = 1, n
@@ -316,13 +329,14 @@ contains
         sk = skin
         half2 = (0.5_real64 * sk)**2
       end if
-      call wrap_x(n, x, img, lx, ly, pery, status, bad)
+      call wrap_x(n, x, img, prm, sw, status, bad)
       if (status /= st_ok) return
       xref = x
-      call build_list(n, xref, d, lx, ly, sk, perl, maxpairs, pi, pj, shx, shy, ivs, &
-                      npairs, status, bad)
+      ! (both with the skin in force, sk: skin_in_force of est)
+      call build_list(n, xref, d, prm, sw, est, maxpairs, pi, pj, shx, shy, ivs, npairs, &
+                      status, bad)
       if (status /= st_ok) return
-      call boundary_list(n, xref, lx, ly, w, sigma_obs, sk, wstep, ostep, pery, nb, bnd)
+      call boundary_list(n, xref, prm, sws, est, nb, bnd)
       enlarge = .false.
       est(e_pending) = 0.0_real64
       np = npairs
@@ -341,12 +355,10 @@ contains
         status = st_samples
         return
       end if
-      call sample_state(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
-                        sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, &
-                        pery, split, dtz, fw, f, meas, status, bad)
+      call sample_state(n, x, maxpairs, np, pi, pj, shx, shy, ivs, prm, sw, fw, f, meas, &
+                        status, bad)
       if (status /= st_ok) return
-      call monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
-                   status, bad)
+      call monitor(n, x, prm, sw, mon, meas, est, status, bad)
       if (status /= st_ok) return
       dm2 = 0.0_real64
       do j = 1, n
@@ -402,9 +414,8 @@ contains
         return
       end if
       if (fric) cur = 3 - cur
-      call compute_forces(n, xp, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
-                          sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                          perl, 0, fw, fp, 1, meas, status, bad, merge(1, 0, fric), &
+      call compute_forces(n, xp, maxpairs, np, pi, pj, shx, shy, ivs, prm, sws, perl, 0, &
+                          fw, fp, 1, meas, status, bad, merge(1, 0, fric), &
                           cflag(:, 3 - cur), cflag(:, cur), kc, nchg, 1, nb, bnd)
       if (status /= st_ok) return
       if (fric) then
@@ -546,14 +557,19 @@ contains
   end subroutine move_check
 
   ! The run-time monitors, at sampled states (status 8, 9, 10 of run_steps).
-  subroutine monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
-                     status, bad)
-    integer, intent(in) :: n, walls, obstacle, pery
-    real(real64), intent(in) :: x(n, 2), lx, ly, sigma_obs, mon(nmon), meas(nmeas)
+  subroutine monitor(n, x, prm, sw, mon, meas, est, status, bad)
+    integer, intent(in) :: n, sw(nsw)
+    real(real64), intent(in) :: x(n, 2), prm(nprm), mon(nmon), meas(nmeas)
     real(real64), intent(inout) :: est(nest)
     integer, intent(inout) :: status, bad
-    integer :: i
-    real(real64) :: dx, dy, r2, lim, e
+    integer :: i, walls, obstacle, pery
+    real(real64) :: dx, dy, r2, lim, e, lx, ly, sigma_obs
+    lx = prm(p_lx)
+    ly = prm(p_ly)
+    sigma_obs = prm(p_sigma_obs)
+    walls = sw(w_walls)
+    obstacle = sw(w_obstacle)
+    pery = sw(w_pery)
     if (walls /= 0 .and. mon(o_wall_tol) > 0.0_real64) then
       do i = 1, n
         if (x(i, 2) < -mon(o_wall_tol) .or. x(i, 2) > ly + mon(o_wall_tol)) then

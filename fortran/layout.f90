@@ -1,9 +1,15 @@
 ! The kernels' interface constants, defined once on the Fortran side: the status codes,
-! the slots of the packed arrays the caller keeps between calls (ctr, est, mon), the
-! measurement slots (meas) and the rows of a sample record.  pyflow/engine/kernels.py
-! defines the same tables once on the Python side and compares them, name by name,
-! with these parameters when it is imported (f2py exposes them as attributes of
-! _kernels.pyflow_layout): every public parameter here must have its Python entry.
+! the slots of the packed arrays the caller keeps between calls (ctr, est, mon) and of
+! the model's parameters and switches (prm, sw), the measurement slots (meas) and the
+! rows of a sample record.  pyflow/engine/kernels.py defines the same tables once on
+! the Python side and compares them, name by name, with these parameters when it is
+! imported (f2py exposes them as attributes of _kernels.pyflow_layout): every public
+! parameter here must have its Python entry.
+!
+! Kinds: real64 and int64 of iso_fortran_env; the integer arrays numpy passes (int32)
+! are integer(int32) in the entry points, and the default integer, int32 as well with
+! gfortran, elsewhere (a build where they differ fails to compile at the first call:
+! every routine is a module procedure, with an explicit interface).
 module pyflow_layout
   use, intrinsic :: iso_fortran_env, only: int64
   implicit none
@@ -25,7 +31,7 @@ module pyflow_layout
   integer, parameter, public :: s_step = 1, s_max_disp = 2, s_meas = 3, &
     s_cg_iters = 3 + nmeas, nsq = 3 + nmeas
 
-  ! ctr(:) (integer(int64)): step count; step of the last sample (-1: none); build needed
+  ! ctr(:) (int64): step count; step of the last sample (-1: none); build needed
   ! (0/1); builds so far; pairs in the current list; friction-solve iterations so far;
   ! that count at the last sample; friction velocity levels held in v (0 to 3); the
   ! fingerprint of the contacts of the last friction step (pyflow_friction
@@ -50,5 +56,22 @@ module pyflow_layout
   ! mon(:): the run-time monitor tolerances (<= 0 switches one off)
   integer, parameter, public :: o_wall_tol = 1, o_obstacle_tol = 2, o_energy_jump = 3, &
     nmon = 3
+
+  ! prm(:) (real64): the model's real parameters, as the entry points take them: the
+  ! box lx, ly; the walls' width w; the obstacle's diameter sigma_obs (its force's);
+  ! the stiffness K of walls and obstacle (kw); the pair law's alpha and eps; the
+  ! drive f_ext; the drag zeta; the step dt; the list's nominal skin; the friction b
+  ! (0: none) and its solve's relative tolerance cg_tol
+  integer, parameter, public :: p_lx = 1, p_ly = 2, p_w = 3, p_sigma_obs = 4, p_kw = 5, &
+    p_alpha = 6, p_eps = 7, p_f_ext = 8, p_zeta = 9, p_dt = 10, p_skin = 11, p_b = 12, &
+    p_cg_tol = 13, nprm = 13
+
+  ! sw(:) (int32): the scene's switches and the method: the pair law (mode: 1 Hertz,
+  ! 2 harmonic, 0 general alpha); walls and obstacle (0 leaves that term out); pery
+  ! (periodic in y: the bulk box); pairy (pairs interact through the y boundary
+  ! although walls confine); split (walls and obstacle as a sub-step after the pair
+  ! step); method (1 Euler, 2 Heun); cg_maxit (the friction solve's iteration bound)
+  integer, parameter, public :: w_mode = 1, w_walls = 2, w_obstacle = 3, w_pery = 4, &
+    w_pairy = 5, w_split = 6, w_method = 7, w_cg_maxit = 8, nsw = 8
 
 end module pyflow_layout

@@ -11,7 +11,7 @@ import pytest
 
 import pyflow
 from pyflow.engine import simulation
-from pyflow.engine.kernels import CTR, STATE, Status, cells
+from pyflow.engine.kernels import CTR, EST, MODEL, STATE, SWITCHES, Status, cells
 
 P = pyflow.Params(N=60, phi=1.0, sigma_obs=3.0, f_ext=1e-2, delta=0.2)
 
@@ -182,14 +182,16 @@ def test_kernel_wrap_and_build_refuse_bad_coordinates(value, status):
         y[3, axis] = value
         img = np.zeros((5, 2), np.int32, order="F")
         keep = y.copy(order="F")
-        st, bad = cells.wrap_x(y, img, 3.0, 4.0, 1)
+        st, bad = cells.wrap_x(y, img, MODEL.new(lx=3.0, ly=4.0).array,
+                               SWITCHES.new(pery=1).array)
         assert (st, bad) == (status, 4)
         assert np.array_equal(y, keep, equal_nan=True) and not img.any()   # untouched
         cap = 50
         lists = dict(pi=np.zeros(cap, np.int32), pj=np.zeros(cap, np.int32),
                      shx=np.zeros(cap), shy=np.zeros(cap), ivs=np.zeros(cap))
-        npairs, st, bad = cells.build_list(xb=y, d=np.ones(5), lx=30.0, ly=40.0, skin=0.3,
-                                           pery=0, **lists)
+        npairs, st, bad = cells.build_list(
+            xb=y, d=np.ones(5), prm=MODEL.new(lx=30.0, ly=40.0, skin=0.3).array,
+            sw=SWITCHES.new().array, est=EST.new().array, **lists)
         assert (st, bad) == (status, 4)
 
 

@@ -14,10 +14,17 @@ import numpy as np
 import pytest
 
 from pyflow import Params, Simulation
-from pyflow.engine.kernels import CONTACT_HASH_MOD, CTR, SimulationError, friction
+from pyflow.engine.kernels import (CONTACT_HASH_MOD, CTR, MODEL, SWITCHES, SimulationError,
+                                   friction)
 from pyflow.engine.stability import (LAM_EFF, friction_matrix, hessian, rate_max,
                                      stability_bound)
 from reference import forces_energy, pair_separations
+
+
+def solve(zeta, b, tol, maxit) -> dict:
+    """friction_velocities' model arrays for one solve (the slots it does not read 0)."""
+    return dict(prm=MODEL.new(zeta=zeta, b=b, cg_tol=tol).array,
+                sw=SWITCHES.new(cg_maxit=maxit).array)
 
 
 def compressed(b=1.0, seed=3, steps=400, **kw):
@@ -170,16 +177,16 @@ def test_cg_on_random_contact_graphs(seed):
     want = dense_velocities(Box, F, i, j)
     for start in (np.zeros((n, 2)), rng.normal(size=(n, 2))):
         v = np.asfortranarray(start)
-        it, res, status = friction.friction_velocities(x=x, npairs=len(i), zeta=zeta, b=b,
-                                                       f=F, v=v, tol=tol, maxit=500, **lst)
+        it, res, status = friction.friction_velocities(x=x, npairs=len(i), f=F, v=v,
+                                                       **solve(zeta, b, tol, 500), **lst)
         assert status == 0 and it > 0
         assert np.linalg.norm(v - want) <= 1.1 * tol * np.linalg.norm(F) / zeta
         assert relative_residual(Box, F, i, j, v) <= 1.1 * tol
     c = rng.normal(size=2)
     v = np.asfortranarray(np.zeros((n, 2)))
-    friction.friction_velocities(x=x, npairs=len(i), zeta=zeta, b=b,
+    friction.friction_velocities(x=x, npairs=len(i),
                                  f=np.asfortranarray(np.tile(zeta * c, (n, 1))), v=v,
-                                 tol=tol, maxit=500, **lst)
+                                 **solve(zeta, b, tol, 500), **lst)
     assert np.allclose(v, c, rtol=0, atol=1e-10)
 
 
@@ -205,8 +212,8 @@ def test_the_stop_is_on_the_true_residual():
             N, params = n, Params(zeta=zeta, b=b)
         F = np.asfortranarray(rng.normal(size=(n, 2)))
         v = np.asfortranarray(rng.normal(size=(n, 2)) if seed % 3 == 0 else np.zeros((n, 2)))
-        it, res, status = friction.friction_velocities(x=x, npairs=len(i), zeta=zeta, b=b,
-                                                       f=F, v=v, tol=tol, maxit=2000, **lst)
+        it, res, status = friction.friction_velocities(x=x, npairs=len(i), f=F, v=v,
+                                                       **solve(zeta, b, tol, 2000), **lst)
         assert status == 0
         true = relative_residual(Box, F, i, j, v)
         worst = max(worst, true / tol)
@@ -244,7 +251,7 @@ def test_zero_forces_give_zero_velocities_from_any_guess():
         v = np.asfortranarray(np.ones((sim.N, 2)))
         f = np.asfortranarray(np.full((sim.N, 2), scale))
         iters, res, status = friction.friction_velocities(
-            x=sim._x, npairs=sim.n_pairs, zeta=1.0, b=1.0, f=f, v=v, tol=1e-8, maxit=100,
+            x=sim._x, npairs=sim.n_pairs, f=f, v=v, **solve(1.0, 1.0, 1e-8, 100),
             **sim._list.arrays)
         assert status == 0 and iters == 0 and res == 0.0 and not v.any(), scale
 
@@ -711,8 +718,8 @@ def test_the_solve_starts_from_the_extrapolated_history():
     warm = s.cg_iters[1:].mean()
     v = np.asfortranarray(np.zeros((sim.N, 2)))
     cold, _, status = friction.friction_velocities(
-        x=sim._x, npairs=sim.n_pairs, zeta=1.0, b=1.0, f=sim.forces(), v=v, tol=1e-10,
-        maxit=1000, **sim._list.arrays)
+        x=sim._x, npairs=sim.n_pairs, f=sim.forces(), v=v, **solve(1.0, 1.0, 1e-10, 1000),
+        **sim._list.arrays)
     assert status == 0 and warm < 0.25 * cold, (warm, cold)
     steps1 = Simulation(sim.params, seed=3, stability="off")
     steps1.set_state(sim.get_state())

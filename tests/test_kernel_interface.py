@@ -7,7 +7,7 @@ import pytest
 import pyflow
 from pyflow import _kernels
 from pyflow.engine import kernels
-from pyflow.engine.kernels import CTR, EST, MEAS, MON, SAMPLE, Status
+from pyflow.engine.kernels import CTR, EST, MEAS, MODEL, MON, SAMPLE, SWITCHES, Status
 
 from reference import contacts, forces_energy, pair_separations
 
@@ -90,13 +90,17 @@ def test_f2py_passes_float64_and_int32_exactly():
     k = _kernels.pyflow_cells
     x = np.asfortranarray([[1.0 + 2.0**-40 + 7.0 * 3.0, 0.5]])
     img = np.zeros((1, 2), np.int32, order="F")
-    assert k.wrap_x(x, img, 3.0 + 2.0**-45, 1.0, 0) == (Status.OK, 0)
+    prm = MODEL.new(lx=3.0 + 2.0**-45, ly=1.0).array
+    assert k.wrap_x(x, img, prm, SWITCHES.new().array) == (Status.OK, 0)
     # x - 7 L_x computed in float64 is exact here; float32 would lose 2^-40
     assert x[0, 0] == (1.0 + 2.0**-40 + 21.0) - 7 * (3.0 + 2.0**-45)
     assert img[0, 0] == 7 and img[0, 1] == 0
     for routine in (_kernels.pyflow_integrate.run_steps, _kernels.pyflow_forces.sample_state):
         doc = routine.__doc__
         assert "array('f')" not in doc and "array('d')" in doc
+        assert "prm : input rank-1 array('d')" in doc and "sw : input rank-1 array('i')" in doc
+    doc = _kernels.pyflow_integrate.run_steps.__doc__       # int64 as C long long
+    assert "ctr : in/output rank-1 array('q')" in doc and "nsteps : input long" in doc
 
 
 def test_status_codes_have_messages_and_become_causes():
@@ -127,29 +131,62 @@ def test_packed_arrays_by_name():
     assert MON.new(wall_tol=0.25).array.tolist() == [0.25, 0.0, 0.0]
 
 
+def test_the_model_arrays_hold_the_simulation_and_follow_its_changes():
+    p = pyflow.Params(N=60, phi=1.0, sigma_obs=3.0, f_ext=0.02, b=0.5)
+    sim = pyflow.Simulation(p, seed=1, skin=0.4)
+    model = sim._model()
+    assert model["prm"].dtype == np.float64 and model["sw"].dtype == np.int32
+    assert dict(zip(MODEL.names, model["prm"].tolist())) == dict(
+        lx=sim.box[0], ly=sim.box[1], w=p.w, sigma_obs=p.sigma_obs, kw=p.K, alpha=p.alpha,
+        eps=p.eps, f_ext=p.f_ext, zeta=p.zeta, dt=p.dt, skin=0.4, b=0.5, cg_tol=p.cg_tol)
+    assert dict(zip(SWITCHES.names, model["sw"].tolist())) == dict(
+        mode=1, walls=1, obstacle=1, pery=0, pairy=0, split=0, method=1,
+        cg_maxit=sim.cg_maxiter)
+    assert sim._model() is model                      # built once
+    sim.params = p.replace(dt=0.05)
+    sim.method, sim.cg_maxiter = "heun", 7
+    again = sim._model()
+    assert again["prm"][MODEL.index["dt"]] == 0.05
+    assert again["sw"][SWITCHES.index["method"]] == 2
+    assert again["sw"][SWITCHES.index["cg_maxit"]] == 7
+
+
 def test_wrong_packed_sizes_are_refused_by_the_kernels():
     """The kernels check every packed array's size against their own (status 12):
     nothing is written out of bounds, nothing moves."""
     sim = pyflow.Simulation(pyflow.Params(N=60, phi=1.0, sigma_obs=3.0, f_ext=0.1), seed=2)
     x0 = sim.unwrapped_positions
     good = dict(mon=sim._mon.array, est=sim._est.array, ctr=sim._ctr.array,
-                samples=np.zeros((SAMPLE.size, 4), order="F"))
+                samples=np.zeros((SAMPLE.size, 4), order="F"), **sim._model())
     bad = {"mon": np.zeros(MON.size - 1), "est": np.zeros(EST.size + 1),
            "ctr": np.zeros(CTR.size - 1, np.int64),
-           "samples": np.zeros((SAMPLE.size - 2, 4), order="F")}
-    p = sim.params
+           "samples": np.zeros((SAMPLE.size - 2, 4), order="F"),
+           "prm": np.zeros(MODEL.size + 1), "sw": np.zeros(SWITCHES.size - 1, np.int32)}
     for key, arr in bad.items():
         out = kernels.integrate.run_steps(
-            x=sim._x, img=sim._img, xref=sim._xref, xs=sim._xs, d=sim._d, zeta=p.zeta,
-            dt=p.dt, skin=sim.skin, pairy=0, split=0, method=1, b=0.0, cg_tol=1e-8,
-            cg_maxit=10, v=sim._v, nb=sim._nb, bnd=sim._bnd, nsteps=5, sample_every=1,
-            f=sim._f, **{**good, key: arr}, **sim._model(), **sim._list.arrays)
+            x=sim._x, img=sim._img, xref=sim._xref, xs=sim._xs, d=sim._d, v=sim._v,
+            nb=sim._nb, bnd=sim._bnd, nsteps=5, sample_every=1, f=sim._f,
+            **{**good, key: arr}, **sim._list.arrays)
         assert out[3] == Status.LAYOUT and out[:3] == (0, 0, 0), key
     assert np.array_equal(sim.unwrapped_positions, x0) and sim.step == 0
-    f, status, bad_ = kernels.forces.sample_state(
-        x=sim._x, npairs=sim.n_pairs, split=0, dtz=p.dt, meas=np.zeros(MEAS.size - 1),
-        **sim._model(), **sim._list.arrays)
-    assert status == Status.LAYOUT
+    x, img = sim._x.copy(order="F"), sim._img.copy(order="F")
+    for key in ("meas", "prm", "sw"):
+        args = {"meas": np.zeros(MEAS.size), **sim._model(),
+                key: bad.get(key, np.zeros(MEAS.size - 1))}
+        f, status, bad_ = kernels.forces.sample_state(x=sim._x, npairs=sim.n_pairs, **args,
+                                                      **sim._list.arrays)
+        assert status == Status.LAYOUT, key
+    for key in ("prm", "sw", "est"):
+        model = {**sim._model(), "est": sim._est.array, key: bad[key]}
+        assert kernels.cells.build_list(xb=sim._xref, d=sim._d, **model,
+                                        **sim._list.arrays)[1] == Status.LAYOUT, key
+    for key in ("prm", "sw"):
+        model = {**sim._model(), key: bad[key]}
+        assert kernels.cells.wrap_x(x, img, **model) == (Status.LAYOUT, 0), key
+        assert kernels.friction.friction_velocities(
+            x=sim._x, npairs=sim.n_pairs, f=sim._f, v=np.zeros((sim.N, 2), order="F"),
+            **model, **sim._list.arrays)[2] == Status.LAYOUT, key
+    assert np.array_equal(x, sim._x) and np.array_equal(img, sim._img)    # untouched
 
 
 def test_every_sample_column_is_its_measurement():

@@ -8,8 +8,10 @@ or renamed on one side only is an ImportError here, never shifted numbers.
 
 - Status: the kernels' status codes, the message beside each code.
 - MEAS (the measurements of one state), SAMPLE (one sample record: step, max_disp,
-  then MEAS), CTR, EST, MON (the packed arrays the caller keeps between kernel calls):
-  Layout tables; Packed gives named access to one such array.
+  then MEAS), CTR, EST, MON (the packed arrays the caller keeps between kernel calls),
+  MODEL and SWITCHES (the model's real parameters and its switches, prm and sw, as
+  the entry points take them): Layout tables; Packed gives named access to one such
+  array.
 - STATE and check_state: the arrays of a checkpoint (Simulation.get_state), their
   shapes and dtypes, validated before anything reaches the kernels.
 - Samples: the sample records as named arrays.
@@ -29,6 +31,7 @@ from .observables import total_energy
 
 __all__ = ["Status", "SimulationError", "status_error", "Layout", "Packed", "PairList",
            "MEAS", "SAMPLE", "SAMPLE_COLUMNS", "CTR", "CONTACT_HASH_MOD", "EST", "MON",
+           "MODEL", "SWITCHES",
            "STATE", "Samples", "check_layout", "python_constants", "kernel_constants",
            "check_state", "check_positions", "cells", "forces", "friction", "integrate"]
 
@@ -136,8 +139,8 @@ class Layout:
 
 
 class Packed:
-    """One packed array the kernels read and update in place (ctr, est, mon), its
-    slots by name: `ctr.step` reads slot 'step', `ctr.step = 3` writes it, and
+    """One packed array the kernels read (prm, sw, mon) or update in place (ctr, est),
+    its slots by name: `ctr.step` reads slot 'step', `ctr.step = 3` writes it, and
     `ctr.array` is what the kernels get."""
 
     __slots__ = ("layout", "array")
@@ -212,10 +215,22 @@ CONTACT_HASH_MOD = 2**31 - 1
 EST = Layout("est", ("energy", "skin", "pending"), fortran=("e_", "nest"))
 #: the run-time monitor tolerances (0 switches one off)
 MON = Layout("mon", ("wall_tol", "obstacle_tol", "energy_jump"), fortran=("o_", "nmon"))
+#: the model's real parameters (prm): the box L_x, L_y, the walls' width w, the
+#: obstacle's diameter (its force's, Params.sigma_obs_eff), the stiffness K of walls and
+#: obstacle, the pair law's alpha and eps, f_ext, zeta, dt, the list's nominal skin, the
+#: friction b and its solve's cg_tol
+MODEL = Layout("prm", ("lx", "ly", "w", "sigma_obs", "kw", "alpha", "eps", "f_ext", "zeta",
+                       "dt", "skin", "b", "cg_tol"), fortran=("p_", "nprm"))
+#: the switches (sw): the pair law (mode: Params.mode), walls and obstacle (0: that term
+#: left out), periodic in y, pairs through the y boundary (pairy) and the boundary
+#: sub-step (split, the seed-code scene), the method (1 Euler, 2 Heun) and the friction
+#: solve's iteration bound (cg_maxit)
+SWITCHES = Layout("sw", ("mode", "walls", "obstacle", "pery", "pairy", "split", "method",
+                         "cg_maxit"), np.int32, fortran=("w_", "nsw"))
 
 
 #: the layouts whose slots fortran/layout.f90 names one by one (Layout.fortran)
-_NAMED = (MEAS, CTR, EST, MON)
+_NAMED = (MEAS, CTR, EST, MON, MODEL, SWITCHES)
 #: SAMPLE's rows as fortran/layout.f90 names them: the first of the MEAS block only
 _SAMPLE_ROWS = {"s_step": "step", "s_max_disp": "max_disp", "s_meas": MEAS.names[0],
                 "s_cg_iters": "cg_iters"}

@@ -15,9 +15,9 @@ import warnings
 import numpy as np
 
 from .geometry import accessible_area, channel_box, diameters, poisson_positions
-from .kernels import (CTR, EST, MEAS, MON, SAMPLE, SAMPLE_COLUMNS, PairList, Samples,
-                      SimulationError, Status, cells, check_positions, check_state, forces,
-                      friction, integrate, status_error)
+from .kernels import (CTR, EST, MEAS, MODEL, MON, SAMPLE, SAMPLE_COLUMNS, SWITCHES,
+                      PairList, Samples, SimulationError, Status, cells, check_positions,
+                      check_state, forces, friction, integrate, status_error)
 from .observables import total_energy
 from .params import Params
 from .stability import stability_bound
@@ -93,6 +93,7 @@ class Simulation:
         # with the list (from xref); counts -1: to be built from xref by the next call
         self._nb = np.full(2, -1, dtype=np.int32)
         self._bnd = np.zeros((n, 2), dtype=np.int32, order="F")
+        self._model_key = None                    # prm and sw not built yet (_model)
         self._ensure_list()
 
     @classmethod
@@ -307,10 +308,10 @@ class Simulation:
 
     def _build_from_xref(self) -> None:
         while True:
-            skin = self._est.skin if self._est.skin > 0 else self.skin   # as the kernel built it
+            # (with the skin in force, est's as the kernel built it)
             npairs, status, bad = cells.build_list(
-                xb=self._xref, d=self._d, lx=self._box[0], ly=self._box[1], skin=skin,
-                pery=max(self._pery, self._pairy), **self._list.arrays)
+                xb=self._xref, d=self._d, est=self._est.array, **self._model(),
+                **self._list.arrays)
             if status == Status.CAPACITY:
                 self._list.grow(int(npairs))
                 continue
@@ -320,12 +321,24 @@ class Simulation:
             return
 
     # ---- kernels -----------------------------------------------------------------
-    def _model(self) -> dict:
-        """The model's arguments to run_steps and sample_state."""
-        p = self.params
-        return dict(lx=self._box[0], ly=self._box[1], w=p.w, sigma_obs=p.sigma_obs_eff,
-                    kw=p.K, alpha=p.alpha, eps=p.eps, f_ext=p.f_ext, mode=p.mode,
-                    walls=self._walls, obstacle=self._obstacle, pery=self._pery)
+    def _model(self) -> dict[str, np.ndarray]:
+        """The model's arguments to the kernels: prm (MODEL) and sw (SWITCHES), built
+        again only when what they hold changed (params, method, skin and cg_maxiter can
+        be replaced on a Simulation, the box by set_state; the scene switches are those
+        _set_switches made of the params at construction)."""
+        key = (self.params, self._box, self.skin, self.method, self.cg_maxiter)
+        if key != self._model_key:
+            p = self.params
+            prm = MODEL.new(lx=self._box[0], ly=self._box[1], w=p.w,
+                            sigma_obs=p.sigma_obs_eff, kw=p.K, alpha=p.alpha, eps=p.eps,
+                            f_ext=p.f_ext, zeta=p.zeta, dt=p.dt, skin=self.skin, b=p.b,
+                            cg_tol=p.cg_tol)
+            sw = SWITCHES.new(mode=p.mode, walls=self._walls, obstacle=self._obstacle,
+                              pery=self._pery, pairy=self._pairy, split=self._split,
+                              method=METHODS[self.method], cg_maxit=self.cg_maxiter)
+            self._packed_model = dict(prm=prm.array, sw=sw.array)
+            self._model_key = key
+        return self._packed_model
 
     def _raise(self, status: int, bad: int) -> None:
         raise status_error(status, bad, self.step)
@@ -335,16 +348,12 @@ class Simulation:
         self._call(0, 0)
 
     def _call(self, nsteps: int, sample_every: int, nsmp: int = 1) -> list[np.ndarray]:
-        p = self.params
         samples = np.zeros((SAMPLE.size, nsmp), order="F")
         rows, left = [], int(nsteps)
         while True:
             nsampled, done, npairs, status, bad = integrate.run_steps(
                 x=self._x, img=self._img, xref=self._xref, xs=self._xs, d=self._d,
-                zeta=p.zeta, dt=p.dt, skin=self.skin, pairy=self._pairy,
-                split=self._split, method=METHODS[self.method], b=p.b, cg_tol=p.cg_tol,
-                cg_maxit=self.cg_maxiter, v=self._v, nb=self._nb, bnd=self._bnd,
-                mon=self._mon.array,
+                v=self._v, nb=self._nb, bnd=self._bnd, mon=self._mon.array,
                 est=self._est.array, ctr=self._ctr.array, nsteps=left,
                 sample_every=sample_every, f=self._f, samples=samples, **self._model(),
                 **self._list.arrays)
@@ -363,8 +372,7 @@ class Simulation:
         self._ensure_list()
         meas = np.zeros(MEAS.size)
         f, status, bad = forces.sample_state(
-            x=self._x, npairs=self.n_pairs, split=self._split,
-            dtz=self.params.dt / self.params.zeta, meas=meas, **self._model(),
+            x=self._x, npairs=self.n_pairs, meas=meas, **self._model(),
             **self._list.arrays)
         if status != Status.OK:
             self._raise(int(status), int(bad))
@@ -387,8 +395,7 @@ class Simulation:
             return np.array(f, order="C") / p.zeta
         v = np.asfortranarray(self.friction_start())
         iters, _, status = friction.friction_velocities(
-            x=self._x, npairs=self.n_pairs, zeta=p.zeta, b=p.b, f=f, v=v, tol=p.cg_tol,
-            maxit=self.cg_maxiter, **self._list.arrays)
+            x=self._x, npairs=self.n_pairs, f=f, v=v, **self._model(), **self._list.arrays)
         if status != Status.OK:
             self._raise(int(status), 0)
         return np.array(v, order="C")
