@@ -54,8 +54,8 @@ contains
   ! 12: a packed array (prm, sw, ctr, est, mon, samples' rows) of the wrong size
   ! (nothing done).  13: a coordinate 2^wrap_log2 periods or more from the box (bad = particle).
   ! 14: the friction solve did not reach cg_tol in cg_maxit iterations (the step is
-  ! not taken; the state is that of step ctr(c_step)); also refused (nothing done)
-  ! for b > 0 with split /= 0.
+  ! not taken; the state is that of step ctr(c_step)).  15: b > 0 with split /= 0
+  ! (refused, nothing done: the sub-step scheme has no friction solve).
   ! sw(w_method): 1 explicit Euler, 2 Heun (explicit trapezoid, second order):
   !   r* = r + dt f(r)/zeta,  r(t+dt) = r + dt (f(r) + f(r*)) / (2 zeta).
   ! est(e_skin) > 0 is the skin in force; est(e_pending) /= 0 survives a list-growth
@@ -179,7 +179,7 @@ contains
     end if
     fric = b > 0.0_real64
     if (fric .and. split /= 0) then
-      status = st_cg
+      status = st_friction_substep
       return
     end if
     if (fric) then

@@ -19,7 +19,7 @@ module pyflow_layout
   integer, parameter, public :: st_ok = 0, st_capacity = 1, st_nonfinite = 2, st_box = 3, &
     st_coincident = 4, st_obstacle_centre = 5, st_samples = 6, st_wall = 8, &
     st_obstacle = 9, st_energy_jump = 10, st_method = 11, st_layout = 12, st_range = 13, &
-    st_cg = 14
+    st_cg = 14, st_friction_substep = 15
 
   ! meas(:): the measurements of one state (pyflow_forces)
   integer, parameter, public :: m_e_pair = 1, m_e_wall = 2, m_e_obs = 3, m_drag_x = 4, &

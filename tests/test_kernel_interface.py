@@ -118,6 +118,34 @@ def test_status_codes_have_messages_and_become_causes():
         sim._raise(99, 0)
 
 
+def test_friction_with_the_substep_has_a_status_of_its_own():
+    """Params refuses b > 0 with boundary_substep; the kernel refuses the pair too, with
+    its own code (not the friction solve's non-convergence), before anything moves."""
+    p = pyflow.Params(N=60, phi=1.0, sigma_obs=3.0, f_ext=0.02, boundary_substep=True)
+    with pytest.raises(ValueError, match="b = 0.5 is invalid with boundary_substep"):
+        p.replace(b=0.5)
+    sim = pyflow.Simulation(p, seed=1)
+    sw = sim._model()["sw"]
+    prm = sim._model()["prm"].copy()
+    prm[MODEL.index["b"]] = 0.5                       # the kernel's boundary, directly
+    assert sw[SWITCHES.index["split"]] == 1
+    x0, ctr0 = sim.unwrapped_positions, sim._ctr.array.copy()
+    out = kernels.integrate.run_steps(
+        x=sim._x, img=sim._img, xref=sim._xref, xs=sim._xs, d=sim._d, prm=prm, sw=sw,
+        v=sim._v, mon=sim._mon.array, est=sim._est.array, nb=sim._nb, bnd=sim._bnd,
+        ctr=sim._ctr.array, nsteps=5, sample_every=1, f=sim._f,
+        samples=np.zeros((SAMPLE.size, 6), order="F"), **sim._list.arrays)
+    nsampled, done, _, status, bad = out
+    assert status == Status.FRICTION_SUBSTEP == 15 and status != Status.CG
+    assert (nsampled, done, bad) == (0, 0, 0)
+    assert np.array_equal(sim.unwrapped_positions, x0)
+    assert np.array_equal(sim._ctr.array, ctr0)
+    with pytest.raises(pyflow.SimulationError,
+                       match=r"step 0: friction \(b > 0\) with boundary_substep") as exc:
+        sim._raise(int(status), int(bad))
+    assert exc.value.cause == "friction_substep" and exc.value.particle is None
+
+
 def test_packed_arrays_by_name():
     ctr = CTR.new(step=7, sampled=-1)
     assert ctr.array.dtype == np.int64

@@ -79,6 +79,9 @@ class Status(IntEnum):
     CG = 14, ("the friction solve (conjugate gradients for (zeta I + b L) v = F) did not "
               "reach cg_tol within cg_maxiter iterations: raise cg_maxiter or cg_tol, or "
               "lower b / zeta")
+    FRICTION_SUBSTEP = 15, ("friction (b > 0) with boundary_substep = True: the seed "
+                            "code's sub-step scheme has no friction solve (allowed there: "
+                            "b = 0)")
 
     @property
     def cause(self) -> str:
