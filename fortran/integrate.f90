@@ -52,7 +52,8 @@ contains
   ! two samples.  For 8-10 bad = particle (0 for 10), and the sampled state is the
   ! state at the step ctr(c_step).  11: split /= 0 with method /= 1 (refused).
   ! 12: a packed array (prm, sw, ctr, est, mon, samples' rows) of the wrong size
-  ! (nothing done).  13: a coordinate 2^wrap_log2 periods or more from the box (bad = particle).
+  ! (nothing done).  13: a coordinate 2^wrap_log2 periods or more from the box (bad =
+  ! particle).
   ! 14: the friction solve did not reach cg_tol in cg_maxit iterations (the step is
   ! not taken; the state is that of step ctr(c_step)).  15: b > 0 with split /= 0
   ! (refused, nothing done: the sub-step scheme has no friction solve).
@@ -246,8 +247,8 @@ contains
 
       if (fric) cur = 3 - cur
       if (.not. fsmp) &
-        call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, prm, sws, perl, 0, fw, &
-                            f, merge(0, 1, plain), meas, status, bad, merge(1, 0, fric), &
+        call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, prm, sws, perl, 0, &
+                            fw, f, merge(0, 1, plain), meas, status, bad, merge(1, 0, fric), &
                             cflag(:, 3 - cur), cflag(:, cur), kc, nchg, merge(0, 1, fset), &
                             nb, bnd)
       fset = .false.
@@ -332,7 +333,7 @@ contains
       call wrap_x(n, x, img, prm, sw, status, bad)
       if (status /= st_ok) return
       xref = x
-      ! (both with the skin in force, sk: skin_in_force of est)
+      ! (the list and the boundary lists with the skin in force, sk)
       call build_list(n, xref, d, prm, sw, est, maxpairs, pi, pj, shx, shy, ivs, npairs, &
                       status, bad)
       if (status /= st_ok) return

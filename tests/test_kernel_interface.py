@@ -98,7 +98,8 @@ def test_f2py_passes_float64_and_int32_exactly():
     for routine in (_kernels.pyflow_integrate.run_steps, _kernels.pyflow_forces.sample_state):
         doc = routine.__doc__
         assert "array('f')" not in doc and "array('d')" in doc
-        assert "prm : input rank-1 array('d')" in doc and "sw : input rank-1 array('i')" in doc
+        assert "prm : input rank-1 array('d')" in doc
+        assert "sw : input rank-1 array('i')" in doc
     doc = _kernels.pyflow_integrate.run_steps.__doc__       # int64 as C long long
     assert "ctr : in/output rank-1 array('q')" in doc and "nsteps : input long" in doc
 

@@ -197,7 +197,8 @@ class PairList:
 #: the measurements of one state (meas of fortran/forces.f90): potential energy parts,
 #: force on the obstacle, sum of the forces, largest |f_i|, pair virial, contacts
 MEAS = Layout("meas", ("e_pair", "e_wall", "e_obs", "drag_x", "drag_y", "sum_fx", "sum_fy",
-                       "f_max", "W_xx", "W_xy", "W_yy", "contacts"), fortran=("m_", "nmeas"))
+                       "f_max", "W_xx", "W_xy", "W_yy", "contacts"),
+              fortran=("m_", "nmeas"))
 #: one sample record (a column of run_steps' samples): the step, the largest
 #: displacement since the previous sample, the measurements, then the friction solve's
 #: iterations per step since the previous sample (0 without friction)
@@ -210,7 +211,8 @@ SAMPLE_COLUMNS = SAMPLE.names
 #: contact_set_hash, 0 <= h < CONTACT_HASH_MOD; -1: none) and whether they differed
 #: from the step before's (0/1): the kernel shifts its history at such a change
 CTR = Layout("ctr", ("step", "sampled", "rebuild", "builds", "pairs", "cg", "cg_mark",
-                    "vhist", "contact_hash", "contact_jump"), np.int64, fortran=("c_", "nctr"))
+                    "vhist", "contact_hash", "contact_jump"), np.int64,
+             fortran=("c_", "nctr"))
 #: the fingerprint's modulus (fortran/layout.f90 hash_mod: 2^31 - 1)
 CONTACT_HASH_MOD = 2**31 - 1
 #: estimates: energy of the previous sample (NaN: none), the skin in force after a Heun
