@@ -9,9 +9,12 @@
 ! case split reads): a particle pushed past y = 0 is still pushed back instead of
 ! escaping; docs/model.md discusses it.  No state is kept between calls.
 module pyflow_forces
+  use, intrinsic :: iso_fortran_env, only: real64, int32
   use pyflow_layout, only: st_ok, st_coincident, st_obstacle_centre, st_layout, nmeas, &
     m_e_pair, m_e_wall, m_e_obs, m_drag_x, m_drag_y, m_sum_fx, m_sum_fy, m_f_max, &
-    m_w_xx, m_w_xy, m_w_yy, m_contacts
+    m_w_xx, m_w_xy, m_w_yy, m_contacts, nprm, p_lx, p_ly, p_w, p_sigma_obs, p_kw, &
+    p_alpha, p_eps, p_f_ext, p_zeta, p_dt, nsw, w_mode, w_walls, w_obstacle, w_pery, &
+    w_split
   implicit none
   private
   public :: compute_forces, sample_state, boundary_substep
@@ -22,10 +25,12 @@ module pyflow_forces
 contains
 
   ! Total forces f (and, with measure /= 0, the measurements meas).
-  ! mode: 1 Hertz (alpha = 5/2), 2 harmonic (alpha = 2), 0 general alpha > 1.
-  ! walls, obstacle: 0 leaves that term out (a scene without it); pery /= 0: periodic
-  ! in y as well (the bulk box; shy holds the pairs' y offsets).  ysh = 0: the list
-  ! has no y offsets (built without y images: every shy is zero), and shy is not read
+  ! prm, sw: the model (slots p_* and w_* of pyflow_layout), unpacked on entry into
+  ! the scalars the loops use.  mode: 1 Hertz (alpha = 5/2), 2 harmonic (alpha = 2),
+  ! 0 general alpha > 1.  walls, obstacle: 0 leaves that term out (a scene without it,
+  ! or the pair step under the sub-step).  pery /= 0: periodic in y as well (the bulk
+  ! box; shy holds the pairs' y offsets).  ysh = 0: the list has no y offsets (built
+  ! without y images: every shy is zero), and shy is not read
   ! (1.4 MB a step fewer at N = 57,600; dy + 0 changes no bit of a force).
   ! fw(2, n): the forces, summed with their two components side by side; tof /= 0
   ! copies them into f(n, 2) at the end (needed with measure /= 0), else f is not
@@ -45,18 +50,17 @@ contains
   ! = the first); 5 a particle exactly at the obstacle centre (bad = particle).
   ! (Over 60 lines on purpose: one branch-free pair loop per force law, the choice of
   ! law outside the loops, so that each loop vectorises.)
-  subroutine compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
-                            sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                            ysh, measure, fw, f, tof, meas, status, bad, flags, was, flag, &
-                            kc, nchg, init, nb, bnd)
-    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, ysh, measure
+  subroutine compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, prm, sw, ysh, &
+                            measure, fw, f, tof, meas, status, bad, flags, was, flag, kc, &
+                            nchg, init, nb, bnd)
+    integer, intent(in) :: n, npmax, npairs, sw(nsw), ysh, measure
     integer, intent(in) :: flags, init, tof
     integer, intent(in) :: nb(2), bnd(:, :)
-    real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
+    real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
-    real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
-    real(8), intent(inout) :: fw(2, n), f(n, 2)
-    real(8), intent(out) :: meas(nmeas)
+    real(real64), intent(in) :: prm(nprm)
+    real(real64), intent(inout) :: fw(2, n), f(n, 2)
+    real(real64), intent(out) :: meas(nmeas)
     integer, intent(out) :: status, bad
     logical(1), intent(in) :: was(*)
     logical(1), intent(inout) :: flag(*)
@@ -67,25 +71,39 @@ contains
     ! back (2.8 MB at N = 57,600: callgrind's model of a 2 MB L2 counts half the
     ! misses); 256 took fewer instructions than 64 (the vector loops' set-up per block)
     integer, parameter :: nblk = 256
-    real(8) :: wk(nblk, 2)
+    real(real64) :: wk(nblk, 2)
     logical(1) :: c
     integer :: i, j, k, k0, m, nv
-    real(8) :: dx, dy, u, fr, fx, fy, is2, rho, am1, fm2, a1, a2, w1, w2
-    real(8) :: e_wall, e_obs, dragx, dragy, ytop, rad, gap, yi, pm(5)
-    integer :: hit
-    real(8), parameter :: tiny_rho = 1d-150   ! rho = 0 only for coincident particles
+    real(real64) :: dx, dy, u, fr, fx, fy, is2, rho, am1, fm2, a1, a2, w1, w2
+    real(real64) :: e_wall, e_obs, dragx, dragy, ytop, rad, gap, yi, pm(5)
+    real(real64) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
+    integer :: hit, mode, walls, obstacle, pery
+    ! rho = 0 only for coincident particles
+    real(real64), parameter :: tiny_rho = 1.0e-150_real64
 
+    lx = prm(p_lx)
+    ly = prm(p_ly)
+    w = prm(p_w)
+    sigma_obs = prm(p_sigma_obs)
+    kw = prm(p_kw)
+    alpha = prm(p_alpha)
+    eps = prm(p_eps)
+    f_ext = prm(p_f_ext)
+    mode = sw(w_mode)
+    walls = sw(w_walls)
+    obstacle = sw(w_obstacle)
+    pery = sw(w_pery)
     status = st_ok
     bad = 0
-    meas = 0d0
-    e_wall = 0d0; e_obs = 0d0; dragx = 0d0; dragy = 0d0
-    pm = 0d0
-    am1 = alpha - 1d0
+    meas = 0.0_real64
+    e_wall = 0.0_real64; e_obs = 0.0_real64; dragx = 0.0_real64; dragy = 0.0_real64
+    pm = 0.0_real64
+    am1 = alpha - 1.0_real64
 
     if (init /= 0) then
       do i = 1, n
         fw(1, i) = f_ext
-        fw(2, i) = 0d0
+        fw(2, i) = 0.0_real64
       end do
     end if
 
@@ -100,16 +118,16 @@ contains
         yi = x(i, 2)
         if (yi < w) then
           fw(2, i) = fw(2, i) + kw * (w - yi)
-          if (measure /= 0) e_wall = e_wall + 0.5d0 * kw * (w - yi)**2
+          if (measure /= 0) e_wall = e_wall + 0.5_real64 * kw * (w - yi)**2
         else if (yi > ytop) then
           fw(2, i) = fw(2, i) - kw * (yi - ytop)
-          if (measure /= 0) e_wall = e_wall + 0.5d0 * kw * (yi - ytop)**2
+          if (measure /= 0) e_wall = e_wall + 0.5_real64 * kw * (yi - ytop)**2
         end if
       end do
     end if
 
     if (obstacle /= 0) then
-      rad = 0.5d0 * sigma_obs
+      rad = 0.5_real64 * sigma_obs
       nv = merge(n, nb(2), nb(2) < 0)
       do m = 1, nv
         i = m
@@ -123,7 +141,7 @@ contains
         fw(1, i) = fw(1, i) + fx
         fw(2, i) = fw(2, i) + fy
         if (measure /= 0) then
-          e_obs = e_obs + 0.5d0 * kw * gap * gap
+          e_obs = e_obs + 0.5_real64 * kw * gap * gap
           dragx = dragx - fx                ! force of the particles on the obstacle
           dragy = dragy - fy
         end if
@@ -149,7 +167,7 @@ contains
           if (ysh /= 0) dy = dy + shy(k)
           is2 = ivs(k) * ivs(k)
           rho = sqrt((dx * dx + dy * dy) * is2)
-          u = max(0d0, 1d0 - rho)
+          u = max(0.0_real64, 1.0_real64 - rho)
           fr = eps * is2 * u * sqrt(u) / max(rho, tiny_rho)
           wk(k - k0 + 1, 1) = fr * dx
           wk(k - k0 + 1, 2) = fr * dy
@@ -163,7 +181,7 @@ contains
           if (ysh /= 0) dy = dy + shy(k)
           is2 = ivs(k) * ivs(k)
           rho = sqrt((dx * dx + dy * dy) * is2)
-          u = max(0d0, 1d0 - rho)
+          u = max(0.0_real64, 1.0_real64 - rho)
           fr = eps * is2 * u / max(rho, tiny_rho)
           wk(k - k0 + 1, 1) = fr * dx
           wk(k - k0 + 1, 2) = fr * dy
@@ -177,7 +195,7 @@ contains
           if (ysh /= 0) dy = dy + shy(k)
           is2 = ivs(k) * ivs(k)
           rho = sqrt((dx * dx + dy * dy) * is2)
-          u = max(0d0, 1d0 - rho)
+          u = max(0.0_real64, 1.0_real64 - rho)
           fr = eps * is2 * u**am1 / max(rho, tiny_rho)
           wk(k - k0 + 1, 1) = fr * dx
           wk(k - k0 + 1, 2) = fr * dy
@@ -222,7 +240,7 @@ contains
           a2 = fw(2, j) - w2
           fw(1, j) = a1
           fw(2, j) = a2
-          c = abs(w1) + abs(w2) > 0d0        ! (one compare: no branch)
+          c = abs(w1) + abs(w2) > 0.0_real64        ! (one compare: no branch)
           kc(nchg + 1) = k
           nchg = nchg + merge(1, 0, c .neqv. was(k))
           flag(k) = c
@@ -240,7 +258,7 @@ contains
     end if
 
     if (measure /= 0) then                   ! (with tof /= 0)
-      fm2 = 0d0
+      fm2 = 0.0_real64
       do i = 1, n
         fm2 = max(fm2, f(i, 1)**2 + f(i, 2)**2)
       end do
@@ -265,13 +283,13 @@ contains
   subroutine pair_measure(n, x, npmax, k0, k1, pi, pj, shx, shy, ivs, alpha, eps, mode, &
                           wk, pm, status, bad)
     integer, intent(in) :: n, npmax, k0, k1, mode
-    real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax), alpha, eps
-    real(8), intent(in) :: wk(:, :)
+    real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax), alpha, eps
+    real(real64), intent(in) :: wk(:, :)
     integer, intent(in) :: pi(npmax), pj(npmax)
-    real(8), intent(inout) :: pm(5)
+    real(real64), intent(inout) :: pm(5)
     integer, intent(inout) :: status, bad
     integer :: i, j, k
-    real(8) :: dx, dy, r2, u, e, wxx, wxy, wyy, nc
+    real(real64) :: dx, dy, r2, u, e, wxx, wxy, wyy, nc
     e = pm(1); wxx = pm(2); wxy = pm(3); wyy = pm(4); nc = pm(5)
     do k = k0, k1
       i = pi(k)
@@ -279,24 +297,24 @@ contains
       dx = x(i, 1) - x(j, 1) + shx(k)
       dy = x(i, 2) - x(j, 2) + shy(k)
       r2 = dx * dx + dy * dy
-      if (r2 * ivs(k)**2 >= 1d0) cycle
-      if (r2 == 0d0 .and. status == st_ok) then
+      if (r2 * ivs(k)**2 >= 1.0_real64) cycle
+      if (r2 == 0.0_real64 .and. status == st_ok) then
         status = st_coincident
         bad = i
       end if
-      u = 1d0 - sqrt(r2) * ivs(k)
+      u = 1.0_real64 - sqrt(r2) * ivs(k)
       select case (mode)
       case (1)
         e = e + eps * u * u * sqrt(u) / alpha
       case (2)
-        e = e + 0.5d0 * eps * u * u
+        e = e + 0.5_real64 * eps * u * u
       case default
         e = e + eps * u**alpha / alpha
       end select
       wxx = wxx + dx * wk(k - k0 + 1, 1)
       wxy = wxy + dx * wk(k - k0 + 1, 2)
       wyy = wyy + dy * wk(k - k0 + 1, 2)
-      nc = nc + 1d0
+      nc = nc + 1.0_real64
     end do
     pm = [e, wxx, wxy, wyy, nc]
   end subroutine pair_measure
@@ -304,56 +322,57 @@ contains
   ! Forces and measurements of one state: Simulation.forces/energy/... and the step
   ! loop's sampler (which passes its own scratch work(2, n); from Python the f2py
   ! wrapper allocates it).
-  ! split /= 0 (the seed-code scene, see boundary_substep): energies, virial and
+  ! sw(w_split) /= 0 (the seed-code scene, see boundary_substep): energies, virial and
   ! contacts are those of the state x; f returns the effective force of the next
   ! step, zeta (r(t+dt) - r(t)) / dt, and drag and sum f (and max |f_i|) are taken
   ! from it, so the obstacle drag is the constraint force the sub-step applies (the
   ! soft obstacle force at a projected state is ~0 and would read as no drag).
-  ! meas(:) must have nmeas slots (status 12 otherwise: nothing is computed).
-  subroutine sample_state(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
-                          sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                          split, dtz, work, f, meas, status, bad)
-    integer, intent(in) :: n, npmax, npairs, mode, walls, obstacle, pery, split
-    real(8), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
-    integer, intent(in) :: pi(npmax), pj(npmax)
-    real(8), intent(in) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, dtz
-    real(8), intent(inout) :: work(2, n)
-    real(8), intent(out) :: f(n, 2)
-    real(8), intent(inout) :: meas(:)
+  ! meas(:) must have nmeas slots, prm and sw theirs (status 12 otherwise: nothing is
+  ! computed).
+  subroutine sample_state(n, x, npmax, npairs, pi, pj, shx, shy, ivs, prm, sw, work, f, &
+                          meas, status, bad)
+    integer, intent(in) :: n, npmax, npairs
+    real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
+    integer(int32), intent(in) :: pi(npmax), pj(npmax)
+    real(real64), intent(in) :: prm(:)
+    integer(int32), intent(in) :: sw(:)
+    real(real64), intent(inout) :: work(2, n)
+    real(real64), intent(out) :: f(n, 2)
+    real(real64), intent(inout) :: meas(:)
     integer, intent(out) :: status, bad
 !f2py integer intent(hide), depend(x) :: n = shape(x, 0)
 !f2py integer intent(hide), depend(pi) :: npmax = len(pi)
 !f2py intent(hide) :: work
-    real(8), allocatable :: xt(:, :)
-    real(8) :: scratch(nmeas), cf(3), fm2
-    integer :: i, nok(1), nchg, noi(1, 2)
+    real(real64), allocatable :: xt(:, :)
+    real(real64) :: scratch(nmeas), cf(3), fm2, dtz
+    integer :: i, nok(1), nchg, noi(1, 2), pair(nsw)
     integer, parameter :: all(2) = [-1, -1]   ! walls and obstacle over every disk
     logical(1) :: nowas(1), nofl(1)      ! (no contact flags here)
-    if (size(meas) /= nmeas) then
+    if (size(meas) /= nmeas .or. size(prm) /= nprm .or. size(sw) /= nsw) then
       status = st_layout
       bad = 0
       return
     end if
-    call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
-                        sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, 1, 1, &
-                        work, f, 1, meas, status, bad, 0, nowas, nofl, nok, nchg, 1, all, noi)
-    if (split == 0 .or. status /= 0) return
-    call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, lx, ly, w, &
-                        sigma_obs, kw, alpha, eps, f_ext, mode, 0, 0, pery, 1, 0, &
-                        work, f, 1, scratch, status, bad, 0, nowas, nofl, nok, nchg, 1, all, &
-                        noi)
+    call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, prm, sw, 1, 1, work, &
+                        f, 1, meas, status, bad, 0, nowas, nofl, nok, nchg, 1, all, noi)
+    if (sw(w_split) == 0 .or. status /= 0) return
+    pair = sw                             ! the pair step's forces: no walls, no obstacle
+    pair(w_walls) = 0
+    pair(w_obstacle) = 0
+    call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, prm, pair, 1, 0, work, &
+                        f, 1, scratch, status, bad, 0, nowas, nofl, nok, nchg, 1, all, noi)
     if (status /= 0) return
+    dtz = prm(p_dt) / prm(p_zeta)
     allocate (xt(n, 2))
     xt = x + dtz * f
-    call boundary_substep(n, xt, lx, ly, w, sigma_obs, kw, dtz, walls, obstacle, cf, &
-                          status, bad)
+    call boundary_substep(n, xt, prm, sw, cf, status, bad)
     if (status /= 0) return
     f = (xt - x) / dtz
     meas(m_drag_x) = -cf(1)
     meas(m_drag_y) = -cf(2)
     meas(m_sum_fx) = sum(f(:, 1))
     meas(m_sum_fy) = sum(f(:, 2))
-    fm2 = 0d0
+    fm2 = 0.0_real64
     do i = 1, n
       fm2 = max(fm2, f(i, 1)**2 + f(i, 2)**2)
     end do
@@ -369,20 +388,27 @@ contains
   ! so that with K dt / zeta = 1 both are projections onto the surfaces (hard
   ! constraints).  cf(1:2) returns the summed obstacle force on the particles, cf(3)
   ! the summed wall force (y).  status 5: a particle exactly at the obstacle centre.
-  subroutine boundary_substep(n, x, lx, ly, w, sigma_obs, kw, dtz, walls, obstacle, cf, &
-                              status, bad)
-    integer, intent(in) :: n, walls, obstacle
-    real(8), intent(inout) :: x(n, 2)
-    real(8), intent(in) :: lx, ly, w, sigma_obs, kw, dtz
-    real(8), intent(out) :: cf(3)
+  subroutine boundary_substep(n, x, prm, sw, cf, status, bad)
+    integer, intent(in) :: n, sw(nsw)
+    real(real64), intent(inout) :: x(n, 2)
+    real(real64), intent(in) :: prm(nprm)
+    real(real64), intent(out) :: cf(3)
     integer, intent(out) :: status, bad
-    integer :: i, hit
-    real(8) :: ytop, rad, fx, fy, gap
+    integer :: i, hit, walls, obstacle
+    real(real64) :: ytop, rad, fx, fy, gap, lx, ly, w, sigma_obs, kw, dtz
+    lx = prm(p_lx)
+    ly = prm(p_ly)
+    w = prm(p_w)
+    sigma_obs = prm(p_sigma_obs)
+    kw = prm(p_kw)
+    dtz = prm(p_dt) / prm(p_zeta)
+    walls = sw(w_walls)
+    obstacle = sw(w_obstacle)
     status = st_ok
     bad = 0
-    cf = 0d0
+    cf = 0.0_real64
     ytop = ly - w
-    rad = 0.5d0 * sigma_obs
+    rad = 0.5_real64 * sigma_obs
     do i = 1, n
       if (walls /= 0) then
         if (x(i, 2) < w) then
@@ -390,7 +416,7 @@ contains
         else if (x(i, 2) > ytop) then
           fy = -kw * (x(i, 2) - ytop)
         else
-          fy = 0d0
+          fy = 0.0_real64
         end if
         x(i, 2) = x(i, 2) + dtz * fy
         cf(3) = cf(3) + fy
@@ -417,17 +443,17 @@ contains
   ! unwrapped) and in y when pery /= 0.  hit: 0 outside, 1 inside, 2 exactly at the
   ! centre (direction undefined: fx = fy = 0).  gap = r - rad (< 0 inside).
   pure subroutine obstacle_force(px, py, lx, ly, rad, kw, pery, hit, fx, fy, gap)
-    real(8), intent(in) :: px, py, lx, ly, rad, kw
+    real(real64), intent(in) :: px, py, lx, ly, rad, kw
     integer, intent(in) :: pery
     integer, intent(out) :: hit
-    real(8), intent(out) :: fx, fy, gap
-    real(8) :: cx, cy, dx, dy, r2, r
+    real(real64), intent(out) :: fx, fy, gap
+    real(real64) :: cx, cy, dx, dy, r2, r
     hit = 0
-    fx = 0d0
-    fy = 0d0
-    gap = 0d0
-    cx = 0.5d0 * lx
-    cy = 0.5d0 * ly
+    fx = 0.0_real64
+    fy = 0.0_real64
+    gap = 0.0_real64
+    cx = 0.5_real64 * lx
+    cy = 0.5_real64 * ly
     dy = py - cy
     if (pery /= 0) then
       if (dy > cy) then
@@ -447,7 +473,7 @@ contains
     if (r2 >= rad * rad) return
     r = sqrt(r2)
     gap = r - rad
-    if (r > 0d0) then
+    if (r > 0.0_real64) then
       hit = 1
       fx = -kw * gap * dx / r
       fy = -kw * gap * dy / r

@@ -13,6 +13,8 @@
 !   xref(n,2)  positions at the last build (the list is a function of xref alone)
 !   xs(n,2)    unwrapped positions at the last sample
 !   ctr, est   the packed counters and estimates (slots c_* and e_* of pyflow_layout)
+!   prm, sw    the model's parameters and switches (slots p_* and w_*; read only),
+!              unpacked into scalars on entry
 !   v(n,2,3)   the friction solve's history levels (b > 0 only; ctr(c_vhist) of them
 !              valid): the velocities of the last three steps, the older ones moved
 !              where the contacts changed (pyflow_friction level_shift); the next
@@ -27,8 +29,9 @@
 ! r(t + dt) = r(t) + dt v; Heun solves again at the predictor.  b = 0 skips the solve:
 ! the update is the frictionless one, bit for bit.
 module pyflow_integrate
+  use, intrinsic :: iso_fortran_env, only: real64, int64, int32
   use pyflow_layout
-  use pyflow_cells, only: wrap_x, build_list, boundary_list
+  use pyflow_cells, only: wrap_x, build_list, boundary_list, skin_in_force, y_images
   use pyflow_forces, only: compute_forces, sample_state, boundary_substep
   use pyflow_friction, only: contacts_from_flags, rows_setup, rows_update, solve_rows, &
                              sweep_order, extrapolate_levels, level_shift, &
@@ -48,66 +51,70 @@ contains
   ! obstacle; 10 the energy rose by more than mon(o_energy_jump) per particle between
   ! two samples.  For 8-10 bad = particle (0 for 10), and the sampled state is the
   ! state at the step ctr(c_step).  11: split /= 0 with method /= 1 (refused).
-  ! 12: a packed array (ctr, est, mon, samples' rows) of the wrong size (nothing done).
-  ! 13: a coordinate 2^wrap_log2 periods or more from the box (bad = particle).
+  ! 12: a packed array (prm, sw, ctr, est, mon, samples' rows) of the wrong size
+  ! (nothing done).  13: a coordinate 2^wrap_log2 periods or more from the box (bad =
+  ! particle).
   ! 14: the friction solve did not reach cg_tol in cg_maxit iterations (the step is
-  ! not taken; the state is that of step ctr(c_step)); also refused (nothing done)
-  ! for b > 0 with split /= 0.
-  ! method: 1 explicit Euler, 2 Heun (explicit trapezoid, second order):
+  ! not taken; the state is that of step ctr(c_step)).  15: b > 0 with split /= 0
+  ! (refused, nothing done: the sub-step scheme has no friction solve).
+  ! sw(w_method): 1 explicit Euler, 2 Heun (explicit trapezoid, second order):
   !   r* = r + dt f(r)/zeta,  r(t+dt) = r + dt (f(r) + f(r*)) / (2 zeta).
   ! est(e_skin) > 0 is the skin in force; est(e_pending) /= 0 survives a list-growth
   ! retry; all kept by the caller.
   ! (In the transient from a Poisson start one predictor step can move a disk farther
   ! than skin/2; the list is then rebuilt with a skin 2.5 times that move, and the next
   ! ordinary rebuild returns to the nominal skin.)
-  ! pairy /= 0: pairs interact through the y boundary (minimum image in y) although
-  ! walls confine (the seed-code scene); split /= 0: walls and obstacle act as a
-  ! sub-step after the pair step (pyflow_forces boundary_substep; Euler only).
+  ! sw(w_pairy) /= 0: pairs interact through the y boundary (minimum image in y)
+  ! although walls confine (the seed-code scene); sw(w_split) /= 0: walls and obstacle
+  ! act as a sub-step after the pair step (pyflow_forces boundary_substep; Euler only).
+  ! b = prm(p_b) > 0: friction, solved to prm(p_cg_tol) in sw(w_cg_maxit) iterations.
   ! steps_done counts the steps taken in this call.
   ! (Over 60 lines: the declarations and argument checks; the step loop itself is ~50
   ! lines, with the rebuild, the sample and the Heun average as internal procedures.)
-  subroutine run_steps(n, x, img, xref, xs, d, lx, ly, w, sigma_obs, kw, alpha, eps, &
-                       f_ext, zeta, dt, skin, mode, walls, obstacle, pery, pairy, split, &
-                       method, b, cg_tol, cg_maxit, v, mon, est, maxpairs, pi, pj, shx, &
-                       shy, ivs, nb, bnd, ctr, nsteps, sample_every, f, samples, &
+  subroutine run_steps(n, x, img, xref, xs, d, prm, sw, v, mon, est, maxpairs, pi, pj, &
+                       shx, shy, ivs, nb, bnd, ctr, nsteps, sample_every, f, samples, &
                        nsampled, steps_done, npairs, status, bad)
-    integer, intent(in) :: n, maxpairs, mode, walls, obstacle, pery, pairy, split, method
-    integer, intent(in) :: cg_maxit
-    real(8), intent(in) :: b, cg_tol
-    real(8), intent(inout) :: v(n, 2, 3)
-    real(8), intent(inout) :: x(n, 2), xref(n, 2), xs(n, 2)
-    integer, intent(inout) :: img(n, 2)
-    real(8), intent(in) :: d(n), lx, ly, w, sigma_obs, kw, alpha, eps, f_ext, zeta, dt, skin
-    real(8), intent(in) :: mon(:)
-    real(8), intent(inout) :: est(:)
-    integer, intent(inout) :: pi(maxpairs), pj(maxpairs)
-    real(8), intent(inout) :: shx(maxpairs), shy(maxpairs), ivs(maxpairs)
+    integer, intent(in) :: n, maxpairs
+    real(real64), intent(inout) :: v(n, 2, 3)
+    real(real64), intent(inout) :: x(n, 2), xref(n, 2), xs(n, 2)
+    integer(int32), intent(inout) :: img(n, 2)
+    real(real64), intent(in) :: d(n)
+    real(real64), intent(in) :: prm(:)
+    integer(int32), intent(in) :: sw(:)
+    real(real64), intent(in) :: mon(:)
+    real(real64), intent(inout) :: est(:)
+    integer(int32), intent(inout) :: pi(maxpairs), pj(maxpairs)
+    real(real64), intent(inout) :: shx(maxpairs), shy(maxpairs), ivs(maxpairs)
     ! the disks within reach of the walls and of the obstacle (pyflow_cells
     ! boundary_list), built with the list from xref; nb(1) < 0 (a restored state, whose
     ! list the caller rebuilt from xref): built from xref here, first
-    integer, intent(inout) :: nb(2), bnd(n, 2)
-    integer(8), intent(inout) :: ctr(:)
-    integer(8), intent(in) :: nsteps, sample_every
-    real(8), intent(inout) :: f(n, 2)
+    integer(int32), intent(inout) :: nb(2), bnd(n, 2)
+    integer(int64), intent(inout) :: ctr(:)
+    integer(int64), intent(in) :: nsteps, sample_every
+    real(real64), intent(inout) :: f(n, 2)
     ! samples(nsq, nsmp): column k the k-th sample of this call (columns past
     ! nsampled are left as they were)
-    real(8), intent(inout) :: samples(:, :)
+    real(real64), intent(inout) :: samples(:, :)
     integer, intent(out) :: nsampled, npairs, status, bad
-    integer(8), intent(out) :: steps_done
+    integer(int64), intent(out) :: steps_done
 !f2py integer intent(hide), depend(x) :: n = shape(x, 0)
 !f2py integer intent(hide), depend(pi) :: maxpairs = len(pi)
-    real(8) :: meas(nmeas), dtz, half2, d2, sk
-    real(8) :: cf(3)
-    integer :: i, np, perl, wstep, ostep, nsmp, nchg
+    real(real64) :: meas(nmeas), dtz, half2, d2, sk
+    real(real64) :: cf(3)
+    integer :: i, np, perl, nsmp, nchg
+    ! the model's scalars the step uses (prm, sw), and the switches of the step's
+    ! forces, sws: walls and obstacle off where they act as the sub-step
+    real(real64) :: lx, ly, f_ext, zeta, dt, skin, b, cg_tol
+    integer :: pery, split, method, cg_maxit, sws(nsw)
     logical :: fresh, enlarge, redo, fric, over
     ! fset: fw holds (f_ext, 0), the start of the next force sum (the Euler move's
     ! doing); fsmp: fw holds the forces at x (a sample's)
     logical :: fset, fsmp
-    real(8), allocatable :: xp(:, :), fp(:, :)
+    real(real64), allocatable :: xp(:, :), fp(:, :)
     ! the forces as compute_forces sums them (components side by side); a plain
     ! Euler step (no friction, not Heun) moves from them directly, the others from
     ! their copy in f(n, 2)
-    real(8), allocatable :: fw(:, :)
+    real(real64), allocatable :: fw(:, :)
     logical :: plain
     integer, allocatable :: ci(:), cj(:)
     ! the friction solve's contact rows, degrees and diagonal (pyflow_friction
@@ -117,10 +124,10 @@ contains
     ! nc contacts
     integer, allocatable :: up(:, :), dn(:, :), ous(:), ou(:), ods(:), od(:), perm(:), &
                             deg(:), kc(:)
-    real(8), allocatable :: dg(:), di(:), sd(:)
-    real(8) :: dgmax
+    real(real64), allocatable :: dg(:), di(:), sd(:)
+    real(real64) :: dgmax
     logical(1), allocatable :: cflag(:, :)
-    integer(8) :: rows_build
+    integer(int64) :: rows_build
     integer :: nc
     logical :: rows_ok
     ! the contacts' fingerprint (pyflow_friction contact_set_hash): cfp that of the
@@ -130,7 +137,7 @@ contains
     ! and fp_step that of the
     ! step's own solve, stored in ctr(c_contact_hash) when the step is taken; the
     ! history is shifted at a change (pyflow_friction level_shift)
-    integer(8) :: flags_build, cfp, fp_step
+    integer(int64) :: flags_build, cfp, fp_step
     integer :: cur, shift
     logical :: jump
     ! the history v in the sweeps' order (pyflow_friction sweep_order), as the solve
@@ -139,7 +146,7 @@ contains
     ! new level, spare(2) Heun's corrector's, and level_shift's work once the step is
     ! taken).  Taking a step rotates the slots (no copy); v is read at the start of the
     ! call and written back at its end.
-    real(8), allocatable :: hs(:, :, :)
+    real(real64), allocatable :: hs(:, :, :)
     integer :: lvl(3), spare(2), k
 
     status = st_ok
@@ -148,10 +155,22 @@ contains
     steps_done = 0
     npairs = 0
     if (size(ctr) /= nctr .or. size(est) /= nest .or. size(mon) /= nmon .or. &
-        size(samples, 1) /= nsq) then
+        size(samples, 1) /= nsq .or. size(prm) /= nprm .or. size(sw) /= nsw) then
       status = st_layout
       return
     end if
+    lx = prm(p_lx)
+    ly = prm(p_ly)
+    f_ext = prm(p_f_ext)
+    zeta = prm(p_zeta)
+    dt = prm(p_dt)
+    skin = prm(p_skin)
+    b = prm(p_b)
+    cg_tol = prm(p_cg_tol)
+    pery = sw(w_pery)
+    split = sw(w_split)
+    method = sw(w_method)
+    cg_maxit = sw(w_cg_maxit)
     nsmp = size(samples, 2)
     np = int(ctr(c_pairs))
     npairs = np
@@ -159,9 +178,9 @@ contains
       status = st_method
       return
     end if
-    fric = b > 0d0
+    fric = b > 0.0_real64
     if (fric .and. split /= 0) then
-      status = st_cg
+      status = st_friction_substep
       return
     end if
     if (fric) then
@@ -181,7 +200,7 @@ contains
           hs(2, i, k) = v(perm(i), 2, k)
         end do
       end do
-      hs(:, n + 1, :) = 0d0
+      hs(:, n + 1, :) = 0.0_real64
       lvl = [1, 2, 3]
       spare = [4, 5]
     end if
@@ -193,23 +212,21 @@ contains
     allocate (fw(2, n))
     plain = .not. fric .and. method == 1
     dtz = dt / zeta
-    perl = max(pery, pairy)            ! the list sees the y images
-    wstep = walls                      ! walls and obstacle in the force of the step
-    ostep = obstacle
+    perl = y_images(sw)                ! the list sees the y images
+    sws = sw
     if (split /= 0) then
-      wstep = 0
-      ostep = 0
+      sws(w_walls) = 0
+      sws(w_obstacle) = 0
     end if
-    sk = skin
-    if (est(e_skin) > 0d0) sk = est(e_skin)
-    half2 = (0.5d0 * sk)**2
+    sk = skin_in_force(prm, est)
+    half2 = (0.5_real64 * sk)**2
     fresh = .false.
     fset = .false.
     fsmp = .false.
-    enlarge = est(e_pending) /= 0d0
+    enlarge = est(e_pending) /= 0.0_real64
 
     if (ctr(c_rebuild) == 0 .and. nb(1) < 0) &
-      call boundary_list(n, xref, lx, ly, w, sigma_obs, sk, wstep, ostep, pery, nb, bnd)
+      call boundary_list(n, xref, prm, sws, est, nb, bnd)
     do
       if (ctr(c_rebuild) /= 0) then
         call rebuild()
@@ -230,9 +247,8 @@ contains
 
       if (fric) cur = 3 - cur
       if (.not. fsmp) &
-        call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, sigma_obs, &
-                            kw, alpha, eps, f_ext, mode, wstep, ostep, pery, perl, 0, fw, f, &
-                            merge(0, 1, plain), meas, status, bad, merge(1, 0, fric), &
+        call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, prm, sws, perl, 0, &
+                            fw, f, merge(0, 1, plain), meas, status, bad, merge(1, 0, fric), &
                             cflag(:, 3 - cur), cflag(:, cur), kc, nchg, merge(0, 1, fset), &
                             nb, bnd)
       fset = .false.
@@ -276,11 +292,10 @@ contains
         lvl(2) = lvl(1)
         lvl(1) = spare(1)
         spare(1) = k
-        ctr(c_vhist) = min(3_8, ctr(c_vhist) + 1)
+        ctr(c_vhist) = min(3_int64, ctr(c_vhist) + 1)
       end if
       if (split /= 0 .and. bad == 0) then
-        call boundary_substep(n, x, lx, ly, w, sigma_obs, kw, dtz, walls, obstacle, cf, &
-                              status, bad)
+        call boundary_substep(n, x, prm, sw, cf, status, bad)
         if (status /= st_ok) exit
         over = .false.
         do i = 1, n
@@ -310,20 +325,21 @@ contains
 
     ! Wrap x and build the list from it (xref = x), with the skin in force.
     subroutine rebuild()
-      if (.not. enlarge .and. est(e_skin) > 0d0) then   ! back to the nominal skin
-        est(e_skin) = 0d0
+      if (.not. enlarge .and. est(e_skin) > 0.0_real64) then   ! back to the nominal skin
+        est(e_skin) = 0.0_real64
         sk = skin
-        half2 = (0.5d0 * sk)**2
+        half2 = (0.5_real64 * sk)**2
       end if
-      call wrap_x(n, x, img, lx, ly, pery, status, bad)
+      call wrap_x(n, x, img, prm, sw, status, bad)
       if (status /= st_ok) return
       xref = x
-      call build_list(n, xref, d, lx, ly, sk, perl, maxpairs, pi, pj, shx, shy, ivs, &
-                      npairs, status, bad)
+      ! (the list and the boundary lists with the skin in force, sk)
+      call build_list(n, xref, d, prm, sw, est, maxpairs, pi, pj, shx, shy, ivs, npairs, &
+                      status, bad)
       if (status /= st_ok) return
-      call boundary_list(n, xref, lx, ly, w, sigma_obs, sk, wstep, ostep, pery, nb, bnd)
+      call boundary_list(n, xref, prm, sws, est, nb, bnd)
       enlarge = .false.
-      est(e_pending) = 0d0
+      est(e_pending) = 0.0_real64
       np = npairs
       ctr(c_pairs) = np
       ctr(c_rebuild) = 0
@@ -335,19 +351,17 @@ contains
     ! monitors on it, and make xs its unwrapped positions.
     subroutine take_sample()
       integer :: j
-      real(8) :: dm2, e2, vx, vy
+      real(real64) :: dm2, e2, vx, vy
       if (nsampled >= nsmp) then
         status = st_samples
         return
       end if
-      call sample_state(n, x, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
-                        sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, &
-                        pery, split, dtz, fw, f, meas, status, bad)
+      call sample_state(n, x, maxpairs, np, pi, pj, shx, shy, ivs, prm, sw, fw, f, meas, &
+                        status, bad)
       if (status /= st_ok) return
-      call monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
-                   status, bad)
+      call monitor(n, x, prm, sw, mon, meas, est, status, bad)
       if (status /= st_ok) return
-      dm2 = 0d0
+      dm2 = 0.0_real64
       do j = 1, n
         vx = x(j, 1) + img(j, 1) * lx
         vy = x(j, 2) + img(j, 2) * ly
@@ -357,12 +371,12 @@ contains
         xs(j, 2) = vy
       end do
       nsampled = nsampled + 1
-      samples(s_cg_iters, nsampled) = 0d0
+      samples(s_cg_iters, nsampled) = 0.0_real64
       if (ctr(c_sampled) >= 0 .and. ctr(c_step) > ctr(c_sampled)) &
-        samples(s_cg_iters, nsampled) = real(ctr(c_cg) - ctr(c_cg_mark), 8) / &
-                                  real(ctr(c_step) - ctr(c_sampled), 8)
+        samples(s_cg_iters, nsampled) = real(ctr(c_cg) - ctr(c_cg_mark), real64) / &
+                                  real(ctr(c_step) - ctr(c_sampled), real64)
       ctr(c_cg_mark) = ctr(c_cg)
-      samples(s_step, nsampled) = real(ctr(c_step), 8)
+      samples(s_step, nsampled) = real(ctr(c_step), real64)
       samples(s_max_disp, nsampled) = sqrt(dm2)
       samples(s_meas:s_meas + nmeas - 1, nsampled) = meas
       ctr(c_sampled) = ctr(c_step)
@@ -374,15 +388,15 @@ contains
     subroutine heun_average(redo)
       logical, intent(out) :: redo
       integer :: j
-      real(8) :: dm2, e2
+      real(real64) :: dm2, e2
       redo = .false.
-      dm2 = 0d0
+      dm2 = 0.0_real64
       do j = 1, n
         xp(j, 1) = x(j, 1) + dtz * f(j, 1)
         xp(j, 2) = x(j, 2) + dtz * f(j, 2)
         e2 = (xp(j, 1) - xref(j, 1))**2 + (xp(j, 2) - xref(j, 2))**2
         if (e2 > dm2) dm2 = e2
-        if (.not. (e2 <= huge(1d0))) bad = j
+        if (.not. (e2 <= huge(1.0_real64))) bad = j
       end do
       if (bad /= 0) then
         status = st_nonfinite
@@ -390,20 +404,19 @@ contains
       end if
       if (dm2 > half2) then
         if (fresh) then
-          est(e_skin) = max(skin, 2.5d0 * sqrt(dm2))
+          est(e_skin) = max(skin, 2.5_real64 * sqrt(dm2))
           sk = est(e_skin)
-          half2 = (0.5d0 * sk)**2
+          half2 = (0.5_real64 * sk)**2
           enlarge = .true.
-          est(e_pending) = 1d0
+          est(e_pending) = 1.0_real64
         end if
         ctr(c_rebuild) = 1
         redo = .true.
         return
       end if
       if (fric) cur = 3 - cur
-      call compute_forces(n, xp, maxpairs, np, pi, pj, shx, shy, ivs, lx, ly, w, &
-                          sigma_obs, kw, alpha, eps, f_ext, mode, walls, obstacle, pery, &
-                          perl, 0, fw, fp, 1, meas, status, bad, merge(1, 0, fric), &
+      call compute_forces(n, xp, maxpairs, np, pi, pj, shx, shy, ivs, prm, sws, perl, 0, &
+                          fw, fp, 1, meas, status, bad, merge(1, 0, fric), &
                           cflag(:, 3 - cur), cflag(:, cur), kc, nchg, 1, nb, bnd)
       if (status /= st_ok) return
       if (fric) then
@@ -411,8 +424,8 @@ contains
         if (status /= st_ok) return
       end if
       do j = 1, n
-        f(j, 1) = 0.5d0 * (f(j, 1) + fp(j, 1))
-        f(j, 2) = 0.5d0 * (f(j, 2) + fp(j, 2))
+        f(j, 1) = 0.5_real64 * (f(j, 1) + fp(j, 1))
+        f(j, 2) = 0.5_real64 * (f(j, 2) + fp(j, 2))
       end do
     end subroutine heun_average
 
@@ -424,15 +437,15 @@ contains
     ! x + dt v).  ahead: the corrector's solve, whose history is one level ahead (the
     ! predictor's solution, at x(t)).
     subroutine friction_solve(xa, fa, slot, ahead)
-      real(8), intent(in) :: xa(n, 2)
-      real(8), intent(inout) :: fa(n, 2)
+      real(real64), intent(in) :: xa(n, 2)
+      real(real64), intent(inout) :: fa(n, 2)
       integer, intent(in) :: slot
       logical, intent(in) :: ahead
       integer :: it
-      real(8) :: res
+      real(real64) :: res
       if (ahead) then                  ! the levels: spare(1), lvl(1), lvl(2)
         call extrapolate_levels(2 * (n + 1), hs(:, :, spare(1)), hs(:, :, lvl(1)), &
-                                hs(:, :, lvl(2)), int(min(3_8, ctr(c_vhist) + 1)), &
+                                hs(:, :, lvl(2)), int(min(3_int64, ctr(c_vhist) + 1)), &
                                 hs(:, :, slot))
       else
         call extrapolate_levels(2 * (n + 1), hs(:, :, lvl(1)), hs(:, :, lvl(2)), &
@@ -477,24 +490,24 @@ contains
   ! the stack (measured: 30 us per step at N = 14,400).
   pure subroutine euler_move(n, dtz, half2, f_ext, f, fw, xref, x, over, bad)
     integer, intent(in) :: n
-    real(8), intent(in) :: dtz, half2, f_ext, f(n, 2), xref(n, 2)
-    real(8), intent(inout) :: fw(2, n), x(n, 2)
+    real(real64), intent(in) :: dtz, half2, f_ext, f(n, 2), xref(n, 2)
+    real(real64), intent(inout) :: fw(2, n), x(n, 2)
     logical, intent(out) :: over
     integer, intent(inout) :: bad
-    real(8) :: x1, x2, ddx, ddy, d2, flag
+    real(real64) :: x1, x2, ddx, ddy, d2, flag
     integer :: i
-    flag = 0d0
+    flag = 0.0_real64
     do i = 1, n
       x1 = x(i, 1) + dtz * f(i, 1)
       x2 = x(i, 2) + dtz * f(i, 2)
       x(i, 1) = x1
       x(i, 2) = x2
       fw(1, i) = f_ext
-      fw(2, i) = 0d0
+      fw(2, i) = 0.0_real64
       ddx = x1 - xref(i, 1)
       ddy = x2 - xref(i, 2)
       d2 = ddx * ddx + ddy * ddy
-      flag = max(flag, merge(1d0, 0d0, .not. (d2 <= half2)))
+      flag = max(flag, merge(1.0_real64, 0.0_real64, .not. (d2 <= half2)))
     end do
     call move_check(n, half2, flag, xref, x, over, bad)
   end subroutine euler_move
@@ -503,24 +516,24 @@ contains
   ! step: no copy into f(n, 2))
   pure subroutine euler_move_w(n, dtz, half2, f_ext, fw, xref, x, over, bad)
     integer, intent(in) :: n
-    real(8), intent(in) :: dtz, half2, f_ext, xref(n, 2)
-    real(8), intent(inout) :: fw(2, n), x(n, 2)
+    real(real64), intent(in) :: dtz, half2, f_ext, xref(n, 2)
+    real(real64), intent(inout) :: fw(2, n), x(n, 2)
     logical, intent(out) :: over
     integer, intent(inout) :: bad
-    real(8) :: x1, x2, ddx, ddy, d2, flag
+    real(real64) :: x1, x2, ddx, ddy, d2, flag
     integer :: i
-    flag = 0d0
+    flag = 0.0_real64
     do i = 1, n
       x1 = x(i, 1) + dtz * fw(1, i)
       x2 = x(i, 2) + dtz * fw(2, i)
       x(i, 1) = x1
       x(i, 2) = x2
       fw(1, i) = f_ext
-      fw(2, i) = 0d0
+      fw(2, i) = 0.0_real64
       ddx = x1 - xref(i, 1)
       ddy = x2 - xref(i, 2)
       d2 = ddx * ddx + ddy * ddy
-      flag = max(flag, merge(1d0, 0d0, .not. (d2 <= half2)))
+      flag = max(flag, merge(1.0_real64, 0.0_real64, .not. (d2 <= half2)))
     end do
     call move_check(n, half2, flag, xref, x, over, bad)
   end subroutine euler_move_w
@@ -528,32 +541,37 @@ contains
   ! The Euler moves' check when their flag is set: over and bad from the moved x.
   pure subroutine move_check(n, half2, flag, xref, x, over, bad)
     integer, intent(in) :: n
-    real(8), intent(in) :: half2, flag, xref(n, 2), x(n, 2)
+    real(real64), intent(in) :: half2, flag, xref(n, 2), x(n, 2)
     logical, intent(out) :: over
     integer, intent(inout) :: bad
-    real(8) :: ddx, ddy, d2
+    real(real64) :: ddx, ddy, d2
     integer :: i
     over = .false.
-    if (flag == 0d0) return
+    if (flag == 0.0_real64) return
     do i = 1, n                          ! the same d2 from the moved x
       ddx = x(i, 1) - xref(i, 1)
       ddy = x(i, 2) - xref(i, 2)
       d2 = ddx * ddx + ddy * ddy
       if (d2 > half2) over = .true.
-      if (.not. (d2 <= huge(1d0))) bad = i
+      if (.not. (d2 <= huge(1.0_real64))) bad = i
     end do
   end subroutine move_check
 
   ! The run-time monitors, at sampled states (status 8, 9, 10 of run_steps).
-  subroutine monitor(n, x, lx, ly, sigma_obs, walls, obstacle, pery, mon, meas, est, &
-                     status, bad)
-    integer, intent(in) :: n, walls, obstacle, pery
-    real(8), intent(in) :: x(n, 2), lx, ly, sigma_obs, mon(nmon), meas(nmeas)
-    real(8), intent(inout) :: est(nest)
+  subroutine monitor(n, x, prm, sw, mon, meas, est, status, bad)
+    integer, intent(in) :: n, sw(nsw)
+    real(real64), intent(in) :: x(n, 2), prm(nprm), mon(nmon), meas(nmeas)
+    real(real64), intent(inout) :: est(nest)
     integer, intent(inout) :: status, bad
-    integer :: i
-    real(8) :: dx, dy, r2, lim, e
-    if (walls /= 0 .and. mon(o_wall_tol) > 0d0) then
+    integer :: i, walls, obstacle, pery
+    real(real64) :: dx, dy, r2, lim, e, lx, ly, sigma_obs
+    lx = prm(p_lx)
+    ly = prm(p_ly)
+    sigma_obs = prm(p_sigma_obs)
+    walls = sw(w_walls)
+    obstacle = sw(w_obstacle)
+    pery = sw(w_pery)
+    if (walls /= 0 .and. mon(o_wall_tol) > 0.0_real64) then
       do i = 1, n
         if (x(i, 2) < -mon(o_wall_tol) .or. x(i, 2) > ly + mon(o_wall_tol)) then
           status = st_wall
@@ -562,16 +580,16 @@ contains
         end if
       end do
     end if
-    if (obstacle /= 0 .and. mon(o_obstacle_tol) > 0d0 .and. &
-        mon(o_obstacle_tol) < 0.5d0 * sigma_obs) then
-      lim = (0.5d0 * sigma_obs - mon(o_obstacle_tol))**2
+    if (obstacle /= 0 .and. mon(o_obstacle_tol) > 0.0_real64 .and. &
+        mon(o_obstacle_tol) < 0.5_real64 * sigma_obs) then
+      lim = (0.5_real64 * sigma_obs - mon(o_obstacle_tol))**2
       do i = 1, n
-        dy = x(i, 2) - 0.5d0 * ly
-        if (pery /= 0 .and. dy > 0.5d0 * ly) dy = dy - ly
-        if (pery /= 0 .and. dy < -0.5d0 * ly) dy = dy + ly
-        dx = x(i, 1) - 0.5d0 * lx
-        if (dx > 0.5d0 * lx) dx = dx - lx
-        if (dx < -0.5d0 * lx) dx = dx + lx
+        dy = x(i, 2) - 0.5_real64 * ly
+        if (pery /= 0 .and. dy > 0.5_real64 * ly) dy = dy - ly
+        if (pery /= 0 .and. dy < -0.5_real64 * ly) dy = dy + ly
+        dx = x(i, 1) - 0.5_real64 * lx
+        if (dx > 0.5_real64 * lx) dx = dx - lx
+        if (dx < -0.5_real64 * lx) dx = dx + lx
         r2 = dx * dx + dy * dy
         if (r2 < lim) then
           status = st_obstacle
@@ -582,7 +600,7 @@ contains
     end if
     e = meas(m_e_pair) + meas(m_e_wall) + meas(m_e_obs)
     ! est(e_energy) is NaN before the first sample
-    if (mon(o_energy_jump) > 0d0 .and. est(e_energy) == est(e_energy)) then
+    if (mon(o_energy_jump) > 0.0_real64 .and. est(e_energy) == est(e_energy)) then
       if ((e - est(e_energy)) / n > mon(o_energy_jump)) then
         status = st_energy_jump
         bad = 0

@@ -1,18 +1,25 @@
 ! The kernels' interface constants, defined once on the Fortran side: the status codes,
-! the slots of the packed arrays the caller keeps between calls (ctr, est, mon), the
-! measurement slots (meas) and the rows of a sample record.  pyflow/engine/kernels.py
-! defines the same tables once on the Python side and compares them, name by name,
-! with kernel_layout's listing when it is imported (f2py does not expose parameters).
+! the slots of the packed arrays the caller keeps between calls (ctr, est, mon) and of
+! the model's parameters and switches (prm, sw), the measurement slots (meas) and the
+! rows of a sample record.  pyflow/engine/kernels.py defines the same tables once on
+! the Python side and compares them, name by name, with these parameters when it is
+! imported (f2py exposes them as attributes of _kernels.pyflow_layout): every public
+! parameter here must have its Python entry.
+!
+! Kinds: real64 and int64 of iso_fortran_env; the integer arrays numpy passes (int32)
+! are integer(int32) in the entry points, and the default integer, int32 as well with
+! gfortran, elsewhere (a build where they differ fails to compile at the first call:
+! every routine is a module procedure, with an explicit interface).
 module pyflow_layout
+  use, intrinsic :: iso_fortran_env, only: int64
   implicit none
   private
-  public :: kernel_layout
 
   ! status codes (pyflow/engine/kernels.py Status holds the message of each)
   integer, parameter, public :: st_ok = 0, st_capacity = 1, st_nonfinite = 2, st_box = 3, &
     st_coincident = 4, st_obstacle_centre = 5, st_samples = 6, st_wall = 8, &
     st_obstacle = 9, st_energy_jump = 10, st_method = 11, st_layout = 12, st_range = 13, &
-    st_cg = 14
+    st_cg = 14, st_friction_substep = 15
 
   ! meas(:): the measurements of one state (pyflow_forces)
   integer, parameter, public :: m_e_pair = 1, m_e_wall = 2, m_e_obs = 3, m_drag_x = 4, &
@@ -24,7 +31,7 @@ module pyflow_layout
   integer, parameter, public :: s_step = 1, s_max_disp = 2, s_meas = 3, &
     s_cg_iters = 3 + nmeas, nsq = 3 + nmeas
 
-  ! ctr(:) (integer(8)): step count; step of the last sample (-1: none); build needed
+  ! ctr(:) (int64): step count; step of the last sample (-1: none); build needed
   ! (0/1); builds so far; pairs in the current list; friction-solve iterations so far;
   ! that count at the last sample; friction velocity levels held in v (0 to 3); the
   ! fingerprint of the contacts of the last friction step (pyflow_friction
@@ -44,88 +51,27 @@ module pyflow_layout
 
   ! the modulus of the contacts' fingerprint in ctr(c_contact_hash) (pyflow_friction
   ! contact_set_hash): 2^31 - 1, a prime
-  integer(8), parameter, public :: hash_mod = 2147483647_8
+  integer(int64), parameter, public :: hash_mod = 2147483647_int64
 
   ! mon(:): the run-time monitor tolerances (<= 0 switches one off)
   integer, parameter, public :: o_wall_tol = 1, o_obstacle_tol = 2, o_energy_jump = 3, &
     nmon = 3
 
-contains
+  ! prm(:) (real64): the model's real parameters, as the entry points take them: the
+  ! box lx, ly; the walls' width w; the obstacle's diameter sigma_obs (its force's);
+  ! the stiffness K of walls and obstacle (kw); the pair law's alpha and eps; the
+  ! drive f_ext; the drag zeta; the step dt; the list's nominal skin; the friction b
+  ! (0: none) and its solve's relative tolerance cg_tol
+  integer, parameter, public :: p_lx = 1, p_ly = 2, p_w = 3, p_sigma_obs = 4, p_kw = 5, &
+    p_alpha = 6, p_eps = 7, p_f_ext = 8, p_zeta = 9, p_dt = 10, p_skin = 11, p_b = 12, &
+    p_cg_tol = 13, nprm = 13
 
-  ! Every constant above as "table.name=value" tokens separated by blanks (the names
-  ! are the Python ones), for the import-time check of pyflow/engine/kernels.py.
-  subroutine kernel_layout(text)
-    character(len=4096), intent(out) :: text   ! a literal: f2py reads no parameter here
-    integer :: pos
-    text = ' '
-    pos = 1
-    call put(text, pos, 'status.ok', st_ok)
-    call put(text, pos, 'status.capacity', st_capacity)
-    call put(text, pos, 'status.nonfinite', st_nonfinite)
-    call put(text, pos, 'status.box', st_box)
-    call put(text, pos, 'status.coincident', st_coincident)
-    call put(text, pos, 'status.obstacle_centre', st_obstacle_centre)
-    call put(text, pos, 'status.samples', st_samples)
-    call put(text, pos, 'status.wall', st_wall)
-    call put(text, pos, 'status.obstacle', st_obstacle)
-    call put(text, pos, 'status.energy_jump', st_energy_jump)
-    call put(text, pos, 'status.method', st_method)
-    call put(text, pos, 'status.layout', st_layout)
-    call put(text, pos, 'status.range', st_range)
-    call put(text, pos, 'status.cg', st_cg)
-    call put(text, pos, 'meas.e_pair', m_e_pair)
-    call put(text, pos, 'meas.e_wall', m_e_wall)
-    call put(text, pos, 'meas.e_obs', m_e_obs)
-    call put(text, pos, 'meas.drag_x', m_drag_x)
-    call put(text, pos, 'meas.drag_y', m_drag_y)
-    call put(text, pos, 'meas.sum_fx', m_sum_fx)
-    call put(text, pos, 'meas.sum_fy', m_sum_fy)
-    call put(text, pos, 'meas.f_max', m_f_max)
-    call put(text, pos, 'meas.W_xx', m_w_xx)
-    call put(text, pos, 'meas.W_xy', m_w_xy)
-    call put(text, pos, 'meas.W_yy', m_w_yy)
-    call put(text, pos, 'meas.contacts', m_contacts)
-    call put(text, pos, 'meas.size', nmeas)
-    call put(text, pos, 'sample.step', s_step)
-    call put(text, pos, 'sample.max_disp', s_max_disp)
-    call put(text, pos, 'sample.meas', s_meas)
-    call put(text, pos, 'sample.cg_iters', s_cg_iters)
-    call put(text, pos, 'sample.size', nsq)
-    call put(text, pos, 'ctr.step', c_step)
-    call put(text, pos, 'ctr.sampled', c_sampled)
-    call put(text, pos, 'ctr.rebuild', c_rebuild)
-    call put(text, pos, 'ctr.builds', c_builds)
-    call put(text, pos, 'ctr.pairs', c_pairs)
-    call put(text, pos, 'ctr.cg', c_cg)
-    call put(text, pos, 'ctr.cg_mark', c_cg_mark)
-    call put(text, pos, 'ctr.vhist', c_vhist)
-    call put(text, pos, 'ctr.contact_hash', c_contact_hash)
-    call put(text, pos, 'ctr.contact_jump', c_contact_jump)
-    call put(text, pos, 'hash.mod', int(hash_mod))
-    call put(text, pos, 'ctr.size', nctr)
-    call put(text, pos, 'est.energy', e_energy)
-    call put(text, pos, 'est.skin', e_skin)
-    call put(text, pos, 'est.pending', e_pending)
-    call put(text, pos, 'est.size', nest)
-    call put(text, pos, 'mon.wall_tol', o_wall_tol)
-    call put(text, pos, 'mon.obstacle_tol', o_obstacle_tol)
-    call put(text, pos, 'mon.energy_jump', o_energy_jump)
-    call put(text, pos, 'mon.size', nmon)
-    call put(text, pos, 'wrap.log2_periods', wrap_log2)
-  end subroutine kernel_layout
-
-  ! Append "name=value " at pos (a token past the end is dropped: Python then reports
-  ! the missing name).
-  subroutine put(text, pos, name, value)
-    character(len=*), intent(inout) :: text
-    integer, intent(inout) :: pos
-    character(len=*), intent(in) :: name
-    integer, intent(in) :: value
-    character(len=16) :: num
-    write (num, '(i0)') value
-    if (pos + len(name) + len_trim(num) > len(text)) return
-    text(pos:) = name // '=' // trim(num)
-    pos = pos + len(name) + len_trim(num) + 2
-  end subroutine put
+  ! sw(:) (int32): the scene's switches and the method: the pair law (mode: 1 Hertz,
+  ! 2 harmonic, 0 general alpha); walls and obstacle (0 leaves that term out); pery
+  ! (periodic in y: the bulk box); pairy (pairs interact through the y boundary
+  ! although walls confine); split (walls and obstacle as a sub-step after the pair
+  ! step); method (1 Euler, 2 Heun); cg_maxit (the friction solve's iteration bound)
+  integer, parameter, public :: w_mode = 1, w_walls = 2, w_obstacle = 3, w_pery = 4, &
+    w_pairy = 5, w_split = 6, w_method = 7, w_cg_maxit = 8, nsw = 8
 
 end module pyflow_layout
