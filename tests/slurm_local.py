@@ -1,4 +1,4 @@
-"""A one-node SLURM on 127.0.0.1 for tests/test_slurm.py.
+"""A one-node SLURM on 127.0.0.1 for tests/batch/test_slurm.py.
 
 Starts munged, slurmctld and slurmd from Debian's slurm-wlm (22.05) and munge with a
 key, a slurm.conf and every state, spool, pid and log file in one temporary folder, on

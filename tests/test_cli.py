@@ -11,24 +11,15 @@ from pyflow import cli
 from pyflow.ensemble import config as cfg
 from pyflow.ensemble import keys
 
+from configs import config
+
 ROOT = Path(__file__).resolve().parents[1]
 PYFLOW = str(Path(sys.executable).with_name("pyflow"))
 
-TINY = """
-[model]
-N = 60
-sigma_obs = 2.0
-f_ext = [1e-3, 1e-2]
-[run]
-realizations = 2
-t_max = 200.0
-seed = 5
-energy_every = 10.0
-snapshot_every = 50.0
-checkpoint_every = 100.0
-[arrest]
-window = 50.0
-"""
+#: two drives, 2 realizations of N = 60 to t = 200, snapshots every 50
+TINY = config(model={"N": 60, "phi": None, "sigma_obs": 2.0, "f_ext": [1e-3, 1e-2]},
+              run={"realizations": 2, "t_max": 200.0, "seed": 5, "energy_every": 10.0,
+                   "snapshot_every": 50.0})
 
 
 def run(*args, cwd=None, timeout=600):
@@ -79,6 +70,7 @@ def test_run_summary_tasks_check_on_a_tiny_config(tmp_path):
     assert r.returncode == 0 and (tmp_path / "e.png").exists()
 
 
+@pytest.mark.mpi
 def test_mpirun_runs_the_command_on_two_ranks(tmp_path):
     (tmp_path / "c.toml").write_text(TINY)
     mpirun = str(Path(sys.executable).with_name("mpirun"))
@@ -108,7 +100,7 @@ def test_config_explain():
 
 def test_the_key_reference_knows_the_parsers_keys():
     """Every key the reference lists is one the parser takes (no 'unknown key'), and
-    a key it does not list is refused (the defaults: tests/test_schema.py)."""
+    a key it does not list is refused (the defaults: tests/ensemble/test_schema.py)."""
     import tomllib
     base = tomllib.loads(cfg.DEFAULT_CONFIG)
     listed = {(k.table, k.name) for k in keys.KEYS}

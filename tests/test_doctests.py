@@ -6,7 +6,7 @@ import pytest
 
 MODULES = ["pyflow.schema", "pyflow.engine.params", "pyflow.engine.numerics",
            "pyflow.engine.simulation", "pyflow.analysis.displacement",
-           "pyflow.analysis.fields", "pyflow.ensemble.keys"]
+           "pyflow.analysis.fields", "pyflow.ensemble.keys", "configs"]
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -3,7 +3,6 @@ Each test fails on the code before the fix it guards."""
 import ast
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -19,30 +18,20 @@ from pyflow.ensemble import run_ensemble
 from pyflow.ensemble.summary import cell_summaries, critical_forces, format_table, summary_table
 from pyflow.studies import results
 
+from configs import config, tables
+
 ROOT = Path(__file__).resolve().parents[1]
 
-SCAN = """
-[model]
-N = 120
-sigma_obs = 3.0
-phi = 1.2
-f_ext = [1e-5, 3e-3]
-[run]
-realizations = 3
-t_max = 10000.0
-seed = 5
-energy_every = 10.0
-snapshot_every = 100.0
-checkpoint_every = 2000.0
-[arrest]
-window = 100.0
-"""
+#: two drives (one arrests, one flows), 3 realizations to t = 1e4, snapshots every 100
+SCAN = tables(model={"N": 120, "f_ext": [1e-5, 3e-3]},
+              run={"t_max": 10000.0, "seed": 5, "energy_every": 10.0, "snapshot_every": 100.0,
+                   "checkpoint_every": 2000.0}, arrest={"window": 100.0})
 
 
 @pytest.fixture(scope="module")
 def scan(tmp_path_factory):
     d = tmp_path_factory.mktemp("post")
-    (d / "s.toml").write_text(SCAN)
+    (d / "s.toml").write_text(config(SCAN))
     assert run_ensemble(str(d / "s.toml"), str(d / "s.h5"), quiet=True) == 0
     return d / "s.h5"
 
@@ -128,11 +117,9 @@ def test_layering_only_the_store_knows_hdf5_and_no_private_imports():
 def test_scan_over_strings_and_booleans_summarises(tmp_path, key, values, shown):
     """A scan over scene (strings) or a boolean, with f_ext, prints the values
     as written; the closing summary and `summary` do not crash."""
-    cfg = SCAN.replace("f_ext = [1e-5, 3e-3]", f"{key} = {values}\nf_ext = [1e-3, 1e-2]"
-                       ).replace("realizations = 3", "realizations = 1").replace(
-        "N = 120", "N = 200").replace("snapshot_every = 100.0\n", "").replace(
-        "t_max = 10000.0", "t_max = 600.0").replace("checkpoint_every = 2000.0",
-                                                    "checkpoint_every = 200.0")
+    cfg = config(SCAN, model={"N": 200, "f_ext": None}, run={
+        "realizations": 1, "snapshot_every": None, "t_max": 600.0, "checkpoint_every": 200.0})
+    cfg = cfg.replace("[run]", f"{key} = {values}\nf_ext = [1e-3, 1e-2]\n[run]")
     (tmp_path / "c.toml").write_text(cfg)
     r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "c.toml", "-o", "c.h5"],
                        cwd=tmp_path, capture_output=True, text=True, timeout=600)
@@ -173,8 +160,7 @@ def test_signal_handlers_are_restored_and_a_stop_is_not_inherited(tmp_path):
     """After an in-process run the caller's handlers are back, and a stop
     requested in one run does not stop the next."""
     from pyflow.ensemble import driver
-    cfg = SCAN.replace("realizations = 3", "realizations = 1").replace(
-        "f_ext = [1e-5, 3e-3]", "f_ext = 3e-3").replace("t_max = 10000.0", "t_max = 200.0")
+    cfg = config(SCAN, model={"f_ext": 3e-3}, run={"realizations": 1, "t_max": 200.0})
     (tmp_path / "a.toml").write_text(cfg)
     mine = lambda *a: None  # noqa: E731
     old = signal.signal(signal.SIGINT, mine)
@@ -303,13 +289,13 @@ def test_particle_figures_draw_the_analysed_data(scan):
     assert (f"grey: {bad} undefined" in fig.axes[0].get_title()) == (bad > 0)
 
 
+@pytest.mark.mpi
 def test_progress_lines_under_mpirun(tmp_path):
-    """Points 12 and 13: without a terminal, lines come as tasks finish (with an ETA
-    from the first ones) and count both ranks as running."""
+    """Without a terminal, lines come as tasks finish (with an ETA from the first
+    ones) and count both ranks as running (a log of a batch job shows the progress)."""
     mpirun = Path(sys.executable).parent / "mpirun"
-    cfg = SCAN.replace("realizations = 3", "realizations = 4").replace(
-        "f_ext = [1e-5, 3e-3]", "f_ext = 3e-3").replace("N = 120", "N = 300").replace(
-        "t_max = 10000.0", "t_max = 4000.0").replace("snapshot_every = 100.0\n", "")
+    cfg = config(SCAN, model={"f_ext": 3e-3, "N": 300}, run={
+        "realizations": 4, "t_max": 4000.0, "snapshot_every": None})
     (tmp_path / "p.toml").write_text(cfg)
     r = subprocess.run([str(mpirun), "-n", "2", sys.executable, "-m", "pyflow.ensemble",
                         "p.toml", "-o", "p.h5"], cwd=tmp_path, capture_output=True,
@@ -332,7 +318,7 @@ def test_costs_stay_linear_in_the_run(tmp_path):
         buf.append({k: np.zeros(3) for k in TRACE_KEYS})
         caps.add(len(buf._a["t"]))
     assert len(buf) == 3000 and len(caps) <= 13          # log2(3000) reallocations
-    cfg = parse_config(SCAN.replace("realizations = 3", "realizations = 1"))
+    cfg = parse_config(config(SCAN, run={"realizations": 1}))
     task = cfg.tasks()[1]
     out = tmp_path / "l.h5"
     store.create(out, cfg.text, {"config_canonical": ""})
@@ -374,7 +360,7 @@ def test_schema_1_stores_still_open(tmp_path):
     """Stores written before this layout (tasks embedded in OUT.h5) still read."""
     from pyflow.ensemble.config import parse_config
     from pyflow.ensemble.task import TaskRun
-    cfg = parse_config(SCAN.replace("realizations = 3", "realizations = 1"))
+    cfg = parse_config(config(SCAN, run={"realizations": 1}))
     task = cfg.tasks()[0]
     run = TaskRun(cfg, task)
     run.run_to_end()

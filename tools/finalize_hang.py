@@ -31,7 +31,7 @@ import slurm_local  # noqa: E402
 import test_slurm  # noqa: E402
 
 VENV = Path(sys.prefix)
-# the batch tests' study (tests/test_slurm.py), 8 tasks of 2e5 steps instead of 24 of 4e5
+# the batch tests' study (tests/batch/test_slurm.py), 8 tasks of 2e5 steps instead of 24 of 4e5
 STUDY = test_slurm.STUDY.replace("realizations = 12", "realizations = 4").replace(
     "t_max = 40000.0", "t_max = 20000.0").replace(
     "snapshot_times = [0.0, 20000.0, 40000.0]", "snapshot_times = []")

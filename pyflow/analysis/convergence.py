@@ -9,7 +9,7 @@ unstable and failed are left out of the flow fraction).  The numbers built on it
 
 - critical_force_of: f_c with its Wilson interval, pyflow.analysis.flow.critical_force
   on the map's counts: the same numbers as line_critical_force on the cells of that
-  setting (the summary's f_c line; tests/test_convergence_rules.py checks they agree);
+  setting (the summary's f_c line; tests/ensemble/test_convergence_rules.py checks they agree);
 - paired_changes: how many pairs change from flow to arrest or back between two maps;
 - fc_shift: f_c of one map relative to a reference, with a paired bootstrap interval:
   resampling the realizations of each drive with replacement, the same draws in both

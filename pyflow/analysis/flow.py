@@ -89,7 +89,7 @@ def fc_text(fc: dict, digits: int = 3, brackets: bool = False,
 #: the asymptotic value; with ~100 runs, most of them placed near f_c by the search,
 #: it covered the true f_c in 93% to 94% of the oracle's searches, so the threshold is
 #: raised to 5.5, which covered 95% to 98% over widths 0 (a step) to 0.3 decades
-#: (docs/ensemble.md, "Drive search"; tests/test_search.py checks it on 1,000 searches)
+#: (docs/ensemble.md, "Drive search"; tests/ensemble/test_search.py checks it on 1,000 searches)
 LR_THRESHOLD = 5.5
 #: the widths s (decades of f_ext) the profile likelihood maximises over: 1e-4 (a step
 #: to within the drives' resolution) to 3 decades (no dependence on the drive)

@@ -9,7 +9,7 @@ bound.  The linearised step is dr' = (I - dt A^-1 H) dr.
 - Walls and obstacle: harmonic of stiffness K, so lambda = K / zeta: dt < 2 zeta / K.
   This bound is exact for a particle inside a wall, and friction does not relax it: a
   layer of disks inside the wall moving together has no relative velocity, so it
-  feels no friction (tests/test_friction.py runs such a layer at the edge).  A run
+  feels no friction (tests/engine/test_friction.py runs such a layer at the edge).  A run
   above it is refused.
 - Contacts: v''(r) = (alpha - 1) eps / s^2 u^(alpha - 2), u = 1 - r/s the overlap. The
   estimate takes the densest configuration foreseeable from phi: the affine overlap
@@ -21,7 +21,7 @@ bound.  The linearised step is dr' = (I - dt A^-1 H) dr.
   increasing in mu, Lam >= lambda_max(L); Gershgorin's Lam = 2 z for z = 6 contacts
   per disk.  So lambda_c <= 2 z k / (zeta + 2 z b): friction relaxes the contact
   bound, to dt < 2 (zeta + 2 z b) / (2 z k).  It is exact for a compressed ring
-  (Lam = 4, every contact alike; tests/test_friction.py).  (For alpha < 2, v'' grows
+  (Lam = 4, every contact alike; tests/engine/test_friction.py).  (For alpha < 2, v'' grows
   as the overlap shrinks: u = 0.05 is used.)  It is an estimate (overlaps are not
   affine, the start is Poisson), so a dt above it gives a warning; the run-time
   monitors then catch a real instability.  rate_max(sim) gives the exact lambda_max of

@@ -23,7 +23,7 @@ f_c (or no fit exists yet: the bracket's ends), the probe stands as it is: far f
 more runs would say the same.  Otherwise (mixed verdicts, or a drive near f_c) the same
 drive gets the other runs - screen realizations before anything else is decided (a
 top-up: it completes the probe and does not count toward max_drives).  On the oracle
-(tests/test_search.py) screen = 4 of runs = 12 halves the runs at the same coverage.
+(tests/ensemble/test_search.py) screen = 4 of runs = 12 halves the runs at the same coverage.
 Undecided runs count as flowing (as the fixed scan counts them); failed and unstable
 runs are left out of the counts.
 """

@@ -10,7 +10,7 @@ with the default rule (docs/arrest.md: window 1000, energy_rtol 1e-10, disp_tol 
 
 Every f_c printed is pyflow.analysis.convergence.critical_force_of on the setting's
 verdicts, which is the summary's f_c line (pyflow.ensemble summary --window ...:
-tests/test_convergence_rules.py checks that they agree); shifts, changed verdicts and
+tests/ensemble/test_convergence_rules.py checks that they agree); shifts, changed verdicts and
 their intervals are the functions of pyflow.analysis.convergence.  Costs are the
 stored wall-clock seconds of the runs (one core each).
 """

@@ -3,7 +3,6 @@ SIGKILL, config errors, and the pieces (arrest rule, Wilson interval, store)."""
 import json
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -20,88 +19,9 @@ from pyflow.ensemble.arrest import ArrestRule, final_status, first_arrest
 from pyflow.ensemble.config import ConfigError, DEFAULT_CONFIG, parse_config
 from pyflow.ensemble.driver import dispatch_order, summary_table, wilson_interval
 
-BIN = Path(sys.executable).parent
-MPIRUN = str(BIN / "mpirun")
-
-TINY = """
-[model]
-N = 80
-phi = 1.2
-sigma_obs = 3.0
-f_ext = [1e-4, 1e-2]
-[run]
-realizations = 3
-t_max = 400.0
-seed = 11
-energy_every = 5.0
-snapshot_times = [0.0, 100.0, 400.0]
-checkpoint_every = 100.0
-[arrest]
-window = 50.0
-"""
-
-# long enough to be interrupted in flight: 6 tasks of 2e5 steps each
-LONG = """
-[model]
-N = 80
-phi = 1.2
-sigma_obs = 3.0
-f_ext = [3e-3, 1e-2]
-[run]
-realizations = 3
-t_max = 20000.0
-seed = 5
-energy_every = 10.0
-snapshot_every = 5000.0
-checkpoint_every = 1000.0
-[arrest]
-window = 500.0
-"""
-
-
-def run_cli(args, np_=None, cwd=None, **kw):
-    cmd = [sys.executable, "-m", "pyflow.ensemble", *args]
-    if np_ is not None:
-        cmd = [MPIRUN, "-n", str(np_), *cmd]
-    return subprocess.run(cmd, capture_output=True, text=True, cwd=cwd, timeout=600, **kw)
-
-
-def task_arrays(path):
-    """{task/path: array} for every dataset, and the attrs except wall-clock time."""
-    out = {}
-    with store.open(path) as ens:
-        for rec in ens:
-            name = rec.task_id
-            out.update({f"{name}/{k}": v for k, v in rec.arrays().items()})
-            for k in ("status", "error", "arrest_time", "detect_time", "t_end", "steps",
-                      "n_builds", "cell", "realization", "task_index", "seed_entropy",
-                      "seed_spawn_key"):
-                out[f"{name}@{k}"] = getattr(rec, k)
-            out[f"{name}@params"] = rec.params.identity()
-    return out
-
-
-def copy_store(src, dst):
-    """A store is its index and its parts folder."""
-    shutil.copyfile(src, dst)
-    shutil.copytree(store.parts_dir(src), store.parts_dir(dst))
-
-
-def store_bytes(path):
-    """{relative name: bytes} of every file of a store (index and parts)."""
-    files = [path] + sorted(store.parts_dir(path).glob("*"))
-    return {f.name.replace(path.name, "OUT"): f.read_bytes() for f in files}
-
-
-def assert_same(a, b):
-    assert sorted(a) == sorted(b)
-    for k in a:
-        va, vb = a[k], b[k]
-        if isinstance(va, np.ndarray):
-            assert va.dtype == vb.dtype and np.array_equal(va, vb, equal_nan=True), k
-        else:
-            assert (va == vb) or (va != va and vb != vb), k
-
+from ensemble_runs import (MPIRUN, TINY, assert_same, copy_store,  # noqa: F401
+                           long_reference, run_cli, start_and_wait_for_checkpoint,
+                           store_bytes, task_arrays)
 
 @pytest.fixture(scope="module")
 def tiny_runs(tmp_path_factory):
@@ -112,6 +32,7 @@ def tiny_runs(tmp_path_factory):
     return d, r1, r2
 
 
+@pytest.mark.mpi
 def test_the_realizations_of_a_stored_cell_are_different_samples(tiny_runs):
     """Each realization of a cell ran its own sample: the stored diameters and start
     positions (snapshot 0) differ between realizations: the seed that reached the
@@ -131,6 +52,7 @@ def test_the_realizations_of_a_stored_cell_are_different_samples(tiny_runs):
                     assert not np.array_equal(by[(c, a)][1], by[(c, b)][1])
 
 
+@pytest.mark.mpi
 def test_one_and_two_ranks_give_identical_tasks(tiny_runs):
     d, r1, r2 = tiny_runs
     assert r1.returncode == 0, r1.stderr
@@ -153,6 +75,7 @@ def test_one_and_two_ranks_give_identical_tasks(tiny_runs):
     assert "flow_frac" in r2.stdout and (d / "two_flow_fraction.png").stat().st_size > 10_000
 
 
+@pytest.mark.mpi
 def test_seeds_follow_task_identity(tiny_runs):
     d, _, _ = tiny_runs
     cfg = parse_config(TINY)
@@ -172,6 +95,7 @@ def test_seeds_follow_task_identity(tiny_runs):
     assert keys2[1e-4] == keys[1e-4] and keys2[1e-2] == keys[1e-2]
 
 
+@pytest.mark.mpi
 def test_rerun_of_a_finished_file_changes_nothing(tiny_runs):
     d, _, _ = tiny_runs
     before = task_arrays(d / "one.h5")
@@ -181,6 +105,7 @@ def test_rerun_of_a_finished_file_changes_nothing(tiny_runs):
     assert_same(before, task_arrays(d / "one.h5"))
 
 
+@pytest.mark.mpi
 def test_summary_command(tiny_runs):
     d, _, _ = tiny_runs
     r = run_cli(["summary", "one.h5"], cwd=d)
@@ -198,6 +123,7 @@ def test_summary_command(tiny_runs):
     assert rows[1]["flowing"] == 3 and 0.3e-2 < rows[1]["mean_velocity"] < 1.01e-2
 
 
+@pytest.mark.mpi
 @pytest.mark.parametrize("edit,key", [
     (("N = 80", "N = 80\nbogus = 1"), "[model] bogus"),
     (("realizations = 3", "realizations = 'three'"), "[run] realizations"),
@@ -226,6 +152,7 @@ def test_bad_config_fails_cleanly_and_touches_nothing(tiny_runs, tmp_path, edit,
     assert target.stat().st_mtime_ns == stamp
 
 
+@pytest.mark.mpi
 def test_a_changed_config_names_the_key_and_how_to_add_runs(tiny_runs, tmp_path):
     d, _, _ = tiny_runs
     (d / "more.toml").write_text(TINY.replace("realizations = 3", "realizations = 5"))
@@ -243,6 +170,7 @@ def test_a_changed_config_names_the_key_and_how_to_add_runs(tiny_runs, tmp_path)
     assert store_bytes(d / "one.h5") == before
 
 
+@pytest.mark.mpi
 @pytest.mark.parametrize("force", [False, True])
 def test_output_naming_a_directory_is_refused_and_left_alone(tiny_runs, tmp_path, force):
     d, _, _ = tiny_runs
@@ -255,6 +183,7 @@ def test_output_naming_a_directory_is_refused_and_left_alone(tiny_runs, tmp_path
     assert (tmp_path / "out.h5" / "keep.txt").read_text() == "mine"
 
 
+@pytest.mark.mpi
 def test_tasks_lists_ids_parameters_and_status(tiny_runs):
     d, _, _ = tiny_runs
     r = run_cli(["tasks", "one.h5"], cwd=d)
@@ -272,6 +201,7 @@ def test_tasks_lists_ids_parameters_and_status(tiny_runs):
     assert "tasks OUT.h5" in run_cli(["--help"], cwd=d).stdout
 
 
+@pytest.mark.mpi
 def test_different_config_on_existing_file_is_an_error(tiny_runs, tmp_path):
     d, _, _ = tiny_runs
     other = tmp_path / "other.toml"
@@ -289,36 +219,13 @@ def test_different_config_on_existing_file_is_an_error(tiny_runs, tmp_path):
 
 # ---- interruption -------------------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def long_reference(tmp_path_factory):
-    d = tmp_path_factory.mktemp("long")
-    (d / "long.toml").write_text(LONG)
-    r = run_cli(["long.toml", "-o", "ref.h5"], np_=2, cwd=d)
-    assert r.returncode == 0, r.stderr
-    return d, task_arrays(d / "ref.h5")
-
-
-def _start_and_wait_for_checkpoint(d, out):
-    p = subprocess.Popen([MPIRUN, "-n", "2", sys.executable, "-m", "pyflow.ensemble",
-                          "long.toml", "-o", out], cwd=d, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, start_new_session=True)
-    parts = store.parts_dir(d / out)
-    t0 = time.time()
-    while time.time() - t0 < 120:
-        if parts.exists() and len(list(parts.glob("ckpt_*.h5"))) >= 1 and \
-                len(list(parts.glob("task_*.h5"))) >= 1:
-            return p
-        time.sleep(0.05)
-    p.kill()
-    raise AssertionError("no checkpoint appeared")
-
-
+@pytest.mark.mpi
 @pytest.mark.parametrize("sig,name", [(signal.SIGTERM, "SIGTERM"), (signal.SIGINT, "SIGINT")])
 @pytest.mark.slow
 def test_signal_checkpoints_and_resume_is_bit_identical(long_reference, sig, name):
     d, ref = long_reference
     out = f"{name}.h5"
-    p = _start_and_wait_for_checkpoint(d, out)
+    p = start_and_wait_for_checkpoint(d, out)
     os.killpg(p.pid, sig)
     _, err = p.communicate(timeout=120)
     assert p.returncode != 0
@@ -336,10 +243,11 @@ def test_signal_checkpoints_and_resume_is_bit_identical(long_reference, sig, nam
     assert_same(ref, task_arrays(d / out))
 
 
+@pytest.mark.mpi
 @pytest.mark.slow
 def test_sigkill_loses_only_work_since_checkpoint(long_reference):
     d, ref = long_reference
-    p = _start_and_wait_for_checkpoint(d, "kill.h5")
+    p = start_and_wait_for_checkpoint(d, "kill.h5")
     time.sleep(0.3)
     os.killpg(p.pid, signal.SIGKILL)
     p.communicate(timeout=60)
@@ -352,6 +260,7 @@ def test_sigkill_loses_only_work_since_checkpoint(long_reference):
     assert_same(ref, task_arrays(d / "kill.h5"))
 
 
+@pytest.mark.mpi
 def test_unstable_task_is_recorded_and_others_go_on(tmp_path):
     # eps = 1e4: contact kicks of ~1e2 diameters per step throw disks past the walls
     cfg = TINY.replace("f_ext = [1e-4, 1e-2]", "f_ext = 1e-2\neps = [1.0, 1e4]")
@@ -440,6 +349,7 @@ def test_an_obstacle_that_leaves_less_than_a_disk_to_the_walls_is_warned_of():
         parse_config(narrow)               # reading a stored config: quiet
 
 
+@pytest.mark.mpi
 def test_stored_images_match_stored_positions(tiny_runs):
     d, _, _ = tiny_runs
     with store.open(d / "one.h5") as ens:
@@ -476,7 +386,7 @@ def test_dispatch_is_realization_major():
     assert reals == sorted(reals)
 
 
-@pytest.mark.parametrize("path", sorted((Path(__file__).parent.parent / "runs")
+@pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[2] / "runs")
                                         .rglob("*.toml")), ids=lambda p: p.name)
 def test_every_shipped_config_is_valid(path):
     """Every config in runs/ parses (keys, ranges, times on whole steps): a config
@@ -541,12 +451,13 @@ def _rank_pid(launcher_pid: int, rank: int) -> int | None:
     return None
 
 
+@pytest.mark.mpi
 def test_one_rank_lost_ends_the_job_and_the_resume_names_its_task(long_reference):
     """SIGKILL to rank 1 alone (not the group) while it holds a task: the job ends
     within a bounded time (the launcher ends the others), the next run of the same
     command names the task rank 1 held and completes the store bit for bit."""
     d, ref = long_reference
-    p = _start_and_wait_for_checkpoint(d, "lost.h5")
+    p = start_and_wait_for_checkpoint(d, "lost.h5")
     pid = _rank_pid(p.pid, 1)
     assert pid is not None, "rank 1 not found"
     running = store.layout.running_file(d / "lost.h5")
@@ -573,13 +484,14 @@ def test_one_rank_lost_ends_the_job_and_the_resume_names_its_task(long_reference
     assert_same(ref, task_arrays(d / "lost.h5"))
 
 
+@pytest.mark.mpi
 @pytest.mark.slow
 def test_a_second_term_during_the_clean_stop_and_a_stopped_rank_lose_nothing(long_reference):
     """Two SIGTERMs 20 ms apart to every rank (the second arrives during the clean stop:
     checkpoints and the index being written), then a resume; and a rank SIGSTOPped for 2 s and
     continued: both stores equal the uninterrupted one bit for bit, no temporary left."""
     d, ref = long_reference
-    p = _start_and_wait_for_checkpoint(d, "term2.h5")
+    p = start_and_wait_for_checkpoint(d, "term2.h5")
     # to the ranks, as the batch system's signal reaches them (a second TERM to mpirun
     # itself makes the launcher abort the job: its business, not the ranks')
     ranks = [_rank_pid(p.pid, r) for r in (0, 1)]
@@ -598,7 +510,7 @@ def test_a_second_term_during_the_clean_stop_and_a_stopped_rank_lose_nothing(lon
     r = run_cli(["long.toml", "-o", "term2.h5"], np_=2, cwd=d)
     assert r.returncode == 0, r.stderr
     assert_same(ref, task_arrays(d / "term2.h5"))
-    p = _start_and_wait_for_checkpoint(d, "sigstop.h5")
+    p = start_and_wait_for_checkpoint(d, "sigstop.h5")
     pid = _rank_pid(p.pid, 1)
     assert pid is not None
     os.kill(pid, signal.SIGSTOP)
@@ -627,6 +539,7 @@ def test_a_hanging_mpi_finalize_cannot_keep_the_process_alive():
     assert finalize_within(lambda: None, 0, 1.0) == 0
 
 
+@pytest.mark.mpi
 def test_a_rank_held_before_the_final_barrier_cannot_keep_the_job_alive(tmp_path):
     """The final barrier under the exit deadline: rank 0 stands for a rank that never
     reaches it (its closing report blocks, holding the GIL), so rank 1 waits in the

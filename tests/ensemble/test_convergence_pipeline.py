@@ -105,6 +105,7 @@ def cli(*args, cwd=None, mpi=None):
 
 # ---- reading time -------------------------------------------------------------------
 
+@pytest.mark.mpi
 def test_verdicts_read_at_T_equal_those_of_runs_stopped_at_T(pair):
     """The issue's check: a verdict read at T from a longer run equals that of a run
     stopped at T, task by task, and so do the cells' means and the f_c lines."""
@@ -147,6 +148,7 @@ def test_reading_at_t_max_is_the_stored_summary(pair):
     assert summary_table(long_, at=2 * T) == summary_table(long_)
 
 
+@pytest.mark.mpi
 @pytest.mark.parametrize("at", [0.0, -10.0, 6005.0, 2 * T + 10.0, math.nan, math.inf])
 def test_bad_reading_times_are_refused_naming_at_and_the_range(pair, at):
     _, _, long_ = pair
@@ -277,6 +279,7 @@ def test_extension_stopped_twice_and_resumed_is_bit_for_bit(pair, tmp_path, monk
     assert_same_tasks(records(y), records(long_))
 
 
+@pytest.mark.mpi
 def test_extension_under_two_mpi_ranks(pair, tmp_path):
     d, short, long_ = pair
     w = tmp_path / "w.h5"
@@ -401,6 +404,7 @@ def test_method_scan_pairs_start_from_the_same_state(methods):
             assert np.array_equal(s.e_pair, r.traces["e_pair"][:4]), r.method
 
 
+@pytest.mark.mpi
 def test_method_scan_through_summary_and_figures(methods):
     hand = _by_hand(methods)
     assert {k[1] for k in hand} == {"euler", "heun"}

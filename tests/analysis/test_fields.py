@@ -12,6 +12,9 @@ from pyflow.analysis import fields as fl
 from pyflow.analysis.neighbors import link_changes
 from pyflow.engine.geometry import Geometry
 from pyflow.engine.simulation import Simulation
+
+from configs import config
+
 from pyflow.store.reader import Snapshots
 
 A_LAT = 1.0
@@ -202,22 +205,10 @@ def test_density_in_boxes_cut_by_boundaries_is_not_diluted():
     assert np.all(np.isnan(F.density[F.open_fraction < 0.2]))
 
 
-FLOW = """
-[model]
-N = 300
-phi = 1.2
-sigma_obs = 4.0
-f_ext = [1e-2]
-[run]
-realizations = 3
-t_max = 1000.0
-seed = 3
-energy_every = 5.0
-snapshot_every = 10.0
-checkpoint_every = 500.0
-[arrest]
-window = 100.0
-"""
+#: one flowing drive, 3 realizations to t = 1000, snapshots every 10
+FLOW = config(model={"N": 300, "sigma_obs": 4.0, "f_ext": [1e-2]},
+              run={"t_max": 1000.0, "seed": 3, "snapshot_every": 10.0,
+                   "checkpoint_every": 500.0}, arrest={"window": 100.0})
 
 
 @pytest.fixture(scope="module")

@@ -21,7 +21,7 @@ from pyflow.analysis.flow import LAPSE, LR_THRESHOLD, likelihood_critical_force
 from pyflow.ensemble.config import ConfigError, parse_config
 from pyflow.ensemble.search import LineSearch, SearchSpec, decide, oracle_search, verdict_counts
 
-from test_ensemble import MPIRUN, assert_same, run_cli, task_arrays
+from ensemble_runs import MPIRUN, assert_same, run_cli, task_arrays
 
 SEARCH = """
 [model]
@@ -302,6 +302,7 @@ def _record(path):
                 for s in ens.searches]
 
 
+@pytest.mark.mpi
 @pytest.mark.slow
 def test_one_and_two_ranks_search_the_same_drives_bit_for_bit(searched):
     d, r1, r2 = searched
@@ -311,6 +312,7 @@ def test_one_and_two_ranks_search_the_same_drives_bit_for_bit(searched):
     assert "idle" in r2.stderr
 
 
+@pytest.mark.mpi
 def test_the_record_is_the_replay_of_the_stored_verdicts(searched):
     """The stored decisions against a replay of the rule (LineSearch) from the verdicts
     of the task records alone; the core-seconds against the records' wall times."""
@@ -361,6 +363,7 @@ def _counts_by_hand(path, line_phi):
     return f, [by[x][0] for x in f], [by[x][1] for x in f]
 
 
+@pytest.mark.mpi
 def test_summary_of_a_searched_store(searched):
     d, _, _ = searched
     r = run_cli(["summary", "one.h5"], cwd=d)
@@ -396,6 +399,7 @@ def test_summary_of_a_searched_store(searched):
         assert f"critical force f_c [phi = 1.4]: {fs['f_c']:.3g}" in rs.stdout
 
 
+@pytest.mark.mpi
 @pytest.mark.parametrize("figure", ["flow-fraction", "drag", "drag-velocity", "displacement",
                                     "d2min", "neighbor-change", "nonaffine", "energy",
                                     "anisotropy"])
@@ -424,6 +428,7 @@ def test_figures_take_a_searched_store(searched, figure, tmp_path):
 ONE_LINE = SEARCH.replace("phi = [1.2, 1.4]", "phi = 1.4")
 
 
+@pytest.mark.mpi
 @pytest.mark.parametrize("np_", [2, 3])
 @pytest.mark.slow
 def test_runs_chosen_ahead_keep_the_ranks_busy_and_change_nothing(searched, np_):
@@ -454,6 +459,7 @@ def _start(d, out, np_=2):
                             text=True, start_new_session=True)
 
 
+@pytest.mark.mpi
 @pytest.mark.parametrize("after", [2, 9])
 @pytest.mark.slow
 def test_killed_and_resumed_search_is_bit_for_bit(searched, after):
@@ -487,6 +493,7 @@ def test_killed_and_resumed_search_is_bit_for_bit(searched, after):
     assert run_cli(["summary", out, "--counts"], cwd=d).stdout.split() == [str(n_total)] * 2
 
 
+@pytest.mark.mpi
 @pytest.mark.slow
 def test_a_screened_search_is_bit_for_bit_on_one_and_two_ranks_and_after_a_kill(tmp_path):
     """[search] screen: the drives, the top-ups, f_c and every array are the same with
@@ -517,6 +524,7 @@ def test_a_screened_search_is_bit_for_bit_on_one_and_two_ranks_and_after_a_kill(
     assert _record(tmp_path / "kill.h5") == rec
 
 
+@pytest.mark.mpi
 def test_a_searched_store_cannot_be_extended(searched, tmp_path):
     d, _, _ = searched
     (d / "s2.toml").write_text(SEARCH.replace("t_max = 6000.0", "t_max = 12000.0"))
@@ -524,6 +532,7 @@ def test_a_searched_store_cannot_be_extended(searched, tmp_path):
     assert r.returncode == 2 and "--extend with [search]" in r.stderr
 
 
+@pytest.mark.mpi
 def test_a_changed_search_on_an_existing_store_is_refused(searched):
     d, _, _ = searched
     (d / "s3.toml").write_text(SEARCH.replace("rel_width = 0.3", "rel_width = 0.2"))
@@ -615,6 +624,7 @@ def test_a_search_over_a_method_scan_has_a_line_per_method(tmp_path):
         assert e[0].cell // 5 == 0 and h[0].cell // 5 == 1
 
 
+@pytest.mark.mpi
 def test_search_cost_agrees_with_the_summary(searched):
     """The cost study's numbers are the summary's (one definition each)."""
     from pyflow.ensemble.summary import search_lines

@@ -14,7 +14,7 @@ import pytest
 
 from pyflow import store
 
-from test_ensemble import (TINY, _start_and_wait_for_checkpoint, assert_same, copy_store,
+from ensemble_runs import (TINY, start_and_wait_for_checkpoint, assert_same, copy_store,
                            long_reference, run_cli, task_arrays)  # noqa: F401
 
 
@@ -56,6 +56,7 @@ def test_every_array_is_checksummed_and_a_fresh_store_checks_clean(tiny):
     assert "every file intact" in r.stdout and "task: 6 file(s), 0 damaged" in r.stdout
 
 
+@pytest.mark.mpi
 @pytest.mark.parametrize("damage", ["truncated", "flipped", "attribute"])
 def test_a_damaged_task_file_is_named_checked_and_recomputed(tiny, damage):
     d, ref = tiny
@@ -105,7 +106,7 @@ def test_a_damaged_checkpoint_resumes_from_the_last_intact_segment(long_referenc
     or more: the rerun sets that segment aside, continues from the one before, and
     the store equals the uninterrupted run's bit for bit."""
     d, ref = long_reference
-    p = _start_and_wait_for_checkpoint(d, "ckdamage.h5")
+    p = start_and_wait_for_checkpoint(d, "ckdamage.h5")
     parts = store.parts_dir(d / "ckdamage.h5")
     t0 = time.time()
     while time.time() - t0 < 120:

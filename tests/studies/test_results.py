@@ -15,7 +15,7 @@ import pytest
 
 from pyflow.studies import results
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_yield_drag_fit_recovers_a_herschel_bulkley_curve():
@@ -52,6 +52,7 @@ def _mpirun():
     return str(exe) if exe.exists() else shutil.which("mpirun")
 
 
+@pytest.mark.mpi
 @pytest.mark.parametrize("study", results.STUDIES)
 @pytest.mark.slow
 def test_quick_study_shows_the_papers_qualitative_facts(study, tmp_path):

@@ -18,22 +18,9 @@ from pyflow.ensemble.provenance import canonical
 from pyflow.ensemble.tables import TABLES
 from pyflow.schema import InvalidValue, Rule, check_value, rule, rules
 
+from configs import toml as _text
+
 SEARCH = {"f_ext": [1e-5, 1e-3]}
-
-
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return f'"{v}"'
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    return repr(v)
-
-
-def _text(tables: dict) -> str:
-    return "\n".join(f"[{t}]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in body.items())
-                     for t, body in tables.items())
 
 
 def _base(table: str) -> dict:

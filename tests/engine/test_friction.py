@@ -19,6 +19,8 @@ from pyflow.engine.kernels import (CONTACT_HASH_MOD, CTR, MODEL, SWITCHES, Simul
 from pyflow.engine.stability import (LAM_EFF, friction_matrix, hessian, rate_max,
                                      stability_bound)
 from reference import forces_energy, pair_separations
+from configs import config, tables
+
 
 
 def solve(zeta, b, tol, maxit) -> dict:
@@ -628,32 +630,19 @@ def test_b_and_cg_tol_are_validated_and_out_of_the_paper_identity():
 
 # ---- b through the ensemble: run, store, summary, figures -------------------------------
 
-SCAN_B = """
-[model]
-N = 120
-sigma_obs = 3.0
-phi = 1.2
-b = [0.0, 0.5]
-f_ext = [1e-6, 3e-3]
-[run]
-realizations = 2
-t_max = 10000.0
-seed = 5
-energy_every = 10.0
-checkpoint_every = 2000.0
-[arrest]
-window = 100.0
-"""
+#: b scanned with two drives (one arrests, one flows), 2 realizations to t = 1e4
+SCAN_B = tables(model={"N": 120, "b": [0.0, 0.5], "f_ext": [1e-6, 3e-3]},
+                run={"realizations": 2, "t_max": 10000.0, "seed": 5, "energy_every": 10.0,
+                     "checkpoint_every": 2000.0}, arrest={"window": 100.0})
 
 
 @pytest.fixture(scope="module")
 def b_scan(tmp_path_factory):
     from pyflow.ensemble.driver import run_ensemble
     d = tmp_path_factory.mktemp("fric")
-    (d / "b.toml").write_text(SCAN_B)
+    (d / "b.toml").write_text(config(SCAN_B))
     assert run_ensemble(str(d / "b.toml"), str(d / "b.h5"), quiet=True) == 0
-    (d / "b1.toml").write_text(SCAN_B.replace("b = [0.0, 0.5]", "b = [0.5, 2.0]").replace(
-        "f_ext = [1e-6, 3e-3]", "f_ext = 3e-3"))
+    (d / "b1.toml").write_text(config(SCAN_B, model={"b": [0.5, 2.0], "f_ext": 3e-3}))
     assert run_ensemble(str(d / "b1.toml"), str(d / "b1.h5"), quiet=True) == 0
     return d
 

@@ -18,7 +18,7 @@ from pyflow.ensemble.summary import critical_forces, summary_table
 # end-to-end runs: `pytest -m "not slow"` leaves this file out
 pytestmark = pytest.mark.slow
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 PAIRED = """
 [model]

@@ -11,21 +11,13 @@ import pytest
 from pyflow import store
 from pyflow.export import export_task, write_xyz
 
-BULK = """
-[model]
-N = 100
-phi = 1.2
-sigma_obs = 3.0
-walls = false
-f_ext = 1e-2
-[run]
-realizations = 1
-t_max = 1000.0
-seed = 5
-energy_every = 10.0
-snapshot_every = 100.0
-checkpoint_every = 500.0
-"""
+from configs import config, tables
+
+
+#: one flowing run of the bulk box (no walls), snapshots every 100 to t = 1000
+BULK = tables(model={"N": 100, "walls": False, "f_ext": 1e-2},
+              run={"realizations": 1, "t_max": 1000.0, "seed": 5, "energy_every": 10.0,
+                   "snapshot_every": 100.0, "checkpoint_every": 500.0}, arrest=None)
 TASK = "c0000_r0000"
 
 
@@ -53,7 +45,7 @@ def parse_xyz(text: str) -> list[dict]:
 
 @pytest.fixture(scope="module")
 def bulk_store(ensemble_store):
-    return ensemble_store(BULK)
+    return ensemble_store(config(BULK))
 
 
 def test_bulk_box_export_is_periodic_in_x_and_y(bulk_store, tmp_path):
@@ -149,12 +141,12 @@ def test_write_xyz_channel_keeps_y_and_refuses_y_images(tmp_path):
         write_xyz(fh, [[1.0, 1.0]], [1.0], (10.0, 4.0), 0.0, [0], [1])
 
 
-CHANNEL = BULK.replace("walls = false\n", "").replace("N = 100", "N = 120")
+CHANNEL = tables(BULK, model={"walls": None, "N": 120})
 
 
 @pytest.fixture(scope="module")
 def channel_store(ensemble_store):
-    return ensemble_store(CHANNEL)
+    return ensemble_store(config(CHANNEL))
 
 
 def test_the_export_carries_the_walls_and_the_obstacle(channel_store, tmp_path):

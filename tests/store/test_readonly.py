@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from test_ensemble import TINY, run_cli, store_bytes
+from ensemble_runs import TINY, run_cli, store_bytes
 
 
 def _mount_ro(src, dst):

@@ -2,7 +2,6 @@
 import subprocess
 import sys
 
-import h5py
 import numpy as np
 import pytest
 
@@ -11,36 +10,30 @@ from pyflow.plot.draw import line_label
 from pyflow.plot.ensemble_figs import store_lines
 from pyflow.export import export_task
 
-CFG = """
-[model]
-N = 80
-phi = [1.0, 1.2]
-sigma_obs = 3.0
-f_ext = [1e-3, 1e-2]
-[run]
-realizations = 2
-t_max = 600.0
-seed = 3
-energy_every = 5.0
-snapshot_every = 50.0
-checkpoint_every = 300.0
-[arrest]
-window = 100.0
-"""
+from configs import config, tables
+
+#: two phi x two drives, 2 realizations to t = 600, snapshots every 50
+CFG = tables(model={"phi": [1.0, 1.2], "f_ext": [1e-3, 1e-2]},
+             run={"realizations": 2, "t_max": 600.0, "seed": 3, "snapshot_every": 50.0,
+                  "checkpoint_every": 300.0}, arrest={"window": 100.0})
+
+
+def make(d, name: str, text: str):
+    """d/name.h5, made from text by the command line (d/name.toml)."""
+    (d / f"{name}.toml").write_text(text)
+    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", f"{name}.toml", "-o",
+                        f"{name}.h5"], cwd=d, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return d / f"{name}.h5"
 
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     d = tmp_path_factory.mktemp("plot")
-    (d / "c.toml").write_text(CFG)
-    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "c.toml", "-o", "s.h5"],
-                       cwd=d, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+    (d / "c.toml").write_text(config(CFG))
+    make(d, "s", config(CFG))
     # the same tasks without snapshots, for the missing-data errors
-    (d / "n.toml").write_text(CFG.replace("snapshot_every = 50.0", "snapshot_times = []"))
-    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "n.toml", "-o", "n.h5"],
-                       cwd=d, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+    make(d, "n", config(CFG, run={"snapshot_every": None, "snapshot_times": []}))
     return d
 
 
@@ -104,12 +97,7 @@ def test_extended_xyz_export_round_trip(tiny):
 
 
 def test_bulk_box_ensemble_and_figures(tmp_path):
-    cfg = CFG.replace("phi = [1.0, 1.2]", "phi = 1.2\nwalls = false").replace(
-        "f_ext = [1e-3, 1e-2]", "f_ext = 1e-2")
-    (tmp_path / "b.toml").write_text(cfg)
-    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "b.toml", "-o", "b.h5"],
-                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+    make(tmp_path, "b", config(CFG, model={"phi": 1.2, "walls": False, "f_ext": 1e-2}))
     with store.open(tmp_path / "b.h5") as ens:
         s = ens["c0000_r0000"].snapshots
         assert s.image_y.shape == s.image.shape
@@ -155,11 +143,7 @@ def test_select_and_pool(tiny):
 def test_stores_mixing_switch_settings_keep_their_lines(tmp_path):
     """Stores leave switches out at their defaults; the figures must still tell the
     cells apart (one line per setting) and --select must see the key everywhere."""
-    cfg = CFG.replace("phi = [1.0, 1.2]", "phi = 1.2\nboundary_substep = [false, true]")
-    (tmp_path / "m.toml").write_text(cfg)
-    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "m.toml", "-o", "m.h5"],
-                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+    make(tmp_path, "m", config(CFG, model={"phi": 1.2, "boundary_substep": [False, True]}))
     with store.open(tmp_path / "m.h5") as ens:
         [(_, lines)] = store_lines([ens], plot.Options())
         assert len(lines) == 2
@@ -218,32 +202,17 @@ def test_line_labels_name_scenes_and_booleans():
     assert line_label(two) == "pair_image_y = false, boundary_substep = false"
 
 
-ARREST_CFG = """
-[model]
-N = 80
-phi = 1.4
-sigma_obs = 3.0
-f_ext = [1e-4, 1e-1]
-[run]
-realizations = 1
-t_max = 6000.0
-seed = 11
-energy_every = 5.0
-snapshot_every = 500.0
-checkpoint_every = 600.0
-[arrest]
-window = 300.0
-"""
+#: the lower drive arrests, the higher flows
+ARREST_CFG = tables(model={"phi": 1.4, "f_ext": [1e-4, 1e-1]},
+                    run={"realizations": 1, "t_max": 6000.0, "snapshot_every": 500.0,
+                         "checkpoint_every": 600.0}, arrest={"window": 300.0})
 
 
 @pytest.fixture(scope="module")
 def arrested_first(tmp_path_factory):
     """A store whose first task (lowest drive) arrests and whose second flows."""
     d = tmp_path_factory.mktemp("arr")
-    (d / "a.toml").write_text(ARREST_CFG)
-    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "a.toml", "-o", "a.h5"],
-                       cwd=d, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+    make(d, "a", config(ARREST_CFG))
     with store.open(d / "a.h5") as ens:
         assert ens["c0000_r0000"].status == "arrested"
         assert ens["c0001_r0000"].status == "flowing"
@@ -271,10 +240,7 @@ def test_pooling_refuses_one_realization_run_twice(tiny, tmp_path):
         plot.render("flow-fraction", [tiny / "s.h5", tmp_path / "again.h5"],
                     tmp_path / "x.png", pool=True)
     # another seed: independent realizations, pooled
-    (tmp_path / "seed.toml").write_text(CFG.replace("seed = 3", "seed = 4"))
-    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "seed.toml", "-o", "b.h5"],
-                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+    make(tmp_path, "b", config(CFG, run={"seed": 4}))
     from pyflow.plot.ensemble_figs import _pooled_cells
     with store.open(tiny / "s.h5") as a, store.open(tmp_path / "b.h5") as b:
         cells = _pooled_cells([a, b], None)
@@ -306,13 +272,8 @@ def _overlaps(fig) -> list:
 def narrow(tmp_path_factory):
     """Drives within a decade (3e-4 to 1.2e-3): matplotlib labels the minor ticks."""
     d = tmp_path_factory.mktemp("narrow")
-    (d / "n.toml").write_text(CFG.replace("f_ext = [1e-3, 1e-2]",
-                                          "f_ext = [3e-4, 4e-4, 6e-4, 8e-4, 1.2e-3]")
-                              .replace("realizations = 2", "realizations = 1")
-                              .replace("phi = [1.0, 1.2]", "phi = 1.2"))
-    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "n.toml", "-o", "n.h5"],
-                       cwd=d, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+    make(d, "n", config(CFG, model={"f_ext": [3e-4, 4e-4, 6e-4, 8e-4, 1.2e-3], "phi": 1.2},
+                        run={"realizations": 1}))
     return d / "n.h5"
 
 
@@ -364,12 +325,8 @@ def test_flow_fraction_legend_gives_the_interval_open_or_not(tiny, arrested_firs
 
 
 def test_plot_refusals_print_no_tex(tmp_path):
-    cfg = CFG.replace("f_ext = [1e-3, 1e-2]", "f_ext = [0.0, 1e-2]").replace(
-        "realizations = 2", "realizations = 1").replace("t_max = 600.0", "t_max = 100.0")
-    (tmp_path / "z.toml").write_text(cfg)
-    r = subprocess.run([sys.executable, "-m", "pyflow.ensemble", "z.toml", "-o", "z.h5"],
-                       cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
+    make(tmp_path, "z", config(CFG, model={"f_ext": [0.0, 1e-2]},
+                               run={"realizations": 1, "t_max": 100.0}))
     r = subprocess.run([sys.executable, "-m", "pyflow.plot", "flow-fraction", "z.h5", "-o",
                         "z.png"], cwd=tmp_path, capture_output=True, text=True)
     assert r.returncode == 2 and "phi = 1:" in r.stderr and "$" not in r.stderr, r.stderr

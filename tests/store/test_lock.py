@@ -14,23 +14,8 @@ from pyflow import store
 from pyflow.ensemble import launch
 from pyflow.store import lock as store_lock
 
-# 6 tasks of 2e5 steps, checkpointed every 1e4 steps: long enough to be caught in flight
-LONG = """
-[model]
-N = 80
-phi = 1.2
-sigma_obs = 3.0
-f_ext = [3e-3, 1e-2]
-[run]
-realizations = 3
-t_max = 20000.0
-seed = 5
-energy_every = 10.0
-snapshot_every = 5000.0
-checkpoint_every = 1000.0
-[arrest]
-window = 500.0
-"""
+from ensemble_runs import LONG  # 6 tasks of 2e5 steps: long enough to be caught in flight
+
 CLEAN_ENV = {k: v for k, v in os.environ.items()
              if not k.startswith(("SLURM_", "PMI_", "PMIX_", "OMPI_", "MV2_", "PBS_"))}
 
@@ -93,11 +78,13 @@ def test_check_world_with_each_launcher(env, size, named):
         assert "Fix:" in err
 
 
+@pytest.mark.mpi
 def test_refusal_says_what_to_do_for_srun():
     err = launch.check_world(1, {"SLURM_STEP_ID": "0", "SLURM_STEP_NUM_TASKS": "2"})
     assert "srun --mpi=pmi2" in err and "pip install --no-binary mpi4py" in err
 
 
+@pytest.mark.mpi
 @pytest.mark.parametrize("env", [{"PMI_SIZE": "2"},
                                  {"SLURM_STEP_ID": "0", "SLURM_STEP_NUM_TASKS": "2"}])
 def test_driver_refuses_a_singleton_before_touching_any_file(tmp_path, env):

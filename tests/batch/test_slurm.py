@@ -25,7 +25,7 @@ from pyflow import store
 
 pytestmark = [pytest.mark.slurm, pytest.mark.slow]
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SLURM_SCRIPT = REPO / "runs" / "slurm_ensemble.sh"
 PBS_SCRIPT = REPO / "runs" / "pbs_ensemble.sh"
 VENV = Path(sys.prefix)                    # the venv running the tests: the README's .venv
@@ -195,6 +195,7 @@ def first_and_second(cluster, tmp_path_factory):
     return d, (a, a_info, a_state_then), (b, b_info)
 
 
+@pytest.mark.mpi
 @pytest.mark.slow
 def test_two_task_job_is_one_ensemble_equal_to_mpirun(first_and_second, reference):
     d, (a, info, _), _ = first_and_second
@@ -207,6 +208,7 @@ def test_two_task_job_is_one_ensemble_equal_to_mpirun(first_and_second, referenc
     assert_same_store(reference, d / "one.h5")
 
 
+@pytest.mark.mpi
 def test_second_job_on_the_same_store_is_refused(first_and_second, reference, cluster):
     d, (a, a_info, a_state_then), (b, b_info) = first_and_second
     text = job_log(d, b)
@@ -223,6 +225,7 @@ def test_second_job_on_the_same_store_is_refused(first_and_second, reference, cl
 
 # ---- (2): scancel --signal=TERM mid-run, then the same job again resumes ---------------
 
+@pytest.mark.mpi
 @pytest.mark.slow
 def test_scancel_term_stops_cleanly_and_resubmission_resumes(cluster, reference, tmp_path):
     d = tmp_path
@@ -264,6 +267,7 @@ def follow_chain(cluster, d, first) -> list[tuple[str, str, dict]]:
     return jobs
 
 
+@pytest.mark.mpi
 @pytest.mark.slow
 def test_chain_completes_a_study_longer_than_a_job(cluster, chain_reference, tmp_path):
     # Each job computes for about 4 tasks' time on a rank (the pace measured just before,
@@ -299,6 +303,7 @@ def test_chain_completes_a_study_longer_than_a_job(cluster, chain_reference, tmp
     assert_same_store(ref, d / "chain.h5")
 
 
+@pytest.mark.mpi
 @pytest.mark.slow
 def test_chain_stops_when_a_job_finishes_no_task(cluster, chain_reference, tmp_path):
     # the long task is 5 chain tasks of steps: a window of at most 2 of them (2 to 6 s)
@@ -345,6 +350,7 @@ def _pbs_env(d: Path, jobid: str, **extra) -> dict:
     return env
 
 
+@pytest.mark.mpi
 @pytest.mark.slow
 def test_pbs_script_stops_resubmits_and_resumes(chain_reference, tmp_path):
     # the chain's longer study: the 24 tasks of STUDY finished inside the first job's

@@ -2,7 +2,7 @@
 user does next: driven here outside a batch system, with the launcher (srun, mpiexec)
 replaced by a stand-in that exits as a launcher would when a SIGTERM arrives before
 the ranks start Python (143), or when the disk is full (4).  The scripts under a real
-SLURM: tests/test_slurm.py."""
+SLURM: tests/batch/test_slurm.py."""
 import os
 import subprocess
 import sys
@@ -10,12 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from test_ensemble import TINY, run_cli
+from ensemble_runs import TINY, run_cli
 
 # end-to-end runs: `pytest -m "not slow"` leaves this file out
 pytestmark = pytest.mark.slow
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 VENV = Path(sys.executable).parents[1]
 
 
@@ -35,6 +35,7 @@ def _script(tmp_path, which, rc, out="s.h5"):
                           text=True, cwd=tmp_path, env=env, timeout=120)
 
 
+@pytest.mark.mpi
 @pytest.mark.parametrize("which", ["slurm_ensemble.sh", "pbs_ensemble.sh"])
 def test_a_term_before_python_started_says_what_to_do(tmp_path, which):
     r = _script(tmp_path, which, 143)
@@ -44,6 +45,7 @@ def test_a_term_before_python_started_says_what_to_do(tmp_path, which):
     assert "nothing was lost: submit this script again" in r.stderr
 
 
+@pytest.mark.mpi
 @pytest.mark.parametrize("which", ["slurm_ensemble.sh", "pbs_ensemble.sh"])
 def test_an_unfinished_store_and_a_full_disk_say_what_to_do(tmp_path, which):
     (tmp_path / "c.toml").write_text(TINY)

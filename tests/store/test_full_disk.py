@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from test_ensemble import TINY, assert_same, run_cli, task_arrays
+from ensemble_runs import TINY, assert_same, run_cli, task_arrays
 
 PAGE = 4096
 NO_CKPT = TINY.replace("checkpoint_every = 100.0", "checkpoint_every = 400.0")
@@ -55,6 +55,7 @@ def _leave(m, room: int) -> None:
     assert abs(shutil.disk_usage(m).free - room) < PAGE
 
 
+@pytest.mark.mpi
 @pytest.mark.parametrize("where,np_", [("task file", 1), ("checkpoint", 2), ("index", 1)])
 def test_a_full_disk_stops_cleanly_and_the_rerun_completes_bit_for_bit(reference, tmpfs,
                                                                        where, np_):
