@@ -34,11 +34,13 @@ py.install_sources(
 py.install_sources(
   [
     'engine/__init__.py',
+    'engine/checkpoint.py',
     'engine/geometry.py',
     'engine/kernels.py',
     'engine/numerics.py',
     'engine/observables.py',
     'engine/params.py',
+    'engine/samples.py',
     'engine/simulation.py',
     'engine/stability.py',
   ],

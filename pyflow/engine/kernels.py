@@ -12,22 +12,21 @@ or renamed on one side only is an ImportError here, never shifted numbers.
   MODEL and SWITCHES (the model's real parameters and its switches, prm and sw, as
   the entry points take them): Layout tables; Packed gives named access to one such
   array.
-- STATE and check_state: the arrays of a checkpoint (Simulation.get_state), their
-  shapes and dtypes, validated before anything reaches the kernels.
-- Samples: the sample records as named arrays.
+- STATE and check_state (checkpoint.py): the arrays of a checkpoint
+  (Simulation.get_state), their shapes and dtypes, validated before anything reaches
+  the kernels.
+- Samples (samples.py): the sample records as named arrays.
 
 Sizes (n, maxpairs, npmax) and scratch arrays are hidden from the Python signatures by
 !f2py lines beside the Fortran declarations; f2py then checks every array's shape.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
 from enum import IntEnum
 
 import numpy as np
 
 from .. import _kernels
-from .observables import total_energy
 
 __all__ = ["Status", "SimulationError", "status_error", "Layout", "Packed", "PairList",
            "MEAS", "SAMPLE", "SAMPLE_COLUMNS", "CTR", "CONTACT_HASH_MOD", "EST", "MON",
@@ -285,158 +284,7 @@ def check_layout(compiled: dict[str, int] | None = None) -> None:
 check_layout()
 
 
-# ---- checkpoints -----------------------------------------------------------------
-
-#: the arrays of a checkpoint (Simulation.get_state): key -> (shape, dtype); "N" is the
-#: particle count.  Older checkpoints may hold img as (N,) (x periods only), ctr and
-#: est with fewer slots (the missing ones 0, but contact_hash -1: unknown) and no v
-#: (zeros: made before friction existed, so b = 0 and v unused); check_state accepts
-#: those.
-STATE = {"x": (("N", 2), np.float64), "img": (("N", 2), np.int32),
-         "xref": (("N", 2), np.float64), "xs": (("N", 2), np.float64),
-         "ctr": ((CTR.size,), CTR.dtype), "est": ((EST.size,), EST.dtype),
-         "diameters": (("N",), np.float64), "v": (("N", 2, 3), np.float64)}
-#: the slots ctr had in older checkpoints: before friction, before the contacts'
-#: fingerprint
-_CTR_LEGACY = (5, 8)
-
-
-def _array(state: dict, key: str, n: int) -> np.ndarray:
-    shape, dtype = STATE[key]
-    want = tuple(n if s == "N" else s for s in shape)
-    if key == "v" and key not in state:
-        return np.zeros((n, 2, 3))
-    if key not in state:
-        raise ValueError(f"state lacks {key!r}: expected an array of shape {want} "
-                         f"({np.dtype(dtype).name})")
-    a = np.asarray(state[key])
-    target = np.dtype(dtype)
-    ok_kind = a.dtype.kind in ("iu" if target.kind == "i" else "fiu")
-    legacy = (key == "img" and a.shape == (n,)) or \
-        (key == "est" and a.ndim == 1 and 1 <= a.shape[0] <= EST.size) or \
-        (key == "ctr" and a.ndim == 1 and a.shape[0] in _CTR_LEGACY)
-    if (a.shape != want and not legacy) or not ok_kind:
-        raise ValueError(f"state[{key!r}] is a {a.dtype.name} array of shape {a.shape}: "
-                         f"expected shape {want} ({target.name})")
-    if target.kind == "i" and a.size:            # no silent wrap-around in the cast
-        lim = 2**_WRAP_LOG2 if key == "img" else np.iinfo(target).max
-        far = np.abs(a.astype(np.float64)) >= lim
-        if np.any(far):
-            i = int(np.argwhere(far)[0, 0])
-            raise ValueError(f"state[{key!r}] row {i} is {a[i]}: allowed range |value| < "
-                             f"{lim}")
-    return a.astype(target)
-
-
-def check_state(state: dict, n: int) -> dict[str, np.ndarray]:
-    """Validate a checkpoint for N = n disks; returns its arrays converted to the
-    kernels' dtypes and shapes (img as (N, 2), est with all its slots).  Raises
-    ValueError naming the key, what it is and what is expected."""
-    out = {k: _array(state, k, n) for k in STATE}
-    d = out["diameters"]
-    if not np.all(np.isfinite(d) & (d > 0)):
-        i = int(np.argmin(np.isfinite(d) & (d > 0)))
-        raise ValueError(f"state['diameters'] must be finite and > 0: disk {i} has {d[i]}")
-    if out["img"].ndim == 1:                      # x periods only
-        out["img"] = np.column_stack([out["img"], np.zeros(n, np.int32)])
-    est = np.zeros(EST.size)
-    est[:len(out["est"])] = out["est"]
-    out["est"] = est
-    ctr = np.zeros(CTR.size, CTR.dtype)
-    ctr[CTR.index["contact_hash"]] = -1
-    ctr[:len(out["ctr"])] = out["ctr"]
-    out["ctr"] = ctr
-    ctr = dict(zip(CTR.names, out["ctr"].tolist()))
-    if ctr["step"] < 0 or ctr["sampled"] < -1 or ctr["rebuild"] not in (0, 1) \
-            or ctr["builds"] < 0 or ctr["pairs"] < 0 or ctr["cg"] < 0 \
-            or not 0 <= ctr["cg_mark"] <= ctr["cg"] or ctr["vhist"] not in (0, 1, 2, 3) \
-            or not -1 <= ctr["contact_hash"] < CONTACT_HASH_MOD \
-            or ctr["contact_jump"] not in (0, 1):
-        raise ValueError(f"state['ctr'] = {ctr} is invalid: allowed step >= 0, sampled "
-                         ">= -1, rebuild 0 or 1, builds >= 0, pairs >= 0, "
-                         "0 <= cg_mark <= cg, vhist 0 to 3, "
-                         f"-1 <= contact_hash < {CONTACT_HASH_MOD}, contact_jump 0 or 1")
-    if not np.all(np.isfinite(out["v"])):
-        i = int(np.argwhere(~np.isfinite(out["v"]))[0, 0])
-        raise ValueError(f"state['v'] must be finite: particle {i} is {out['v'][i]}")
-    e = dict(zip(EST.names, est.tolist()))
-    if not (np.isfinite(e["skin"]) and e["skin"] >= 0 and e["pending"] in (0.0, 1.0)
-            and not np.isinf(e["energy"])):
-        raise ValueError(f"state['est'] = {e} is invalid: allowed energy finite or NaN, "
-                         "skin >= 0 (0: nominal), pending 0 or 1")
-    return out
-
-
-def check_positions(name: str, pos: np.ndarray, box) -> None:
-    """Refuse (ValueError naming the particle) a non-finite coordinate or one 2^30 box
-    lengths or more from the box, before any kernel sees it (the kernels' wrap would
-    otherwise take floor() of it)."""
-    bad = ~np.isfinite(pos)
-    if np.any(bad):
-        i = int(np.argwhere(bad)[0, 0])
-        raise ValueError(f"{name} must be finite: particle {i} is {pos[i]}")
-    far = np.abs(pos) >= 2.0**_WRAP_LOG2 * np.asarray(box, dtype=np.float64)
-    if np.any(far):
-        i = int(np.argwhere(far)[0, 0])
-        raise ValueError(f"{name} of particle {i} is {pos[i]}: allowed range |x| < "
-                         f"2^{_WRAP_LOG2} L_x and |y| < 2^{_WRAP_LOG2} L_y, box {tuple(box)}")
-
-
-# ---- samples ---------------------------------------------------------------------
-
-@dataclass
-class Samples:
-    """Measurements at sampled steps, one entry per sample (arrays of equal length).
-
-    t: time; step; max_disp: largest particle displacement since the previous sample;
-    e_pair, e_wall, e_obs: potential energy parts (total: energy); drag_x, drag_y:
-    force of the particles on the obstacle; v_x, v_y: mean particle velocity
-    (sum of forces / (N zeta)); f_max: largest |f_i|; W_xx, W_xy, W_yy: pair virial
-    sum_{i<j} r_ij,a f_ij,b (stress = -W/A; pressure (W_xx + W_yy)/(2A)); contacts:
-    number of overlapping pairs; cg_iters: the friction solve's conjugate-gradient
-    iterations per step since the previous sample (0 without friction, b = 0).
-    """
-
-    t: np.ndarray
-    step: np.ndarray
-    max_disp: np.ndarray
-    e_pair: np.ndarray
-    e_wall: np.ndarray
-    e_obs: np.ndarray
-    drag_x: np.ndarray
-    drag_y: np.ndarray
-    v_x: np.ndarray
-    v_y: np.ndarray
-    f_max: np.ndarray
-    W_xx: np.ndarray
-    W_xy: np.ndarray
-    W_yy: np.ndarray
-    contacts: np.ndarray
-    cg_iters: np.ndarray
-
-    @property
-    def energy(self) -> np.ndarray:
-        return total_energy(vars(self))
-
-    def __len__(self) -> int:
-        return len(self.t)
-
-    #: SAMPLE columns stored under another name (divided by N zeta: velocities)
-    RENAMED = {"sum_fx": "v_x", "sum_fy": "v_y"}
-
-    @classmethod
-    def from_records(cls, records: list[np.ndarray], N: int, zeta: float,
-                     dt: float) -> "Samples":
-        """From run_steps' sample columns (a list of (SAMPLE.size, k) arrays)."""
-        data = np.concatenate(records, axis=1) if records else np.zeros((SAMPLE.size, 0))
-        cols = {cls.RENAMED.get(k, k): v for k, v in zip(SAMPLE.names, data)}
-        step = cols["step"].astype(np.int64)
-        scale = 1.0 / (N * zeta)
-        cols.update(t=step * dt, step=step, v_x=cols["v_x"] * scale,
-                    v_y=cols["v_y"] * scale, contacts=cols["contacts"].astype(np.int64))
-        return cls(**cols)
-
-
-# every SAMPLE column is a Samples field (and nothing else is, but t)
-assert {f.name for f in fields(Samples)} == \
-    {"t"} | {Samples.RENAMED.get(k, k) for k in SAMPLE.names}
+# the checkpoint's arrays and the sample records, defined beside the tables they
+# read (checkpoint.py, samples.py), and part of this interface
+from .checkpoint import STATE, check_positions, check_state  # noqa: E402
+from .samples import Samples  # noqa: E402
