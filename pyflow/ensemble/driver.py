@@ -83,16 +83,9 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
         out = Path(out)
         err, cfg = _read_config(config, rank, size, extend, force)
         if rank == 0 and err is None:
-            try:                             # one writer per store, before any change
-                lock = store_lock.acquire(out)
-                finished, pend = prepare(cfg, out, force, MPI, size, extend)
-                work = work_source(cfg, out, finished)
-            except (ConfigError, store_lock.StoreLocked, store.StoreFull) as exc:
-                err = str(exc)
-            except Exception as exc:         # noqa: BLE001 - a bug: every rank must hear it
-                import traceback
-                traceback.print_exc()
-                err = f"preparing {out} failed ({type(exc).__name__}: {exc}); see above"
+            held = []                        # the lock, as soon as it is taken
+            err, finished, pend, work = _open_store(cfg, out, force, MPI, size, extend, held)
+            lock = held[0] if held else None
         if size > 1:                 # any rank's error stops every rank, rank 0 tells
             err = next((e for e in comm.allgather(err) if e is not None), None)
         if err is not None:
@@ -130,6 +123,23 @@ def run_ensemble(config: str | None, out: str, force: bool = False,
             # deadline bounds the exit
             for s, h in previous.items():
                 signal.signal(s, h)
+
+
+def _open_store(cfg, out: Path, force: bool, MPI, size: int, extend: bool, held: list):
+    """Rank 0: the store's lock (appended to held: released by the caller however this
+    ends), then the store created or checked (pyflow.ensemble.resume) and the work
+    source; (error or None, finished, pending, work)."""
+    try:                             # one writer per store, before any change
+        held.append(store_lock.acquire(out))
+        finished, pend = prepare(cfg, out, force, MPI, size, extend)
+        return None, finished, pend, work_source(cfg, out, finished)
+    except (ConfigError, store_lock.StoreLocked, store.StoreFull) as exc:
+        return str(exc), None, None, None
+    except Exception as exc:         # noqa: BLE001 - a bug: every rank must hear it
+        import traceback
+        traceback.print_exc()
+        return (f"preparing {out} failed ({type(exc).__name__}: {exc}); see above", None,
+                None, None)
 
 
 def _read_config(config, rank: int, size: int, extend: bool, force: bool):

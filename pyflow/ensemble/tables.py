@@ -101,7 +101,8 @@ class ScanTable:
     """[scan]: how the [model] lists combine."""
 
     together: list | None = key(None, "names", optional=True, allowed=(
-        "[model] list keys of one length (or a list of such groups)"), doc=(
+        "a list of [model] key names, scanned lists of one length (or a list of such "
+        "groups)"), doc=(
         "step those lists as one instead of crossing them"))
 
     def __post_init__(self):

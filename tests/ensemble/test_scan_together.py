@@ -77,8 +77,8 @@ def test_together_steps_the_lists_as_one_and_crosses_the_rest():
     ('["N", "dt"]', "'dt' is not a scanned [model] key"),
     ('["N", "phi"]', "'phi' is not a scanned [model] key"),
     ('[["N", "sigma_obs"], ["N", "f_ext"]]', "'N' is in more than one group"),
-    ('3', "[scan] together = 3: allowed a list"),
-    ('[["N", 3]]', "allowed a list of [model] key names"),
+    ('3', "[scan] together = 3 is invalid: allowed range a list of [model] key names"),
+    ('[["N", 3]]', "is invalid: allowed range a list of [model] key names"),
 ])
 def test_bad_together_is_refused_naming_the_key(together, names):
     text = PAIRED.replace('["N", "sigma_obs"]', together)
