@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import _WRAP_LOG2, CONTACT_HASH_MOD, CTR, EST
+from .kernels import CONTACT_HASH_MOD, CTR, EST, WRAP_LOG2
 
 __all__ = ["STATE", "check_state", "check_positions"]
 
@@ -42,7 +42,7 @@ def _array(state: dict, key: str, n: int) -> np.ndarray:
         raise ValueError(f"state[{key!r}] is a {a.dtype.name} array of shape {a.shape}: "
                          f"expected shape {want} ({target.name})")
     if target.kind == "i" and a.size:            # no silent wrap-around in the cast
-        lim = 2**_WRAP_LOG2 if key == "img" else np.iinfo(target).max
+        lim = 2**WRAP_LOG2 if key == "img" else np.iinfo(target).max
         far = np.abs(a.astype(np.float64)) >= lim
         if np.any(far):
             i = int(np.argwhere(far)[0, 0])
@@ -98,8 +98,8 @@ def check_positions(name: str, pos: np.ndarray, box) -> None:
     if np.any(bad):
         i = int(np.argwhere(bad)[0, 0])
         raise ValueError(f"{name} must be finite: particle {i} is {pos[i]}")
-    far = np.abs(pos) >= 2.0**_WRAP_LOG2 * np.asarray(box, dtype=np.float64)
+    far = np.abs(pos) >= 2.0**WRAP_LOG2 * np.asarray(box, dtype=np.float64)
     if np.any(far):
         i = int(np.argwhere(far)[0, 0])
         raise ValueError(f"{name} of particle {i} is {pos[i]}: allowed range |x| < "
-                         f"2^{_WRAP_LOG2} L_x and |y| < 2^{_WRAP_LOG2} L_y, box {tuple(box)}")
+                         f"2^{WRAP_LOG2} L_x and |y| < 2^{WRAP_LOG2} L_y, box {tuple(box)}")

@@ -30,7 +30,7 @@ from .. import _kernels
 
 __all__ = ["Status", "SimulationError", "status_error", "Layout", "Packed", "PairList",
            "MEAS", "SAMPLE", "SAMPLE_COLUMNS", "CTR", "CONTACT_HASH_MOD", "EST", "MON",
-           "MODEL", "SWITCHES",
+           "MODEL", "SWITCHES", "WRAP_LOG2",
            "STATE", "Samples", "check_layout", "python_constants", "kernel_constants",
            "check_state", "check_positions", "cells", "forces", "friction", "integrate"]
 
@@ -40,9 +40,9 @@ integrate = _kernels.pyflow_integrate    # run_steps
 friction = _kernels.pyflow_friction      # friction_velocities, extrapolate; sweep_order_ranks,
 #                                          rows_of_contacts (tests)
 
-#: coordinates 2^_WRAP_LOG2 box lengths or more from the box are refused (Status.RANGE):
+#: coordinates 2^WRAP_LOG2 box lengths or more from the box are refused (Status.RANGE):
 #: their period count would overflow the kernels' default integers
-_WRAP_LOG2 = 30
+WRAP_LOG2 = 30
 
 
 class Status(IntEnum):
@@ -73,7 +73,7 @@ class Status(IntEnum):
                        "between two samples (an instability)")
     METHOD = 11, "boundary_substep needs method = 'euler'"
     LAYOUT = 12, "internal: a packed array has the wrong size for the kernels"
-    RANGE = 13, (f"a position is 2^{_WRAP_LOG2} or more box lengths from the box (its "
+    RANGE = 13, (f"a position is 2^{WRAP_LOG2} or more box lengths from the box (its "
                  "period count would overflow)")
     CG = 14, ("the friction solve (conjugate gradients for (zeta I + b L) v = F) did not "
               "reach cg_tol within cg_maxiter iterations: raise cg_maxiter or cg_tol, or "
@@ -251,7 +251,7 @@ def python_constants() -> dict[str, tuple[int, str]]:
                     for k, i in lay.index.items()})
         out[size] = (lay.size, f"{lay.name} size")
     out.update({k: (SAMPLE.index[v] + 1, f"sample.{v}") for k, v in _SAMPLE_ROWS.items()})
-    out.update(nsq=(SAMPLE.size, "sample size"), wrap_log2=(_WRAP_LOG2, "_WRAP_LOG2"),
+    out.update(nsq=(SAMPLE.size, "sample size"), wrap_log2=(WRAP_LOG2, "WRAP_LOG2"),
                hash_mod=(CONTACT_HASH_MOD, "CONTACT_HASH_MOD"))
     return out
 

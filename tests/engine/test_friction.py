@@ -865,6 +865,7 @@ def test_the_start_is_the_polynomial_through_the_history():
                           np.zeros((n, 2)))
 
 
+@pytest.mark.slow
 def test_quick_facts_that_hold_whatever_the_dissipation(b_scan):
     """The --quick facts of the friction study (runs/results_friction.toml at CI size):
     far below the threshold every run arrests and far above every run flows, with and

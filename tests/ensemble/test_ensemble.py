@@ -451,6 +451,7 @@ def _rank_pid(launcher_pid: int, rank: int) -> int | None:
     return None
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_one_rank_lost_ends_the_job_and_the_resume_names_its_task(long_reference):
     """SIGKILL to rank 1 alone (not the group) while it holds a task: the job ends
@@ -539,6 +540,7 @@ def test_a_hanging_mpi_finalize_cannot_keep_the_process_alive():
     assert finalize_within(lambda: None, 0, 1.0) == 0
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_a_rank_held_before_the_final_barrier_cannot_keep_the_job_alive(tmp_path):
     """The final barrier under the exit deadline: rank 0 stands for a rank that never

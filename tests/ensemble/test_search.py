@@ -312,6 +312,7 @@ def test_one_and_two_ranks_search_the_same_drives_bit_for_bit(searched):
     assert "idle" in r2.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_the_record_is_the_replay_of_the_stored_verdicts(searched):
     """The stored decisions against a replay of the rule (LineSearch) from the verdicts
@@ -363,6 +364,7 @@ def _counts_by_hand(path, line_phi):
     return f, [by[x][0] for x in f], [by[x][1] for x in f]
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_summary_of_a_searched_store(searched):
     d, _, _ = searched
@@ -403,6 +405,7 @@ def test_summary_of_a_searched_store(searched):
 @pytest.mark.parametrize("figure", ["flow-fraction", "drag", "drag-velocity", "displacement",
                                     "d2min", "neighbor-change", "nonaffine", "energy",
                                     "anisotropy"])
+@pytest.mark.slow
 def test_figures_take_a_searched_store(searched, figure, tmp_path):
     from pyflow.plot import render
     from pyflow.plot.ensemble_figs import store_lines
@@ -524,6 +527,7 @@ def test_a_screened_search_is_bit_for_bit_on_one_and_two_ranks_and_after_a_kill(
     assert _record(tmp_path / "kill.h5") == rec
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_a_searched_store_cannot_be_extended(searched, tmp_path):
     d, _, _ = searched
@@ -532,6 +536,7 @@ def test_a_searched_store_cannot_be_extended(searched, tmp_path):
     assert r.returncode == 2 and "--extend with [search]" in r.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_a_changed_search_on_an_existing_store_is_refused(searched):
     d, _, _ = searched
@@ -624,6 +629,7 @@ def test_a_search_over_a_method_scan_has_a_line_per_method(tmp_path):
         assert e[0].cell // 5 == 0 and h[0].cell // 5 == 1
 
 
+@pytest.mark.slow
 @pytest.mark.mpi
 def test_search_cost_agrees_with_the_summary(searched):
     """The cost study's numbers are the summary's (one definition each)."""

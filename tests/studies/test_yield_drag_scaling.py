@@ -65,6 +65,7 @@ def test_rows_agree_with_the_summary_and_the_store(paired):
         assert r["runs"] == len(mine) and r["t_max"] == 10000.0
 
 
+@pytest.mark.slow
 def test_travel_is_the_mean_displacement_of_the_unwrapped_positions(paired):
     """travel() integrates the sampled mean v_x; by hand: the final positions unwrapped
     with their image counts, minus the positions at t = 100 (past the start's
@@ -91,6 +92,7 @@ def test_travel_is_the_mean_displacement_of_the_unwrapped_positions(paired):
     assert checked >= 4
 
 
+@pytest.mark.slow
 def test_the_command_prints_the_table_the_json_and_draws(paired, tmp_path, capsys):
     assert yds.main([str(paired), "--figure", str(tmp_path / "f.png")]) == 0
     out = capsys.readouterr().out
