@@ -113,7 +113,8 @@ def test_layering_only_the_store_knows_hdf5_and_no_private_imports():
 
 @pytest.mark.parametrize("key, values, shown", [
     ("scene", '["paper", "seed_code"]', ("scene = paper", "scene = seed-code")),
-    ("walls", "[true, false]", ("walls = true", "walls = false"))])
+    pytest.param("walls", "[true, false]", ("walls = true", "walls = false"),
+                 marks=pytest.mark.slow)])
 def test_scan_over_strings_and_booleans_summarises(tmp_path, key, values, shown):
     """A scan over scene (strings) or a boolean, with f_ext, prints the values
     as written; the closing summary and `summary` do not crash."""

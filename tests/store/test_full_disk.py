@@ -56,7 +56,9 @@ def _leave(m, room: int) -> None:
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("where,np_", [("task file", 1), ("checkpoint", 2), ("index", 1)])
+@pytest.mark.parametrize("where,np_", [("task file", 1),
+                                      pytest.param("checkpoint", 2, marks=pytest.mark.slow),
+                                      pytest.param("index", 1, marks=pytest.mark.slow)])
 def test_a_full_disk_stops_cleanly_and_the_rerun_completes_bit_for_bit(reference, tmpfs,
                                                                        where, np_):
     name = "ckpt" if where == "checkpoint" else "plain"

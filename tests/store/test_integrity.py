@@ -57,7 +57,8 @@ def test_every_array_is_checksummed_and_a_fresh_store_checks_clean(tiny):
 
 
 @pytest.mark.mpi
-@pytest.mark.parametrize("damage", ["truncated", "flipped", "attribute"])
+@pytest.mark.parametrize("damage", ["truncated", pytest.param("flipped", marks=pytest.mark.slow),
+                                    pytest.param("attribute", marks=pytest.mark.slow)])
 def test_a_damaged_task_file_is_named_checked_and_recomputed(tiny, damage):
     d, ref = tiny
     out = _copy(d, f"{damage}.h5")
