@@ -9,7 +9,8 @@ Each run starts 2 ranks of a probe (no pyflow code: mpi4py alone): rank 1 sends 
 a small message (eager) that rank 0 never receives ('unmatched'), or receives
 ('drained': the control), both pass a barrier and call MPI_Finalize, then print
 'finalized'.  Under srun the probe runs in a one-node SLURM (tests/slurm_local.py) as a
-batch job; a run "hangs" when it is still running `grace` seconds after both ranks
+batch job, under plain srun --mpi=pmi2 (as the batch round's script) and with
+--kill-on-bad-exit=1 (as runs/slurm_ensemble.sh now); a run "hangs" when it is still running `grace` seconds after both ranks
 passed the barrier (the ranks' stacks are then dumped with py-spy and the job
 cancelled).  Prints one line per run and the counts per launcher and mode.
 """
@@ -57,11 +58,15 @@ def _dump(pattern: str, out: Path) -> None:
     out.write_text("\n".join(text))
 
 
-def srun_run(cluster, d: Path, i: int, mode: str, grace: float) -> dict:
-    log = d / f"srun-{mode}-{i}.log"
-    script = d / f"job-{mode}-{i}.sh"
-    script.write_text(f"#!/bin/bash\nsrun --mpi=pmi2 -n 2 {VENV / 'bin' / 'python'} -u "
-                      f"{d / 'probe.py'} {mode} probe-{mode}-{i}\n")
+def srun_run(cluster, d: Path, i: int, mode: str, grace: float, kill: bool = False) -> dict:
+    """kill: srun --kill-on-bad-exit=1 (runs/slurm_ensemble.sh's since the faults round;
+    the batch round's script had no such option)."""
+    tag = f"{mode}{'-kill' if kill else ''}-{i}"
+    log = d / f"srun-{tag}.log"
+    script = d / f"job-{tag}.sh"
+    script.write_text(f"#!/bin/bash\nsrun --mpi=pmi2{' --kill-on-bad-exit=1' if kill else ''} "
+                      f"-n 2 {VENV / 'bin' / 'python'} -u {d / 'probe.py'} {mode} "
+                      f"probe-{tag}\n")
     r = subprocess.run(["sbatch", "--parsable", "--ntasks=2", "--time=5", f"--output={log}",
                         str(script)], cwd=d, env=cluster.env, capture_output=True, text=True,
                        timeout=60)
@@ -79,11 +84,12 @@ def srun_run(cluster, d: Path, i: int, mode: str, grace: float) -> dict:
             passed_at = time.time()
         if passed_at is not None and time.time() - passed_at > grace:
             hung = True
-            _dump(f"probe-{mode}-{i}", d / f"hang-srun-{mode}-{i}.txt")
+            _dump(f"probe-{tag}", d / f"hang-srun-{tag}.txt")
             cluster.run("scancel", jid, check=False)
         time.sleep(0.2)
     text = log.read_text(errors="replace") if log.exists() else ""
-    return {"launcher": "srun", "mode": mode, "run": i, "job": jid, "state": state,
+    return {"launcher": "srun --kill-on-bad-exit=1" if kill else "srun", "mode": mode,
+            "run": i, "job": jid, "state": state,
             "exit": info.get("ExitCode"), "seconds": round(time.time() - t0, 1),
             "hung": hung, "finalized": text.count("finalized"),
             "unmatched_error": "unmatched message" in text}
@@ -126,18 +132,20 @@ def main(argv=None) -> int:
     cluster = slurm_local.LocalSlurm(cpus=2).start()
     try:
         for i in range(a.runs):
-            for mode in ("unmatched", "drained"):
-                rows.append(srun_run(cluster, d, i, mode, a.grace))
+            for mode, kill in (("unmatched", False), ("drained", False), ("unmatched", True)):
+                rows.append(srun_run(cluster, d, i, mode, a.grace, kill))
                 print(json.dumps(rows[-1]), flush=True)
     finally:
         cluster.stop()
-    for launcher in ("mpirun", "srun"):
-        for mode in ("unmatched", "drained"):
-            rs = [r for r in rows if (r["launcher"], r["mode"]) == (launcher, mode)]
+    for launcher, mode in (("mpirun", "unmatched"), ("mpirun", "drained"), ("srun", "unmatched"),
+                           ("srun", "drained"), ("srun --kill-on-bad-exit=1", "unmatched")):
+        rs = [r for r in rows if (r["launcher"], r["mode"]) == (launcher, mode)]
+        if rs:
             print(f"{launcher} {mode}: {len(rs)} runs, {sum(r['hung'] for r in rs)} hung, "
                   f"{sum(r['unmatched_error'] for r in rs)} said 'unmatched message', "
                   f"{sum(r['finalized'] == 2 for r in rs)} with both ranks finalized, exit "
-                  f"codes {sorted({str(r['exit']) for r in rs})}")
+                  f"codes {sorted({str(r['exit']) for r in rs})}, longest "
+                  f"{max(r['seconds'] for r in rs):.1f} s")
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=1))
     return 0

@@ -323,6 +323,60 @@ def test_chain_stops_when_a_job_finishes_no_task(cluster, chain_reference, tmp_p
 
 # ---- PBS: the same logic with qsub's environment faked ----------------------------------
 
+# the ranks' interpreter for the next test: `-m pyflow.ensemble` as the command line runs
+# it, but rank 1 sends rank 0 one message nobody reads just before the final barrier
+# (what a late request or a stop's last message leaves); everything else runs as is
+LEFT_MESSAGE = """#!{py}
+import os
+import sys
+args = sys.argv[1:]
+if args[:2] == ["-m", "pyflow.ensemble"] and args[2:3] not in (["summary"], ["tasks"],
+                                                               ["check"]):
+    from pyflow import _threads
+    from pyflow.ensemble import driver
+    world = driver.mpi_world
+
+    class LeftMessage:
+        def __init__(self, comm):
+            self._comm = comm
+
+        def __getattr__(self, name):
+            return getattr(self._comm, name)
+
+        def Barrier(self):
+            if self._comm.Get_rank() == 1:
+                self._comm.send("left unread", dest=0, tag=99)
+            self._comm.Barrier()
+
+    def mpi_world():
+        comm, MPI = world()
+        return (LeftMessage(comm) if MPI is not None else comm), MPI
+    driver.mpi_world = mpi_world
+    sys.exit(driver.main(args[2:]))
+os.execv("{py}", ["{py}"] + args)
+"""
+
+
+@pytest.mark.mpi
+def test_a_message_left_unread_at_the_end_cannot_hang_the_job(cluster, reference, tmp_path):
+    """An unmatched message at MPI_Finalize makes MPICH's Finalize fail on the rank that
+    holds it, and under srun --mpi=pmi2 the other rank then waits in Finalize for good
+    (tools/unmatched_finalize.py: 5 hangs in 5 without the script's --kill-on-bad-exit).
+    The run drops such messages after its final barrier: the job completes, exit 0,
+    with the store of an uninterrupted run."""
+    venv = tmp_path / "venv"
+    (venv / "bin").mkdir(parents=True)
+    py = venv / "bin" / "python"
+    py.write_text(LEFT_MESSAGE.format(py=VENV / "bin" / "python"))
+    py.chmod(0o755)
+    jid = submit(cluster, tmp_path, "left.h5", "--ntasks=2", "--time=10", VENV=venv)
+    info = wait_end(cluster, tmp_path, jid, timeout=240)
+    text = job_log(tmp_path, jid)
+    assert info["JobState"] == "COMPLETED" and info["ExitCode"] == "0:0", text
+    assert "the study is complete" in text and "unmatched message" not in text, text
+    assert_same_store(reference, tmp_path / "left.h5")
+
+
 def test_scripts_parse():
     for script in (SLURM_SCRIPT, PBS_SCRIPT):
         r = subprocess.run(["bash", "-n", str(script)], capture_output=True, text=True)
