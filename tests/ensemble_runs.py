@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from pyflow import store
+from pyflow.studies.fault_storm import CONFIG as FAULT_STORM_CONFIG
 
 BIN = Path(sys.executable).parent
 MPIRUN = str(BIN / "mpirun")
@@ -32,23 +33,9 @@ checkpoint_every = 100.0
 window = 50.0
 """
 
-# long enough to be interrupted in flight: 6 tasks of 2e5 steps each
-LONG = """
-[model]
-N = 80
-phi = 1.2
-sigma_obs = 3.0
-f_ext = [3e-3, 1e-2]
-[run]
-realizations = 3
-t_max = 20000.0
-seed = 5
-energy_every = 10.0
-snapshot_every = 5000.0
-checkpoint_every = 1000.0
-[arrest]
-window = 500.0
-"""
+# long enough to be interrupted in flight: 6 tasks of 2e5 steps each (the fault storm's
+# study, one definition)
+LONG = FAULT_STORM_CONFIG
 
 
 def run_cli(args, np_=None, cwd=None, **kw):
