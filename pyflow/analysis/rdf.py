@@ -18,6 +18,19 @@ __all__ = ["rdf", "first_minimum", "neighbour_distance"]
 
 
 # A little over 60 lines: the Geometry/keyword resolution sits beside the estimator.
+def _boundaries(box, w, sigma_obs) -> tuple[float, float]:
+    """(w, sigma_obs): a Geometry's, or those given beside a plain (L_x, L_y) box."""
+    if hasattr(box, "box"):
+        if w is not None or sigma_obs is not None:
+            raise ValueError("rdf: give w and sigma_obs only with a plain (L_x, L_y) box; "
+                             "a Geometry carries them")
+        return box.w, box.sigma_obs
+    if w is None or sigma_obs is None:
+        raise ValueError("rdf needs the walls and the obstacle: pass a Geometry "
+                         "(TaskRecord.geometry) or w= and sigma_obs= (0 for none)")
+    return w, sigma_obs
+
+
 def rdf(r, box, r_max: float = 3.0, bin_width: float = 0.02, *, w: float | None = None,
         sigma_obs: float | None = None, diameters=None, scaled: bool = False,
         periodic_y: bool = False):
@@ -26,15 +39,7 @@ def rdf(r, box, r_max: float = 3.0, bin_width: float = 0.02, *, w: float | None 
 
     box: a Geometry record (pyflow.engine.geometry: walls, obstacle force diameter and
     periodicity from the run), or (L_x, L_y) with w and sigma_obs given explicitly."""
-    geo = box if hasattr(box, "box") else None
-    if geo is not None:
-        if w is not None or sigma_obs is not None:
-            raise ValueError("rdf: give w and sigma_obs only with a plain (L_x, L_y) box; "
-                             "a Geometry carries them")
-        w, sigma_obs = geo.w, geo.sigma_obs
-    elif w is None or sigma_obs is None:
-        raise ValueError("rdf needs the walls and the obstacle: pass a Geometry "
-                         "(TaskRecord.geometry) or w= and sigma_obs= (0 for none)")
+    w, sigma_obs = _boundaries(box, w, sigma_obs)
     box, periodic_y = resolve(box, periodic_y)
     r = as_positions(r)
     L_x, L_y = as_box(box)

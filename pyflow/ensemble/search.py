@@ -180,6 +180,14 @@ def decide(spec: SearchSpec, done: list[tuple[Probe, int, int]]) -> Decision:
         return Decision(n_done, m, low, high, None, "converged")
     if n_done >= spec.max_drives:
         return Decision(n_done, m, low, high, None, "budget")
+    return Decision(n_done, m, low, high, probe(spec.index(_next_x(spec, idx, k, n, m, low,
+                                                                   high))))
+
+
+def _next_x(spec: SearchSpec, idx, k, n, m, low, high) -> float:
+    """log10 of the next drive: a clean step's midpoint (every run arrested below a
+    gap, every run flowing above it), else halfway from f_c to the wider side of its
+    interval (the bracket's end where the interval is open)."""
     lx = math.log10
     xm = lx(m)
     xl = lx(spec.f_lo) if math.isnan(low) else lx(low)
@@ -190,12 +198,10 @@ def decide(spec: SearchSpec, done: list[tuple[Probe, int, int]]) -> Decision:
         if np.all(ka[:a + 1] == 0) and np.all(ka[a + 1:] == kn[a + 1:]):
             step = (idx[a], idx[a + 1])
     if step is not None:
-        x = 0.5 * (lx(spec.drive(step[0])) + lx(spec.drive(step[1])))
-    elif xm - xl >= xh - xm:
-        x = 0.5 * (xl + xm)
-    else:
-        x = 0.5 * (xm + xh)
-    return Decision(n_done, m, low, high, probe(spec.index(x)))
+        return 0.5 * (lx(spec.drive(step[0])) + lx(spec.drive(step[1])))
+    if xm - xl >= xh - xm:
+        return 0.5 * (xl + xm)
+    return 0.5 * (xm + xh)
 
 
 def _is_top_up(spec: SearchSpec, done: list, j: int) -> bool:

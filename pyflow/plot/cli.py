@@ -55,6 +55,41 @@ def _movie(ap, a) -> int:
 
 
 def main(argv=None) -> int:
+    ap = _parser()
+    a = ap.parse_intermixed_args(argv)
+    if a.list:
+        _print_list()
+        return 0
+    if a.figure == "movie":
+        return _movie(ap, a)
+    if a.dpi is None:
+        a.dpi = 150.0
+    if not (a.figure and a.store and a.output):
+        ap.error("FIGURE STORE.h5 -o OUT.png|pdf are required (or --list)")
+    try:
+        out = render(a.figure, a.store, a.output, task=a.task, t0=a.t0, lag=a.lag,
+                     scale=a.scale, r_cut=a.r_cut, dr=a.dr,
+                     lags=tuple(a.lags) if a.lags else None, title=a.title,
+                     labels=tuple(x.strip() for x in a.labels.split(",")) if a.labels
+                     else None,
+                     select=parse_select(a.select), pool=a.pool, dpi=a.dpi,
+                     cell=a.cell, spacing=a.spacing)
+    except (PlotError, ValueError) as exc:      # data or options out of range
+        print(f"pyflow.plot: error: {exc}", file=sys.stderr)
+        return 2
+    print(out)
+    return 0
+
+
+def _print_list() -> None:
+    for k, fn in FIGURES.items():         # the docstring's first paragraph, whole
+        first = " ".join(fn.__doc__.strip().split("\n\n")[0].split())
+        print(f"{k:16s} {first}")
+    print(f"{'movie':16s} A movie of one task from its snapshots: movie STORE.h5 TASK "
+          "-o OUT.mp4|OUT.gif [--color speed|d2min|neighbor-change] [--fps F] [--every n]")
+
+
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m pyflow.plot", description=sys.modules["pyflow.plot"].__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("figure", nargs="?", help="figure name (--list)")
@@ -89,31 +124,5 @@ def main(argv=None) -> int:
     ap.add_argument("--fps", type=float, default=25.0, help="movie: frames a second (25)")
     ap.add_argument("--every", type=int, default=1, help="movie: every n-th snapshot (1)")
     ap.add_argument("--quiet", action="store_true", help="movie: no progress bar")
-    a = ap.parse_intermixed_args(argv)
-    if a.list:
-        for k, fn in FIGURES.items():         # the docstring's first paragraph, whole
-            first = " ".join(fn.__doc__.strip().split("\n\n")[0].split())
-            print(f"{k:16s} {first}")
-        print(f"{'movie':16s} A movie of one task from its snapshots: movie STORE.h5 TASK "
-              "-o OUT.mp4|OUT.gif [--color speed|d2min|neighbor-change] [--fps F] [--every n]")
-        return 0
-    if a.figure == "movie":
-        return _movie(ap, a)
-    if a.dpi is None:
-        a.dpi = 150.0
-    if not (a.figure and a.store and a.output):
-        ap.error("FIGURE STORE.h5 -o OUT.png|pdf are required (or --list)")
-    try:
-        out = render(a.figure, a.store, a.output, task=a.task, t0=a.t0, lag=a.lag,
-                     scale=a.scale, r_cut=a.r_cut, dr=a.dr,
-                     lags=tuple(a.lags) if a.lags else None, title=a.title,
-                     labels=tuple(x.strip() for x in a.labels.split(",")) if a.labels
-                     else None,
-                     select=parse_select(a.select), pool=a.pool, dpi=a.dpi,
-                     cell=a.cell, spacing=a.spacing)
-    except (PlotError, ValueError) as exc:      # data or options out of range
-        print(f"pyflow.plot: error: {exc}", file=sys.stderr)
-        return 2
-    print(out)
-    return 0
+    return ap
 
