@@ -1,4 +1,6 @@
-"""Shared test fixtures: stores made once per session by the real command line."""
+"""Shared test fixtures: stores made once per session by the real command line (the
+configs they are made from: the builders of tests/configs.py; the end-to-end helpers:
+tests/ensemble_runs.py)."""
 import hashlib
 import subprocess
 import sys

@@ -29,11 +29,8 @@ SCAN = tables(model={"N": 120, "f_ext": [1e-5, 3e-3]},
 
 
 @pytest.fixture(scope="module")
-def scan(tmp_path_factory):
-    d = tmp_path_factory.mktemp("post")
-    (d / "s.toml").write_text(config(SCAN))
-    assert run_ensemble(str(d / "s.toml"), str(d / "s.h5"), quiet=True) == 0
-    return d / "s.h5"
+def scan(ensemble_store):
+    return ensemble_store(config(SCAN))
 
 
 def _by_hand(path):

@@ -209,14 +209,13 @@ ARREST_CFG = tables(model={"phi": 1.4, "f_ext": [1e-4, 1e-1]},
 
 
 @pytest.fixture(scope="module")
-def arrested_first(tmp_path_factory):
+def arrested_first(ensemble_store):
     """A store whose first task (lowest drive) arrests and whose second flows."""
-    d = tmp_path_factory.mktemp("arr")
-    make(d, "a", config(ARREST_CFG))
-    with store.open(d / "a.h5") as ens:
+    path = ensemble_store(config(ARREST_CFG))
+    with store.open(path) as ens:
         assert ens["c0000_r0000"].status == "arrested"
         assert ens["c0001_r0000"].status == "flowing"
-    return d / "a.h5"
+    return path
 
 
 @pytest.mark.parametrize("figure", ["displacement", "d2min", "neighbor-change", "nonaffine"])
