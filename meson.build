@@ -30,13 +30,13 @@ kernel_sources = files('fortran/layout.f90', 'fortran/cells.f90', 'fortran/force
                        'fortran/friction.f90', 'fortran/integrate.f90')
 
 # Python sees only the entry points pyflow/engine/kernels.py calls (and
-# sweep_order_ranks and rows_of_contacts, for the tests); their sizes and
+# sweep_order_ranks, rows_of_contacts and list_reach, for the tests); their sizes and
 # scratch arrays are hidden by the !f2py lines beside each declaration.  The modules'
 # public parameters (fortran/layout.f90's constants) are attributes of the modules,
 # whatever the list.
 kernel_entry_points = ['wrap_x', 'build_list', 'sample_state',
                        'friction_velocities', 'extrapolate', 'sweep_order_ranks',
-                       'rows_of_contacts', 'run_steps']
+                       'rows_of_contacts', 'list_reach', 'run_steps']
 
 # the kernels take their kinds from iso_fortran_env: fortran/.f2py_f2cmap gives f2py
 # their C types, and fortran/f2py_wrap.py runs f2py and adds the use statement its

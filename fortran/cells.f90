@@ -18,7 +18,7 @@ module pyflow_cells
     w_pery, w_pairy, nest, e_skin
   implicit none
   private
-  public :: wrap_x, build_list, boundary_list, skin_in_force, y_images
+  public :: wrap_x, build_list, boundary_list, skin_in_force, y_images, list_reach
 
 contains
 
@@ -346,6 +346,37 @@ contains
     skin_in_force = prm(p_skin)
     if (est(e_skin) > 0.0_real64) skin_in_force = est(e_skin)
   end function skin_in_force
+
+  ! How far back in the disks' order the list's pairs reach, for pyflow_integrate's
+  ! fused move: every pair k with pj(k) < pi(k) has pi(k) - pj(k) <= back or
+  ! pj(k) <= head.  The pairs reaching back more than n/2 go to head (across the x
+  ! seam of a storage in cell order: the first columns' disks, paired with the
+  ! last's), the others set back (a few columns of disks in cell order).  When pi
+  ! does not ascend through the list (build_list's order) there is no such bound:
+  ! back = n, head = 0.  Branch-free passes.
+  pure subroutine list_reach(n, npmax, np, pi, pj, back, head)
+    integer, intent(in) :: n, npmax, np, pi(npmax), pj(npmax)
+    integer, intent(out) :: back, head
+!f2py integer intent(hide), depend(pi) :: npmax = len(pi)
+    integer :: k, d, fall
+    logical :: far
+    back = 0
+    head = 0
+    fall = 0
+    do k = 1, np
+      d = pi(k) - pj(k)
+      far = d > n / 2
+      back = max(back, merge(0, d, far))
+      head = max(head, merge(pj(k), 0, far))
+    end do
+    do k = 2, np
+      fall = max(fall, pi(k - 1) - pi(k))
+    end do
+    if (fall > 0) then
+      back = n
+      head = 0
+    end if
+  end subroutine list_reach
 
   ! 1 if the list holds the pairs' y images: the bulk box (periodic in y), or walls
   ! with pairs interacting through the y boundary all the same (sw(w_pairy), the

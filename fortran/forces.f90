@@ -15,9 +15,17 @@ module pyflow_forces
     m_w_xx, m_w_xy, m_w_yy, m_contacts, nprm, p_lx, p_ly, p_w, p_sigma_obs, p_kw, &
     p_alpha, p_eps, p_f_ext, p_zeta, p_dt, nsw, w_mode, w_walls, w_obstacle, w_pery, &
     w_split
+  use pyflow_cells, only: y_images
   implicit none
   private
-  public :: compute_forces, sample_state, boundary_substep
+  public :: compute_forces, sample_state, boundary_substep, pair_block, scatter_block, nblk
+  ! the pairs by blocks of nblk: a block's pair forces wk (4 KB) stay in L1 between
+  ! the two passes, where a work array over the whole list was written and read back
+  ! (2.8 MB at N = 57,600: callgrind's model of a 2 MB L2 counts half the misses); 256
+  ! took fewer instructions than 64 (the vector loops' set-up per block)
+  integer, parameter :: nblk = 256
+  ! rho = 0 only for coincident particles
+  real(real64), parameter :: tiny_rho = 1.0e-150_real64
   ! meas(nmeas) (slots m_* of pyflow_layout), filled only when measure /= 0: the
   ! energies e_pair, e_wall, e_obs; the drag (force on the obstacle); sum f; max |f_i|;
   ! the pair virial W_xx, W_xy, W_yy; the number of contacts (pairs r < s_ij)
@@ -30,11 +38,14 @@ contains
   ! 0 general alpha > 1.  walls, obstacle: 0 leaves that term out (a scene without it,
   ! or the pair step under the sub-step).  pery /= 0: periodic in y as well (the bulk
   ! box; shy holds the pairs' y offsets).  ysh = 0: the list has no y offsets (built
-  ! without y images: every shy is zero), and shy is not read
-  ! (1.4 MB a step fewer at N = 57,600; dy + 0 changes no bit of a force).
-  ! fw(2, n): the forces, summed with their two components side by side; tof /= 0
-  ! copies them into f(n, 2) at the end (needed with measure /= 0), else f is not
-  ! touched (run_steps' plain Euler step reads fw).
+  ! without y images: every shy is zero), and shy is not read (1.4 MB a step fewer
+  ! at N = 57,600); the Hertz and harmonic pairs then go two by two (one division
+  ! for both), so ysh must be the list's (pyflow_cells y_images) in every caller,
+  ! for the same bits.
+  ! fw(2, 0:n): the forces, summed with their two components side by side (column
+  ! 0 unused: with it, the scatter's address of disk i is 16 i, one instruction
+  ! fewer an access); tof /= 0 copies them into f(n, 2) at the end (needed with
+  ! measure /= 0), else f is not touched (run_steps' plain Euler step reads fw).
   ! init = 0: fw holds (f_ext, 0) already on entry (run_steps' Euler move leaves it
   ! so: one pass over the forces fewer, 4% of their time at N = 57,600); 1: set here.
   ! nb, bnd: the disks the wall and obstacle terms visit (pyflow_cells boundary_list:
@@ -59,27 +70,20 @@ contains
     real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax)
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(real64), intent(in) :: prm(nprm)
-    real(real64), intent(inout) :: fw(2, n), f(n, 2)
+    real(real64), intent(inout) :: fw(2, 0:n), f(n, 2)
     real(real64), intent(out) :: meas(nmeas)
     integer, intent(out) :: status, bad
     logical(1), intent(in) :: was(*)
     logical(1), intent(inout) :: flag(*)
     integer, intent(inout) :: kc(*)
     integer, intent(out) :: nchg
-    ! the pairs by blocks of nblk: a block's pair forces wk (4 KB) stay in L1 between
-    ! the two passes, where a work array over the whole list was written and read
-    ! back (2.8 MB at N = 57,600: callgrind's model of a 2 MB L2 counts half the
-    ! misses); 256 took fewer instructions than 64 (the vector loops' set-up per block)
-    integer, parameter :: nblk = 256
-    real(real64) :: wk(nblk, 2)
+    real(real64) :: wk(2, nblk)
     logical(1) :: c
     integer :: i, j, k, k0, m, nv
-    real(real64) :: dx, dy, u, fr, fx, fy, is2, rho, am1, fm2, a1, a2, w1, w2
+    real(real64) :: fx, fy, am1, fm2, a1, a2, w1, w2
     real(real64) :: e_wall, e_obs, dragx, dragy, ytop, rad, gap, yi, pm(5)
     real(real64) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
     integer :: hit, mode, walls, obstacle, pery
-    ! rho = 0 only for coincident particles
-    real(real64), parameter :: tiny_rho = 1.0e-150_real64
 
     lx = prm(p_lx)
     ly = prm(p_ly)
@@ -157,81 +161,21 @@ contains
     nchg = 0
     do k0 = 1, npairs, nblk
       m = min(npairs, k0 + nblk - 1)
-      select case (mode)
-      case (1)                               ! Hertz: u^(3/2) = u sqrt(u), no pow
-        do k = k0, m
-          i = pi(k)
-          j = pj(k)
-          dx = x(i, 1) - x(j, 1) + shx(k)
-          dy = x(i, 2) - x(j, 2)
-          if (ysh /= 0) dy = dy + shy(k)
-          is2 = ivs(k) * ivs(k)
-          rho = sqrt((dx * dx + dy * dy) * is2)
-          u = max(0.0_real64, 1.0_real64 - rho)
-          fr = eps * is2 * u * sqrt(u) / max(rho, tiny_rho)
-          wk(k - k0 + 1, 1) = fr * dx
-          wk(k - k0 + 1, 2) = fr * dy
-        end do
-      case (2)                               ! harmonic: u^1
-        do k = k0, m
-          i = pi(k)
-          j = pj(k)
-          dx = x(i, 1) - x(j, 1) + shx(k)
-          dy = x(i, 2) - x(j, 2)
-          if (ysh /= 0) dy = dy + shy(k)
-          is2 = ivs(k) * ivs(k)
-          rho = sqrt((dx * dx + dy * dy) * is2)
-          u = max(0.0_real64, 1.0_real64 - rho)
-          fr = eps * is2 * u / max(rho, tiny_rho)
-          wk(k - k0 + 1, 1) = fr * dx
-          wk(k - k0 + 1, 2) = fr * dy
-        end do
-      case default                           ! general alpha > 1
-        do k = k0, m
-          i = pi(k)
-          j = pj(k)
-          dx = x(i, 1) - x(j, 1) + shx(k)
-          dy = x(i, 2) - x(j, 2)
-          if (ysh /= 0) dy = dy + shy(k)
-          is2 = ivs(k) * ivs(k)
-          rho = sqrt((dx * dx + dy * dy) * is2)
-          u = max(0.0_real64, 1.0_real64 - rho)
-          fr = eps * is2 * u**am1 / max(rho, tiny_rho)
-          wk(k - k0 + 1, 1) = fr * dx
-          wk(k - k0 + 1, 2) = fr * dy
-        end do
-      end select
-      ! scatter: two 16-byte read-modify-writes per pair, fw's components side by
-      ! side (four 8-byte ones into f(n, 2) before: 2.6 against 3.7 us at N = 900 in
-      ! a loop of its own; one line per disk at large N); summing the i part in
-      ! registers measured 7% faster at N = 900 but 25% slower at N = 57600
-      ! (docs/benchmarks.md)
+      call pair_block(n, x, npmax, k0, m, pi, pj, shx, shy, ivs, eps, am1, mode, ysh, wk)
+      ! scatter (scatter_block; with the contact flags, the same adds in a loop here)
       if (flags == 0) then
-        do k = k0, m
-          i = pi(k)
-          j = pj(k)
-          w1 = wk(k - k0 + 1, 1)
-          w2 = wk(k - k0 + 1, 2)
-          a1 = fw(1, i) + w1                 ! (loads before stores: one vector each)
-          a2 = fw(2, i) + w2
-          fw(1, i) = a1
-          fw(2, i) = a2
-          a1 = fw(1, j) - w1
-          a2 = fw(2, j) - w2
-          fw(1, j) = a1
-          fw(2, j) = a2
-        end do
+        call scatter_block(n, npmax, k0, m, pi, pj, wk, fw)
       else
         ! the contact flags in the same pass (a pass of their own over the forces was
         ! 3.5% of a friction step at N = 14,400; a loop of its own, so that the
-        ! frictionless scatter above stays as it was); each pair is written at
+        ! frictionless scatter_block stays as it was); each pair is written at
         ! kc(nchg + 1) and kept by advancing nchg (branch-free: no contact change to
         ! mispredict)
         do k = k0, m
           i = pi(k)
           j = pj(k)
-          w1 = wk(k - k0 + 1, 1)
-          w2 = wk(k - k0 + 1, 2)
+          w1 = wk(1, k - k0 + 1)
+          w2 = wk(2, k - k0 + 1)
           a1 = fw(1, i) + w1
           a2 = fw(2, i) + w2
           fw(1, i) = a1
@@ -277,8 +221,155 @@ contains
     end if
   end subroutine compute_forces
 
+  ! The pair forces of the list's pairs k0..m (a block, m - k0 < nblk) into
+  ! wk(:, k - k0 + 1): f_ij = eps (1/s)^2 u^(alpha-1) / rho * r_ij with rho = r/s_ij and
+  ! u = max(0, 1-rho) (Eq. potential's force), exactly zero out of contact; mode, ysh
+  ! as compute_forces.  Branch-free loops, the choice of law outside them, so that each
+  ! vectorises.
+  subroutine pair_block(n, x, npmax, k0, m, pi, pj, shx, shy, ivs, eps, am1, mode, ysh, wk)
+    integer, intent(in) :: n, npmax, k0, m, mode, ysh
+    real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax), eps, am1
+    integer, intent(in) :: pi(npmax), pj(npmax)
+    real(real64), intent(out) :: wk(2, nblk)
+    integer :: i, j, k, h, kb, kt
+    real(real64) :: dx, dy, u, fr, is2, rho, dxb, dyb, ub, is2b, rhob, rab, frb
+    ! The divider bounds these loops (square roots and a division a pair).  In the
+    ! walled channel (no y offsets) the block's two halves go side by side: pair k
+    ! and pair k + h share one division, 1/(rho_a rho_b), whose products with
+    ! rho_b and rho_a are 1/rho_a and 1/rho_b to within 2 ulp (rho >= tiny_rho:
+    ! no underflow).  The one-pair loops after them do the rest (an odd block's
+    ! last pair; every pair with y offsets or a general alpha).
+    kt = k0
+    if (ysh == 0 .and. mode /= 0) then
+      h = (m - k0 + 1) / 2
+      kt = k0 + 2 * h
+      if (mode == 1) then                  ! Hertz (two loops: each vectorises)
+        do k = k0, k0 + h - 1
+          kb = k + h
+          i = pi(k)
+          j = pj(k)
+          dx = x(i, 1) - x(j, 1) + shx(k)
+          dy = x(i, 2) - x(j, 2)
+          is2 = ivs(k) * ivs(k)
+          rho = max(tiny_rho, sqrt((dx * dx + dy * dy) * is2))
+          u = max(0.0_real64, 1.0_real64 - rho)
+          i = pi(kb)
+          j = pj(kb)
+          dxb = x(i, 1) - x(j, 1) + shx(kb)
+          dyb = x(i, 2) - x(j, 2)
+          is2b = ivs(kb) * ivs(kb)
+          rhob = max(tiny_rho, sqrt((dxb * dxb + dyb * dyb) * is2b))
+          ub = max(0.0_real64, 1.0_real64 - rhob)
+          rab = 1.0_real64 / (rho * rhob)
+          fr = eps * is2 * u * sqrt(u) * (rhob * rab)
+          frb = eps * is2b * ub * sqrt(ub) * (rho * rab)
+          wk(1, k - k0 + 1) = fr * dx
+          wk(2, k - k0 + 1) = fr * dy
+          wk(1, kb - k0 + 1) = frb * dxb
+          wk(2, kb - k0 + 1) = frb * dyb
+        end do
+      else                                 ! harmonic
+        do k = k0, k0 + h - 1
+          kb = k + h
+          i = pi(k)
+          j = pj(k)
+          dx = x(i, 1) - x(j, 1) + shx(k)
+          dy = x(i, 2) - x(j, 2)
+          is2 = ivs(k) * ivs(k)
+          rho = max(tiny_rho, sqrt((dx * dx + dy * dy) * is2))
+          u = max(0.0_real64, 1.0_real64 - rho)
+          i = pi(kb)
+          j = pj(kb)
+          dxb = x(i, 1) - x(j, 1) + shx(kb)
+          dyb = x(i, 2) - x(j, 2)
+          is2b = ivs(kb) * ivs(kb)
+          rhob = max(tiny_rho, sqrt((dxb * dxb + dyb * dyb) * is2b))
+          ub = max(0.0_real64, 1.0_real64 - rhob)
+          rab = 1.0_real64 / (rho * rhob)
+          fr = eps * is2 * u * (rhob * rab)
+          frb = eps * is2b * ub * (rho * rab)
+          wk(1, k - k0 + 1) = fr * dx
+          wk(2, k - k0 + 1) = fr * dy
+          wk(1, kb - k0 + 1) = frb * dxb
+          wk(2, kb - k0 + 1) = frb * dyb
+        end do
+      end if
+    end if
+    select case (mode)
+    case (1)                               ! Hertz: u^(3/2) = u sqrt(u), no pow
+      do k = kt, m
+        i = pi(k)
+        j = pj(k)
+        dx = x(i, 1) - x(j, 1) + shx(k)
+        dy = x(i, 2) - x(j, 2)
+        if (ysh /= 0) dy = dy + shy(k)
+        is2 = ivs(k) * ivs(k)
+        rho = sqrt((dx * dx + dy * dy) * is2)
+        u = max(0.0_real64, 1.0_real64 - rho)
+        fr = eps * is2 * u * sqrt(u) / max(rho, tiny_rho)
+        wk(1, k - k0 + 1) = fr * dx
+        wk(2, k - k0 + 1) = fr * dy
+      end do
+    case (2)                               ! harmonic: u^1
+      do k = kt, m
+        i = pi(k)
+        j = pj(k)
+        dx = x(i, 1) - x(j, 1) + shx(k)
+        dy = x(i, 2) - x(j, 2)
+        if (ysh /= 0) dy = dy + shy(k)
+        is2 = ivs(k) * ivs(k)
+        rho = sqrt((dx * dx + dy * dy) * is2)
+        u = max(0.0_real64, 1.0_real64 - rho)
+        fr = eps * is2 * u / max(rho, tiny_rho)
+        wk(1, k - k0 + 1) = fr * dx
+        wk(2, k - k0 + 1) = fr * dy
+      end do
+    case default                           ! general alpha > 1
+      do k = k0, m
+        i = pi(k)
+        j = pj(k)
+        dx = x(i, 1) - x(j, 1) + shx(k)
+        dy = x(i, 2) - x(j, 2)
+        if (ysh /= 0) dy = dy + shy(k)
+        is2 = ivs(k) * ivs(k)
+        rho = sqrt((dx * dx + dy * dy) * is2)
+        u = max(0.0_real64, 1.0_real64 - rho)
+        fr = eps * is2 * u**am1 / max(rho, tiny_rho)
+        wk(1, k - k0 + 1) = fr * dx
+        wk(2, k - k0 + 1) = fr * dy
+      end do
+    end select
+  end subroutine pair_block
+
+  ! Add the block's pair forces wk to fw (+ on i, - on j), in the list's order: two
+  ! 16-byte read-modify-writes per pair, fw's components side by side (four 8-byte
+  ! ones into f(n, 2) before: 2.6 against 3.7 us at N = 900 in a loop of its own; one
+  ! line per disk at large N); summing the i part in registers measured 7% faster at
+  ! N = 900 but 25% slower at N = 57600 (docs/benchmarks.md)
+  pure subroutine scatter_block(n, npmax, k0, m, pi, pj, wk, fw)
+    integer, intent(in) :: n, npmax, k0, m, pi(npmax), pj(npmax)
+    real(real64), intent(in) :: wk(2, nblk)
+    real(real64), intent(inout) :: fw(2, 0:n)
+    integer :: i, j, k
+    real(real64) :: a1, a2, w1, w2
+    do k = k0, m
+      i = pi(k)
+      j = pj(k)
+      w1 = wk(1, k - k0 + 1)
+      w2 = wk(2, k - k0 + 1)
+      a1 = fw(1, i) + w1                 ! (loads before stores: one vector each)
+      a2 = fw(2, i) + w2
+      fw(1, i) = a1
+      fw(2, i) = a2
+      a1 = fw(1, j) - w1
+      a2 = fw(2, j) - w2
+      fw(1, j) = a1
+      fw(2, j) = a2
+    end do
+  end subroutine scatter_block
+
   ! Pair energy, virial and contact count of the pairs k0..k1 from their pair forces
-  ! wk(k - k0 + 1, :), added to pm (e_pair, W_xx, W_xy, W_yy, contacts) in the list's
+  ! wk(:, k - k0 + 1), added to pm (e_pair, W_xx, W_xy, W_yy, contacts) in the list's
   ! order.
   subroutine pair_measure(n, x, npmax, k0, k1, pi, pj, shx, shy, ivs, alpha, eps, mode, &
                           wk, pm, status, bad)
@@ -311,9 +402,9 @@ contains
       case default
         e = e + eps * u**alpha / alpha
       end select
-      wxx = wxx + dx * wk(k - k0 + 1, 1)
-      wxy = wxy + dx * wk(k - k0 + 1, 2)
-      wyy = wyy + dy * wk(k - k0 + 1, 2)
+      wxx = wxx + dx * wk(1, k - k0 + 1)
+      wxy = wxy + dx * wk(2, k - k0 + 1)
+      wyy = wyy + dy * wk(2, k - k0 + 1)
       nc = nc + 1.0_real64
     end do
     pm = [e, wxx, wxy, wyy, nc]
@@ -336,7 +427,7 @@ contains
     integer(int32), intent(in) :: pi(npmax), pj(npmax)
     real(real64), intent(in) :: prm(:)
     integer(int32), intent(in) :: sw(:)
-    real(real64), intent(inout) :: work(2, n)
+    real(real64), intent(inout) :: work(2, 0:n)
     real(real64), intent(out) :: f(n, 2)
     real(real64), intent(inout) :: meas(:)
     integer, intent(out) :: status, bad
@@ -345,7 +436,7 @@ contains
 !f2py intent(hide) :: work
     real(real64), allocatable :: xt(:, :)
     real(real64) :: scratch(nmeas), cf(3), fm2, dtz
-    integer :: i, nok(1), nchg, noi(1, 2), pair(nsw)
+    integer :: i, nok(1), nchg, noi(1, 2), pair(nsw), ysh
     integer, parameter :: all(2) = [-1, -1]   ! walls and obstacle over every disk
     logical(1) :: nowas(1), nofl(1)      ! (no contact flags here)
     if (size(meas) /= nmeas .or. size(prm) /= nprm .or. size(sw) /= nsw) then
@@ -353,13 +444,17 @@ contains
       bad = 0
       return
     end if
-    call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, prm, sw, 1, 1, work, &
+    ! ysh as the step loop sets it: the same pair loops, so a sample's forces are the
+    ! step's bit for bit (the step after a sample moves from them)
+    ysh = y_images(sw)
+    call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, prm, sw, ysh, 1, work, &
                         f, 1, meas, status, bad, 0, nowas, nofl, nok, nchg, 1, all, noi)
     if (sw(w_split) == 0 .or. status /= 0) return
     pair = sw                             ! the pair step's forces: no walls, no obstacle
     pair(w_walls) = 0
     pair(w_obstacle) = 0
-    call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, prm, pair, 1, 0, work, &
+    call compute_forces(n, x, npmax, npairs, pi, pj, shx, shy, ivs, prm, pair, ysh, 0, &
+                        work, &
                         f, 1, scratch, status, bad, 0, nowas, nofl, nok, nchg, 1, all, noi)
     if (status /= 0) return
     dtz = prm(p_dt) / prm(p_zeta)

@@ -31,8 +31,10 @@
 module pyflow_integrate
   use, intrinsic :: iso_fortran_env, only: real64, int64, int32
   use pyflow_layout
-  use pyflow_cells, only: wrap_x, build_list, boundary_list, skin_in_force, y_images
-  use pyflow_forces, only: compute_forces, sample_state, boundary_substep
+  use pyflow_cells, only: wrap_x, build_list, boundary_list, skin_in_force, y_images, &
+                         list_reach
+  use pyflow_forces, only: compute_forces, sample_state, boundary_substep, pair_block, &
+                          scatter_block, nblk
   use pyflow_friction, only: contacts_from_flags, rows_setup, rows_update, solve_rows, &
                              sweep_order, extrapolate_levels, level_shift, &
                              contact_set_hash, contact_hash_update, wl
@@ -106,7 +108,8 @@ contains
     ! forces, sws: walls and obstacle off where they act as the sub-step
     real(real64) :: lx, ly, f_ext, zeta, dt, skin, b, cg_tol
     integer :: pery, split, method, cg_maxit, sws(nsw)
-    logical :: fresh, enlarge, redo, fric, over
+    logical :: fresh, enlarge, redo, fric, over, moved
+    integer :: back, head               ! the list's reach (pyflow_cells list_reach)
     ! fset: fw holds (f_ext, 0), the start of the next force sum (the Euler move's
     ! doing); fsmp: fw holds the forces at x (a sample's)
     logical :: fset, fsmp
@@ -209,7 +212,7 @@ contains
       cur = 1
     end if
     if (method == 2) allocate (xp(n, 2), fp(n, 2))
-    allocate (fw(2, n))
+    allocate (fw(2, 0:n))
     plain = .not. fric .and. method == 1
     dtz = dt / zeta
     perl = y_images(sw)                ! the list sees the y images
@@ -227,6 +230,9 @@ contains
 
     if (ctr(c_rebuild) == 0 .and. nb(1) < 0) &
       call boundary_list(n, xref, prm, sws, est, nb, bnd)
+    back = n                           ! (the list of a call before: measured here)
+    head = 0
+    if (ctr(c_rebuild) == 0) call list_reach(n, maxpairs, np, pi, pj, back, head)
     do
       if (ctr(c_rebuild) /= 0) then
         call rebuild()
@@ -246,11 +252,16 @@ contains
       if (steps_done >= nsteps) exit
 
       if (fric) cur = 3 - cur
-      if (.not. fsmp) &
+      moved = .false.
+      if (plain .and. .not. fsmp) then
+        call forces_and_move()
+        moved = status == st_ok
+      else if (.not. fsmp) then
         call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, prm, sws, perl, 0, &
                             fw, f, merge(0, 1, plain), meas, status, bad, merge(1, 0, fric), &
                             cflag(:, 3 - cur), cflag(:, cur), kc, nchg, merge(0, 1, fset), &
                             nb, bnd)
+      end if
       fset = .false.
       fsmp = .false.
       if (status /= st_ok) exit
@@ -263,8 +274,9 @@ contains
         if (status /= st_ok) exit
         if (redo) cycle                    ! the predictor left the skin: rebuild first
       end if
-      if (plain) then
-        call euler_move_w(n, dtz, half2, f_ext, fw, xref, x, over, bad)
+      if (moved) then                      ! (forces_and_move did it)
+      else if (plain) then
+        call euler_move_w(n, 1, n, dtz, half2, f_ext, fw, xref, x, over, bad)
       else
         call euler_move(n, dtz, half2, f_ext, f, fw, xref, x, over, bad)
       end if
@@ -323,6 +335,52 @@ contains
 
   contains
 
+    ! The plain Euler step (no friction, not Heun) with the move fused into the pair
+    ! pass: after each block of pairs, the disks that no later pair touches (above
+    ! head and below pi(m) - back: the list ascends in i, pyflow_cells list_reach)
+    ! have their whole force, and move while their rows are in the caches; the rest
+    ! move at the end.  The same sums in the same order and the same move as
+    ! compute_forces then euler_move_w: the same bits (bad the highest non-finite disk
+    ! as there).  Pays where the storage is in cell order (pyflow.engine.order), so
+    ! that back is a few columns of disks: at N = 57,600 the move's own pass read x,
+    ! fw and xref back from L3 (docs/benchmarks_step.md).
+    subroutine forces_and_move()
+      integer :: k0, m, i0, i1
+      real(real64) :: wk(2, nblk)
+      ! the walls and the obstacle (no pairs), and (f_ext, 0) first unless fw has it
+      call compute_forces(n, x, maxpairs, 0, pi, pj, shx, shy, ivs, prm, sws, perl, 0, &
+                          fw, f, 0, meas, status, bad, 0, cflag(:, 1), cflag(:, 2), kc, &
+                          nchg, merge(0, 1, fset), nb, bnd)
+      if (status /= st_ok) return
+      over = .false.
+      i0 = head + 1
+      do k0 = 1, np, nblk
+        m = min(np, k0 + nblk - 1)
+        call pair_block(n, x, maxpairs, k0, m, pi, pj, shx, shy, ivs, prm(p_eps), &
+                        prm(p_alpha) - 1.0_real64, sws(w_mode), perl, wk)
+        call scatter_block(n, maxpairs, k0, m, pi, pj, wk, fw)
+        i1 = n
+        if (m < np) i1 = pi(m) - back - 1
+        if (i1 >= i0) then
+          call move_range(i0, i1)
+          i0 = i1 + 1
+        end if
+      end do
+      call move_range(i0, n)
+      call move_range(1, head)
+    end subroutine forces_and_move
+
+    subroutine move_range(i0, i1)
+      integer, intent(in) :: i0, i1
+      logical :: ov
+      integer :: b1
+      if (i1 < i0) return
+      b1 = 0
+      call euler_move_w(n, i0, i1, dtz, half2, f_ext, fw, xref, x, ov, b1)
+      over = over .or. ov
+      bad = max(bad, b1)
+    end subroutine move_range
+
     ! Wrap x and build the list from it (xref = x), with the skin in force.
     subroutine rebuild()
       if (.not. enlarge .and. est(e_skin) > 0.0_real64) then   ! back to the nominal skin
@@ -341,6 +399,7 @@ contains
       enlarge = .false.
       est(e_pending) = 0.0_real64
       np = npairs
+      call list_reach(n, maxpairs, np, pi, pj, back, head)
       ctr(c_pairs) = np
       ctr(c_rebuild) = 0
       ctr(c_builds) = ctr(c_builds) + 1
@@ -491,7 +550,7 @@ contains
   pure subroutine euler_move(n, dtz, half2, f_ext, f, fw, xref, x, over, bad)
     integer, intent(in) :: n
     real(real64), intent(in) :: dtz, half2, f_ext, f(n, 2), xref(n, 2)
-    real(real64), intent(inout) :: fw(2, n), x(n, 2)
+    real(real64), intent(inout) :: fw(2, 0:n), x(n, 2)
     logical, intent(out) :: over
     integer, intent(inout) :: bad
     real(real64) :: x1, x2, ddx, ddy, d2, flag
@@ -509,21 +568,21 @@ contains
       d2 = ddx * ddx + ddy * ddy
       flag = max(flag, merge(1.0_real64, 0.0_real64, .not. (d2 <= half2)))
     end do
-    call move_check(n, half2, flag, xref, x, over, bad)
+    call move_check(n, 1, n, half2, flag, xref, x, over, bad)
   end subroutine euler_move
 
   ! euler_move from the forces as compute_forces sums them, fw(2, n) (the plain Euler
-  ! step: no copy into f(n, 2))
-  pure subroutine euler_move_w(n, dtz, half2, f_ext, fw, xref, x, over, bad)
-    integer, intent(in) :: n
+  ! step: no copy into f(n, 2)), for the disks i0..i1
+  pure subroutine euler_move_w(n, i0, i1, dtz, half2, f_ext, fw, xref, x, over, bad)
+    integer, intent(in) :: n, i0, i1
     real(real64), intent(in) :: dtz, half2, f_ext, xref(n, 2)
-    real(real64), intent(inout) :: fw(2, n), x(n, 2)
+    real(real64), intent(inout) :: fw(2, 0:n), x(n, 2)
     logical, intent(out) :: over
     integer, intent(inout) :: bad
     real(real64) :: x1, x2, ddx, ddy, d2, flag
     integer :: i
     flag = 0.0_real64
-    do i = 1, n
+    do i = i0, i1
       x1 = x(i, 1) + dtz * fw(1, i)
       x2 = x(i, 2) + dtz * fw(2, i)
       x(i, 1) = x1
@@ -535,12 +594,13 @@ contains
       d2 = ddx * ddx + ddy * ddy
       flag = max(flag, merge(1.0_real64, 0.0_real64, .not. (d2 <= half2)))
     end do
-    call move_check(n, half2, flag, xref, x, over, bad)
+    call move_check(n, i0, i1, half2, flag, xref, x, over, bad)
   end subroutine euler_move_w
 
-  ! The Euler moves' check when their flag is set: over and bad from the moved x.
-  pure subroutine move_check(n, half2, flag, xref, x, over, bad)
-    integer, intent(in) :: n
+  ! The Euler moves' check when their flag is set: over and bad from the moved x of
+  ! the disks i0..i1.
+  pure subroutine move_check(n, i0, i1, half2, flag, xref, x, over, bad)
+    integer, intent(in) :: n, i0, i1
     real(real64), intent(in) :: half2, flag, xref(n, 2), x(n, 2)
     logical, intent(out) :: over
     integer, intent(inout) :: bad
@@ -548,7 +608,7 @@ contains
     integer :: i
     over = .false.
     if (flag == 0.0_real64) return
-    do i = 1, n                          ! the same d2 from the moved x
+    do i = i0, i1                        ! the same d2 from the moved x
       ddx = x(i, 1) - xref(i, 1)
       ddy = x(i, 2) - xref(i, 2)
       d2 = ddx * ddx + ddy * ddy

@@ -39,6 +39,7 @@ py.install_sources(
     'engine/kernels.py',
     'engine/numerics.py',
     'engine/observables.py',
+    'engine/order.py',
     'engine/params.py',
     'engine/samples.py',
     'engine/simulation.py',

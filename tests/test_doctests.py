@@ -5,7 +5,7 @@ import importlib
 import pytest
 
 MODULES = ["pyflow.schema", "pyflow.engine.params", "pyflow.engine.numerics",
-           "pyflow.engine.simulation", "pyflow.analysis.displacement",
+           "pyflow.engine.order", "pyflow.engine.simulation", "pyflow.analysis.displacement",
            "pyflow.analysis.fields", "pyflow.ensemble.keys", "configs"]
 
 

@@ -14,7 +14,9 @@ __all__ = ["STATE", "check_state", "check_positions"]
 #: particle count.  Older checkpoints may hold img as (N,) (x periods only), ctr and
 #: est with fewer slots (the missing ones 0, but contact_hash -1: unknown) and no v
 #: (zeros: made before friction existed, so b = 0 and v unused); check_state accepts
-#: those.
+#: those.  A checkpoint of a re-sorted storage adds "order" (pyflow.engine.order: the
+#: label of each storage slot; absent: the identity), which check_state returns as
+#: None or int64.
 STATE = {"x": (("N", 2), np.float64), "img": (("N", 2), np.int32),
          "xref": (("N", 2), np.float64), "xs": (("N", 2), np.float64),
          "ctr": ((CTR.size,), CTR.dtype), "est": ((EST.size,), EST.dtype),
@@ -87,7 +89,22 @@ def check_state(state: dict, n: int) -> dict[str, np.ndarray]:
             and not np.isinf(e["energy"])):
         raise ValueError(f"state['est'] = {e} is invalid: allowed energy finite or NaN, "
                          "skin >= 0 (0: nominal), pending 0 or 1")
+    out["order"] = _order(state, n)
     return out
+
+
+def _order(state: dict, n: int) -> np.ndarray | None:
+    """The optional storage order (pyflow.engine.order): None when absent (the
+    identity: checkpoints made before any re-sort, or before re-sorts existed), else a
+    permutation of 0..n-1 as int64."""
+    if state.get("order") is None:
+        return None
+    a = np.asarray(state["order"])
+    if a.shape != (n,) or a.dtype.kind not in "iu" or \
+            not np.array_equal(np.sort(a), np.arange(n)):
+        raise ValueError(f"state['order'] is a {a.dtype.name} array of shape {a.shape}: "
+                         f"expected a permutation of 0..{n - 1} (shape ({n},), integer)")
+    return a.astype(np.int64)
 
 
 def check_positions(name: str, pos: np.ndarray, box) -> None:

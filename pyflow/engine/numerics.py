@@ -15,6 +15,7 @@ import dataclasses
 from dataclasses import dataclass, field
 
 from ..schema import InvalidValue, check_record, key, read_table
+from .order import SORT_EVERY, SORT_MIN_N
 
 __all__ = ["Numerics", "Monitor", "METHODS", "CG_MAXITER", "STABILITY_MODES"]
 
@@ -62,7 +63,9 @@ class Numerics:
     for the paper's case), method ('euler', the paper's, or 'heun'), stability
     ('error' refuses a dt above the wall/obstacle bound 2 zeta/K and warns above the
     contact estimate; 'warn' only warns; 'off' checks nothing: pyflow.engine.stability),
-    cg_maxiter (the friction solve's iteration bound, b > 0 only) and monitor."""
+    cg_maxiter (the friction solve's iteration bound, b > 0 only), monitor and
+    sort_every (how often the kernels' storage is re-sorted by cell for locality;
+    None: pyflow.engine.order's default for N)."""
 
     skin: float = key(0.3, lo=0.0, lo_open=True, unit="sigma-bar",
                       doc="Verlet skin (numerics only)")
@@ -73,6 +76,12 @@ class Numerics:
     cg_maxiter: int = key(CG_MAXITER, "int", lo=1, doc="the friction solve's iteration "
                                                        "bound", canon="changed")
     monitor: Monitor = field(default_factory=Monitor)
+    sort_every: int | None = key(None, "int", lo=0, optional=True,
+                                 allowed=f"integer >= 0 (0: never), or None (the default: "
+                                 f"{SORT_EVERY} from N = {SORT_MIN_N:,} on, else never)",
+                                 doc=(
+        "steps between re-sorts of the disks' storage by cell (numerics only: memory "
+        "locality; labels stay: pyflow.engine.order)"))
 
     def __post_init__(self):
         check_record(self)

@@ -19,6 +19,7 @@ from .kernels import (CTR, EST, MEAS, MODEL, MON, SAMPLE, SAMPLE_COLUMNS, SWITCH
                       check_state, forces, friction, integrate, status_error)
 from .numerics import CG_MAXITER, METHODS, Monitor, Numerics  # noqa: F401 (re-exported)
 from .observables import total_energy
+from .order import cell_order, compose, sort_every, to_labels, to_storage
 from .params import Params
 from .stability import DRIVE_STEP_MAX, check_dt, stability_bound  # noqa: F401
 
@@ -62,6 +63,10 @@ class Simulation:
         self.numerics = num = num.replace(**given) if given else num
         self.params = params
         self.skin, self.method, self.cg_maxiter = num.skin, num.method, num.cg_maxiter
+        # the storage order (pyflow.engine.order): _order[s] the label of the disk in
+        # slot s of every per-disk array below, None the identity
+        self._order = None
+        self._sort_every = sort_every(num.sort_every, params.N)
         self.monitor = mon = num.monitor.as_dict()
         self._mon = MON.new(**mon)
         self._est = EST.new(energy=np.nan)        # no previous sample yet
@@ -157,13 +162,18 @@ class Simulation:
 
     @property
     def diameters(self) -> np.ndarray:
-        return self._d.copy()
+        return to_labels(self._d, self._order)
+
+    @property
+    def sort_every(self) -> int:
+        """Steps between re-sorts of the storage by cell (0: never; Numerics)."""
+        return self._sort_every
 
     @property
     def positions(self) -> np.ndarray:
         """(N, 2) float64 copy, x wrapped into [0, L_x) (and y into [0, L_y) in the
         bulk box)."""
-        pos = np.array(self._x, order="C")
+        pos = np.ascontiguousarray(to_labels(self._x, self._order))
         for a in range(2 if self._pery else 1):
             L = self._box[a]
             v = np.mod(pos[:, a], L)
@@ -180,6 +190,9 @@ class Simulation:
         if pos.shape != (self.N, 2):
             raise ValueError(f"positions must have shape ({self.N}, 2), got {pos.shape}")
         check_positions("positions", pos, self._box)     # before the floor() below
+        if self._order is not None:           # the storage by label again
+            self._d = to_labels(self._d, self._order)
+            self._order = None
         self._x[:] = pos
         self._img[:] = 0
         for a in range(2 if self._pery else 1):
@@ -211,7 +224,7 @@ class Simulation:
         pos = np.array(self._x, order="C")
         pos[:, 0] += self._img[:, 0] * self._box[0]
         pos[:, 1] += self._img[:, 1] * self._box[1]
-        return pos
+        return np.ascontiguousarray(to_labels(pos, self._order))
 
     @property
     def step(self) -> int:
@@ -235,6 +248,8 @@ class Simulation:
         """(M, 2) 0-based pairs of the current Verlet half list, each as (min, max)."""
         m = self.n_pairs
         p = np.column_stack([self._list.pi[:m] - 1, self._list.pj[:m] - 1])
+        if self._order is not None:
+            p = self._order[p]
         return np.sort(p, axis=1)
 
     # ---- checkpoints ---------------------------------------------------------------
@@ -243,12 +258,18 @@ class Simulation:
 
         The Verlet list is not stored: it is a function of xref alone and is rebuilt
         from it bit for bit by set_state, so a restored run continues with the same
-        bits as one never interrupted.
+        bits as one never interrupted.  The per-disk arrays are by label; once the
+        storage has been re-sorted (sort_every), "order" holds the storage order
+        (pyflow.engine.order), which set_state restores with them.
         """
-        return {"x": np.array(self._x), "img": self._img.copy(), "xref": np.array(self._xref),
-                "xs": np.array(self._xs), "ctr": self._ctr.array.copy(),
-                "est": self._est.array.copy(), "diameters": self._d.copy(),
-                "v": np.array(self._v)}
+        o = self._order
+        st = {"x": to_labels(self._x, o), "img": to_labels(self._img, o),
+              "xref": to_labels(self._xref, o), "xs": to_labels(self._xs, o),
+              "ctr": self._ctr.array.copy(), "est": self._est.array.copy(),
+              "diameters": to_labels(self._d, o), "v": to_labels(self._v, o)}
+        if o is not None:
+            st["order"] = o.copy()
+        return st
 
     def set_state(self, state: dict[str, np.ndarray]) -> None:
         """Restore a state from get_state (same Params, same skin).
@@ -261,9 +282,10 @@ class Simulation:
         box = channel_box(self.params, st["diameters"])
         for key in ("x", "xref", "xs"):
             check_positions(f"state[{key!r}]", st[key], box)
-        self._d, self._box = st["diameters"], box
+        o = st["order"]
+        self._d, self._box, self._order = to_storage(st["diameters"], o), box, o
         for key in ("x", "xref", "xs", "img", "v"):
-            getattr(self, "_" + key)[:] = st[key]
+            getattr(self, "_" + key)[:] = to_storage(st[key], o)
         self._ctr.array[:] = st["ctr"]
         self._est.array[:] = st["est"]
         self._nb[:] = -1                    # the kernel rebuilds them from xref
@@ -305,7 +327,27 @@ class Simulation:
         return self._packed_model
 
     def _raise(self, status: int, bad: int) -> None:
+        if bad > 0 and self._order is not None:     # the particle by its label
+            bad = int(self._order[bad - 1]) + 1
         raise status_error(status, bad, self.step)
+
+    def _resort(self) -> None:
+        """Re-sort the storage by cell (pyflow.engine.order): every per-disk array
+        moved alike, the list and the boundary lists rebuilt by the next call; nothing
+        when the storage is in that order already."""
+        p = cell_order(self._x, *self._box)
+        if np.array_equal(p, np.arange(self.N)):
+            return
+        for name in ("_x", "_img", "_xref", "_xs", "_f", "_v"):
+            a = getattr(self, name)
+            a[:] = a[p]
+        self._d = self._d[p]
+        self._order = compose(self._order, p)
+        self._ctr.rebuild = 1
+        self._nb[:] = -1
+        # the friction's contact fingerprint hashes storage slots: unknown now (the
+        # history moved with its disks and stays valid: the contacts are the same)
+        self._ctr.contact_hash = -1
 
     def _ensure_list(self) -> None:
         """Run zero steps: builds the list if needed (growing it until it fits)."""
@@ -346,7 +388,7 @@ class Simulation:
         """(N, 2) total force on each particle: pairs + walls + obstacle + (f_ext, 0).
         With boundary_substep (seed-code scene): the effective force of the next step,
         zeta (r(t + dt) - r(t)) / dt, walls and obstacle applied as the sub-step."""
-        return np.array(self._measure()[0], order="C")
+        return np.ascontiguousarray(to_labels(self._measure()[0], self._order))
 
     def velocities(self) -> np.ndarray:
         """(N, 2) velocities dr/dt of the current state: F / zeta, or with friction
@@ -356,18 +398,21 @@ class Simulation:
         f = self._measure()[0]
         p = self.params
         if p.b == 0.0:
-            return np.array(f, order="C") / p.zeta
-        v = np.asfortranarray(self.friction_start())
+            return np.ascontiguousarray(to_labels(f, self._order)) / p.zeta
+        v = np.asfortranarray(self._friction_start())
         iters, _, status = friction.friction_velocities(
             x=self._x, npairs=self.n_pairs, f=f, v=v, **self._model(), **self._list.arrays)
         if status != Status.OK:
             self._raise(int(status), 0)
-        return np.array(v, order="C")
+        return np.ascontiguousarray(to_labels(v, self._order))
 
     def friction_start(self) -> np.ndarray:
         """(N, 2) the start of the next step's friction solve at this state: the
         kernels' extrapolation of the solve's history (its levels as the kernel left
         them, moved where the contacts changed)."""
+        return to_labels(self._friction_start(), self._order)
+
+    def _friction_start(self) -> np.ndarray:
         return friction.extrapolate(hist=self._v, h=self._ctr.vhist)
 
     def energy(self) -> float:
@@ -396,8 +441,11 @@ class Simulation:
         return -self.virial() / self.accessible_area
 
     def run(self, nsteps: int, sample_every: int = 0) -> Samples | None:
-        """Advance nsteps steps of dt (Euler, or Heun) inside the kernels (one call);
-        with b > 0 each step solves the friction model for the velocities.
+        """Advance nsteps steps of dt (Euler, or Heun) inside the kernels (one call,
+        or with sort_every > 0 one per stretch between re-sorts, which fall on the
+        global steps that are multiples of sort_every: the same bits however a run is
+        split into calls); with b > 0 each step solves the friction model for the
+        velocities.
 
         With sample_every = k > 0, measures every state whose global step is a
         multiple of k (the current one included if not yet sampled) and returns them
@@ -413,14 +461,28 @@ class Simulation:
         """
         nsteps = _count("nsteps", nsteps, 0)
         k = _count("sample_every", sample_every, 0)
+        rows, left, every = [], nsteps, self._sort_every
+        while True:
+            part = left
+            if every > 0 and left > 0:
+                if self.step % every == 0:
+                    self._resort()
+                part = min(left, every - self.step % every)
+            rows += self._call(part, k, self._sample_slots(part, k))
+            left -= part
+            if left == 0:
+                break
         if k == 0:
-            self._call(nsteps, 0)
             return None
+        return Samples.from_records(rows, self.N, self.params.zeta, self.params.dt)
+
+    def _sample_slots(self, nsteps: int, k: int) -> int:
+        """The samples a call of nsteps steps from here takes (sample_every = k)."""
+        if k == 0:
+            return 1
         s0 = self.step
         first = s0 if (s0 % k == 0 and self._ctr.sampled != s0) else (s0 // k + 1) * k
-        nsmp = max(1, (s0 + nsteps - first) // k + 1) if first <= s0 + nsteps else 1
-        rows = self._call(nsteps, k, nsmp)
-        return Samples.from_records(rows, self.N, self.params.zeta, self.params.dt)
+        return max(1, (s0 + nsteps - first) // k + 1) if first <= s0 + nsteps else 1
 
     def __repr__(self) -> str:
         return (f"Simulation(N={self.N}, phi={self.params.phi}, delta={self.params.delta}, "

@@ -11,8 +11,12 @@ from pyflow.engine.kernels import CTR, EST, MEAS, MODEL, MON, SAMPLE, SWITCHES, 
 
 from reference import contacts, forces_energy, pair_separations
 
-ENTRY_POINTS = {"pyflow_layout": set(), "pyflow_cells": {"wrap_x", "build_list"},
+ENTRY_POINTS = {"pyflow_layout": set(),
+                "pyflow_cells": {"wrap_x", "build_list", "list_reach"},
                 "pyflow_forces": {"sample_state"}, "pyflow_integrate": {"run_steps"}}
+#: arguments a test-only entry point takes that no array's shape gives (list_reach:
+#: the disk count, which its pair arrays do not hold)
+EXPLICIT = {"list_reach": {"n"}}
 
 
 def _routines(module):
@@ -77,7 +81,7 @@ def test_only_entry_points_are_wrapped_and_no_size_or_scratch_is_visible():
         assert _routines(module) == names
         for name in names:
             args, outs = _signature(getattr(module, name))
-            assert not hidden & set(args), (name, args)
+            assert not (hidden - EXPLICIT.get(name, set())) & set(args), (name, args)
             assert not hidden & set(outs), (name, outs)
     args, outs = _signature(_kernels.pyflow_integrate.run_steps)
     assert {"ctr", "est", "mon", "samples"} <= set(args)
