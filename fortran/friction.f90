@@ -51,17 +51,17 @@ contains
   ! The fingerprint h (contact_set_hash) of the contacts flag, from h of the contacts
   ! of the same list before the pairs kc(1:nchg) changed (pyflow_forces
   ! compute_forces' flags): their hashes added or taken away.
-  pure subroutine contact_hash_update(npmax, pi, pj, flag, nchg, kc, h)
-    integer, intent(in) :: npmax, pi(npmax), pj(npmax), nchg, kc(nchg)
+  pure subroutine contact_hash_update(npmax, pi, pj, flag, nchg, kc, n, lab, h)
+    integer, intent(in) :: npmax, pi(npmax), pj(npmax), nchg, kc(nchg), n, lab(n)
     logical(1), intent(in) :: flag(npmax)
     integer(int64), intent(inout) :: h
     integer :: c, k
     do c = 1, nchg
       k = kc(c)
       if (flag(k)) then
-        h = mod(h + pair_hash(pi(k), pj(k)), hash_mod)
+        h = mod(h + pair_hash(lab(pi(k)), lab(pj(k))), hash_mod)
       else
-        h = mod(h + (hash_mod - pair_hash(pi(k), pj(k))), hash_mod)
+        h = mod(h + (hash_mod - pair_hash(lab(pi(k)), lab(pj(k)))), hash_mod)
       end if
     end do
   end subroutine contact_hash_update
@@ -69,13 +69,16 @@ contains
   ! A fingerprint of a set of contacts: the sum of pair_hash over its pairs modulo
   ! hash_mod, whatever their order in the list.  run_steps keeps it in the state to
   ! tell whether the contacts of a step are those of the step before, across calls.
-  pure integer(int64) function contact_set_hash(npmax, npairs, pi, pj, flag) result(h)
-    integer, intent(in) :: npmax, npairs, pi(npmax), pj(npmax)
+  ! The pairs by their disks' labels lab (the storage slot's label,
+  ! pyflow.engine.order): a re-sort of the storage changes no fingerprint.
+  pure integer(int64) function contact_set_hash(npmax, npairs, pi, pj, flag, n, lab) &
+      result(h)
+    integer, intent(in) :: npmax, npairs, pi(npmax), pj(npmax), n, lab(n)
     logical(1), intent(in) :: flag(npmax)
     integer :: k
     h = 0
     do k = 1, npairs
-      if (flag(k)) h = mod(h + pair_hash(pi(k), pj(k)), hash_mod)
+      if (flag(k)) h = mod(h + pair_hash(lab(pi(k)), lab(pj(k))), hash_mod)
     end do
   end function contact_set_hash
 

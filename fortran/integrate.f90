@@ -12,6 +12,9 @@
 !              in the y-periodic bulk box only)
 !   xref(n,2)  positions at the last build (the list is a function of xref alone)
 !   xs(n,2)    unwrapped positions at the last sample
+!   lab(n)     each storage slot's disk label (1-based): the storage may be re-sorted
+!              between calls (pyflow.engine.order); only the contacts' fingerprint
+!              reads it
 !   ctr, est   the packed counters and estimates (slots c_* and e_* of pyflow_layout)
 !   prm, sw    the model's parameters and switches (slots p_* and w_*; read only),
 !              unpacked into scalars on entry
@@ -73,10 +76,13 @@ contains
   ! steps_done counts the steps taken in this call.
   ! (Over 60 lines: the declarations and argument checks; the step loop itself is ~50
   ! lines, with the rebuild, the sample and the Heun average as internal procedures.)
-  subroutine run_steps(n, x, img, xref, xs, d, prm, sw, v, mon, est, maxpairs, pi, pj, &
-                       shx, shy, ivs, nb, bnd, ctr, nsteps, sample_every, f, samples, &
+  subroutine run_steps(n, x, img, xref, xs, d, lab, prm, sw, v, mon, est, maxpairs, pi, &
+                       pj, shx, shy, ivs, nb, bnd, ctr, nsteps, sample_every, f, samples, &
                        nsampled, steps_done, npairs, status, bad)
     integer, intent(in) :: n, maxpairs
+    ! the label of each storage slot (1-based; pyflow.engine.order): the contacts'
+    ! fingerprint hashes labels, so that a re-sort of the storage changes none
+    integer(int32), intent(in) :: lab(n)
     real(real64), intent(inout) :: v(n, 2, 3)
     real(real64), intent(inout) :: x(n, 2), xref(n, 2), xs(n, 2)
     integer(int32), intent(inout) :: img(n, 2)
@@ -512,10 +518,11 @@ contains
       end if
       ! (the flags cflag(:, cur) and changes kc(1:nchg) are those of xa's forces, above)
       if (flags_build /= ctr(c_builds)) then
-        cfp = contact_set_hash(maxpairs, np, pi, pj, cflag(:, cur))
+        cfp = contact_set_hash(maxpairs, np, pi, pj, cflag(:, cur), n, lab)
         flags_build = ctr(c_builds)
       else if (nchg /= 0) then                    ! the same list: the changed pairs
-        call contact_hash_update(maxpairs, pi, pj, cflag(:, cur), nchg, kc(1:nchg), cfp)
+        call contact_hash_update(maxpairs, pi, pj, cflag(:, cur), nchg, kc(1:nchg), n, &
+                                 lab, cfp)
       end if
       if (.not. ahead) fp_step = cfp
       rows_ok = ctr(c_builds) == rows_build

@@ -66,6 +66,7 @@ class Simulation:
         # the storage order (pyflow.engine.order): _order[s] the label of the disk in
         # slot s of every per-disk array below, None the identity
         self._order = None
+        self._lab = np.arange(1, params.N + 1, dtype=np.int32)   # the kernels' (1-based)
         self._sort_every = sort_every(num.sort_every, params.N)
         self.monitor = mon = num.monitor.as_dict()
         self._mon = MON.new(**mon)
@@ -192,7 +193,7 @@ class Simulation:
         check_positions("positions", pos, self._box)     # before the floor() below
         if self._order is not None:           # the storage by label again
             self._d = to_labels(self._d, self._order)
-            self._order = None
+            self._set_order(None)
         self._x[:] = pos
         self._img[:] = 0
         for a in range(2 if self._pery else 1):
@@ -283,7 +284,8 @@ class Simulation:
         for key in ("x", "xref", "xs"):
             check_positions(f"state[{key!r}]", st[key], box)
         o = st["order"]
-        self._d, self._box, self._order = to_storage(st["diameters"], o), box, o
+        self._d, self._box = to_storage(st["diameters"], o), box
+        self._set_order(o)
         for key in ("x", "xref", "xs", "img", "v"):
             getattr(self, "_" + key)[:] = to_storage(st[key], o)
         self._ctr.array[:] = st["ctr"]
@@ -342,12 +344,16 @@ class Simulation:
             a = getattr(self, name)
             a[:] = a[p]
         self._d = self._d[p]
-        self._order = compose(self._order, p)
+        self._set_order(compose(self._order, p))
         self._ctr.rebuild = 1
         self._nb[:] = -1
-        # the friction's contact fingerprint hashes storage slots: unknown now (the
-        # history moved with its disks and stays valid: the contacts are the same)
-        self._ctr.contact_hash = -1
+        # (the friction's history moved with its disks, and the contacts' fingerprint
+        # hashes labels: both stay valid)
+
+    def _set_order(self, o: np.ndarray | None) -> None:
+        self._order = o
+        self._lab = np.arange(1, self.N + 1, dtype=np.int32) if o is None else \
+            (o + 1).astype(np.int32)
 
     def _ensure_list(self) -> None:
         """Run zero steps: builds the list if needed (growing it until it fits)."""
@@ -359,7 +365,7 @@ class Simulation:
         while True:
             nsampled, done, npairs, status, bad = integrate.run_steps(
                 x=self._x, img=self._img, xref=self._xref, xs=self._xs, d=self._d,
-                v=self._v, nb=self._nb, bnd=self._bnd, mon=self._mon.array,
+                lab=self._lab, v=self._v, nb=self._nb, bnd=self._bnd, mon=self._mon.array,
                 est=self._est.array, ctr=self._ctr.array, nsteps=left,
                 sample_every=sample_every, f=self._f, samples=samples, **self._model(),
                 **self._list.arrays)

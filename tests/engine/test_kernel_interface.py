@@ -136,8 +136,8 @@ def test_friction_with_the_substep_has_a_status_of_its_own():
     assert sw[SWITCHES.index["split"]] == 1
     x0, ctr0 = sim.unwrapped_positions, sim._ctr.array.copy()
     out = kernels.integrate.run_steps(
-        x=sim._x, img=sim._img, xref=sim._xref, xs=sim._xs, d=sim._d, prm=prm, sw=sw,
-        v=sim._v, mon=sim._mon.array, est=sim._est.array, nb=sim._nb, bnd=sim._bnd,
+        x=sim._x, img=sim._img, xref=sim._xref, xs=sim._xs, d=sim._d, lab=sim._lab,
+        prm=prm, sw=sw, v=sim._v, mon=sim._mon.array, est=sim._est.array, nb=sim._nb, bnd=sim._bnd,
         ctr=sim._ctr.array, nsteps=5, sample_every=1, f=sim._f,
         samples=np.zeros((SAMPLE.size, 6), order="F"), **sim._list.arrays)
     nsampled, done, _, status, bad = out
@@ -197,8 +197,8 @@ def test_wrong_packed_sizes_are_refused_by_the_kernels():
            "prm": np.zeros(MODEL.size + 1), "sw": np.zeros(SWITCHES.size - 1, np.int32)}
     for key, arr in bad.items():
         out = kernels.integrate.run_steps(
-            x=sim._x, img=sim._img, xref=sim._xref, xs=sim._xs, d=sim._d, v=sim._v,
-            nb=sim._nb, bnd=sim._bnd, nsteps=5, sample_every=1, f=sim._f,
+            x=sim._x, img=sim._img, xref=sim._xref, xs=sim._xs, d=sim._d, lab=sim._lab,
+            v=sim._v, nb=sim._nb, bnd=sim._bnd, nsteps=5, sample_every=1, f=sim._f,
             **{**good, key: arr}, **sim._list.arrays)
         assert out[3] == Status.LAYOUT and out[:3] == (0, 0, 0), key
     assert np.array_equal(sim.unwrapped_positions, x0) and sim.step == 0

@@ -80,31 +80,46 @@ def test_re_sorted_storage_keeps_every_label_and_observable():
 
 def test_re_sorted_run_is_split_and_restore_invariant_bit_for_bit():
     one = sim_of(every=40)
-    one.run(500, sample_every=30)
+    s_one = one.run(500, sample_every=30)
     parts = sim_of(every=40)
     for k in (1, 39, 83, 200, 177):
         parts.run(k, sample_every=30)
     assert np.array_equal(parts.unwrapped_positions, one.unwrapped_positions)
     half = sim_of(every=40)
-    half.run(123)
+    half.run(120, sample_every=30)
+    # the state by label: xs is the unwrapped positions of the last sample (step 120)
+    st = half.get_state()
+    assert np.array_equal(st["xs"], half.unwrapped_positions)
+    assert np.array_equal(st["x"] + st["img"] * np.asarray(half.box),
+                          half.unwrapped_positions)
     back = sim_of(seed=99, every=40)
-    back.set_state(half.get_state())
-    back.run(377)
+    back.set_state(st)
+    s_back = back.run(380, sample_every=30)
     assert np.array_equal(back.unwrapped_positions, one.unwrapped_positions)
     assert np.array_equal(back.diameters, one.diameters)
+    first = int(np.searchsorted(s_one.step, s_back.step[0]))    # after the restore
+    assert s_back.step[0] == 150 and np.array_equal(s_back.step, s_one.step[first:])
+    for col in ("energy", "drag_x", "v_x", "W_xy"):
+        assert np.array_equal(getattr(s_back, col), getattr(s_one, col)[first:]), col
 
 
-def test_friction_run_re_sorted_keeps_its_velocities():
-    fr = pyflow.Params(N=400, phi=1.2, sigma_obs=3.0, f_ext=0.02, b=1.0, cg_tol=1e-12)
+def test_friction_run_re_sorted_keeps_its_velocities_and_history():
+    """The history moves with its disks: the solve's start (the extrapolation of the
+    last three levels, two of them from before the re-sort at step 390) and the
+    iterations it saves are the unsorted run's."""
+    fr = pyflow.Params(N=400, phi=1.2, sigma_obs=3.0, f_ext=0.02, b=1.0, cg_tol=1e-10)
     plain, moved = sim_of(fr, every=0), sim_of(fr, every=30)
-    plain.run(200)
-    moved.run(200)
+    plain.run(100)
+    moved.run(100)
+    s_plain, s_moved = plain.run(291, sample_every=10), moved.run(291, sample_every=10)
     assert moved.get_state()["order"] is not None
     np.testing.assert_allclose(moved.unwrapped_positions, plain.unwrapped_positions,
-                               rtol=0, atol=1e-8)
-    np.testing.assert_allclose(moved.velocities(), plain.velocities(), rtol=0, atol=1e-8)
+                               rtol=0, atol=1e-7)
+    np.testing.assert_allclose(moved.velocities(), plain.velocities(), rtol=0, atol=1e-7)
     np.testing.assert_allclose(moved.friction_start(), plain.friction_start(), rtol=0,
                                atol=1e-7)
+    it_plain, it_moved = s_plain.cg_iters[1:].mean(), s_moved.cg_iters[1:].mean()
+    assert it_plain > 3 and abs(it_moved - it_plain) < 0.03 * it_plain
 
 
 def test_errors_name_the_particle_by_its_label():
