@@ -353,6 +353,10 @@ contains
     subroutine forces_and_move()
       integer :: k0, m, i0, i1
       real(real64) :: wk(2, nblk)
+      ! the fewest disks a move takes (48 KB of x, fw and xref: within L2): the moves'
+      ! own overheads (a call, the flag, the vector loop's ends) cost more than the
+      ! caches saved when every block moved its own disks, at N = 900
+      integer, parameter :: mchunk = 1024
       ! the walls and the obstacle (no pairs), and (f_ext, 0) first unless fw has it
       call compute_forces(n, x, maxpairs, 0, pi, pj, shx, shy, ivs, prm, sws, perl, 0, &
                           fw, f, 0, meas, status, bad, 0, cflag(:, 1), cflag(:, 2), kc, &
@@ -367,7 +371,7 @@ contains
         call scatter_block(n, maxpairs, k0, m, pi, pj, wk, fw)
         i1 = n
         if (m < np) i1 = pi(m) - back - 1
-        if (i1 >= i0) then
+        if (i1 - i0 + 1 >= mchunk) then    ! (a move per block was slower at N = 900)
           call move_range(i0, i1)
           i0 = i1 + 1
         end if

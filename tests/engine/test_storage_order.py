@@ -178,21 +178,24 @@ def test_every_step_moves_each_disk_by_the_force_at_its_state(every, walls):
     """The fused move (plain Euler) against the separate force evaluation
     (Simulation.forces: compute_forces over the whole list), step by step, with the
     storage as the start left it and re-sorted every 7 steps (head and back of
-    list_reach then nontrivial), in the channel and in the bulk box."""
-    p = pyflow.Params(N=900, phi=1.2, sigma_obs=3.0 if walls else 0.0, f_ext=0.1,
+    list_reach then nontrivial), in the channel and in the bulk box.  N = 4,000: the
+    disks move in several stretches (of 1,024 or more: forces_and_move's mchunk)."""
+    p = pyflow.Params(N=4000, phi=1.2, sigma_obs=6.0 if walls else 0.0, f_ext=0.1,
                       delta=0.2, walls=walls)
     sim = sim_of(p, every=every)
     sim.run(50)
     builds = sim.n_builds
     dtz = p.dt / p.zeta
     worst = 0.0
-    for _ in range(150):
+    for _ in range(120):
         f, x0 = sim.forces(), sim.unwrapped_positions
         sim.run(1)
         worst = max(worst, np.abs(sim.unwrapped_positions - (x0 + dtz * f)).max())
     assert worst < 1e-12
     assert sim.n_builds - builds >= 3                 # lists of several states
-    assert sim.n_pairs > 3 * 256                      # several blocks
+    m = sim.n_pairs
+    back, head = cells.list_reach(n=p.N, np=m, pi=sim._list.pi, pj=sim._list.pj)
+    assert back < 400 and head < 400                  # moves before the end (mchunk)
 
 
 def test_list_reach_bounds_every_pair():
