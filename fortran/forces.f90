@@ -38,10 +38,10 @@ contains
   ! 0 general alpha > 1.  walls, obstacle: 0 leaves that term out (a scene without it,
   ! or the pair step under the sub-step).  pery /= 0: periodic in y as well (the bulk
   ! box; shy holds the pairs' y offsets).  ysh = 0: the list has no y offsets (built
-  ! without y images: every shy is zero), and shy is not read (1.4 MB a step fewer
-  ! at N = 57,600); the Hertz and harmonic pairs then go two by two (one division
-  ! for both), so ysh must be the list's (pyflow_cells y_images) in every caller,
-  ! for the same bits.
+  ! without y images: every shy is zero); the Hertz and harmonic pairs then go two
+  ! by two (one division for both) and shy is not read (1.4 MB a step fewer at N =
+  ! 57,600), so ysh must be the list's (pyflow_cells y_images) in every caller, for
+  ! the same bits.
   ! fw(2, 0:n): the forces, summed with their two components side by side (column
   ! 0 unused: with it, the scatter's address of disk i is 16 i, one instruction
   ! fewer an access); tof /= 0 copies them into f(n, 2) at the end (needed with
@@ -77,7 +77,7 @@ contains
     logical(1), intent(inout) :: flag(*)
     integer, intent(inout) :: kc(*)
     integer, intent(out) :: nchg
-    real(real64) :: wk(2, nblk)
+    real(real64) :: wk(2, nblk), uk(nblk)
     logical(1) :: c
     integer :: i, j, k, k0, m, nv
     real(real64) :: fx, fy, am1, fm2, a1, a2, w1, w2
@@ -161,7 +161,8 @@ contains
     nchg = 0
     do k0 = 1, npairs, nblk
       m = min(npairs, k0 + nblk - 1)
-      call pair_block(n, x, npmax, k0, m, pi, pj, shx, shy, ivs, eps, am1, mode, ysh, wk)
+      call pair_block(n, x, npmax, k0, m, pi, pj, shx, shy, ivs, eps, am1, mode, ysh, wk, &
+                      uk)
       ! scatter (scatter_block; with the contact flags, the same adds in a loop here)
       if (flags == 0) then
         call scatter_block(n, npmax, k0, m, pi, pj, wk, fw)
@@ -190,8 +191,8 @@ contains
           flag(k) = c
         end do
       end if
-      if (measure /= 0) call pair_measure(n, x, npmax, k0, m, pi, pj, shx, shy, ivs, &
-                                          alpha, eps, mode, wk, pm, status, bad)
+      if (measure /= 0) call pair_measure(n, x, npmax, k0, m, pi, pj, shx, shy, alpha, &
+                                          mode, wk, uk, pm, status, bad)
     end do
 
     if (tof /= 0) then
@@ -206,7 +207,7 @@ contains
       do i = 1, n
         fm2 = max(fm2, f(i, 1)**2 + f(i, 2)**2)
       end do
-      meas(m_e_pair) = pm(1)
+      meas(m_e_pair) = eps / alpha * pm(1)
       meas(m_w_xx) = pm(2)
       meas(m_w_xy) = pm(3)
       meas(m_w_yy) = pm(4)
@@ -223,14 +224,15 @@ contains
 
   ! The pair forces of the list's pairs k0..m (a block, m - k0 < nblk) into
   ! wk(:, k - k0 + 1): f_ij = eps (1/s)^2 u^(alpha-1) / rho * r_ij with rho = r/s_ij and
-  ! u = max(0, 1-rho) (Eq. potential's force), exactly zero out of contact; mode, ysh
-  ! as compute_forces.  Branch-free loops, the choice of law outside them, so that each
+  ! u = max(0, 1-rho) (Eq. potential's force), exactly zero out of contact, and u into
+  ! uk(k - k0 + 1) (for pair_measure: a contact is u > 0); mode, ysh as compute_forces.  Branch-free loops, the choice of law outside them, so that each
   ! vectorises.
-  subroutine pair_block(n, x, npmax, k0, m, pi, pj, shx, shy, ivs, eps, am1, mode, ysh, wk)
+  subroutine pair_block(n, x, npmax, k0, m, pi, pj, shx, shy, ivs, eps, am1, mode, ysh, &
+                        wk, uk)
     integer, intent(in) :: n, npmax, k0, m, mode, ysh
     real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax), eps, am1
     integer, intent(in) :: pi(npmax), pj(npmax)
-    real(real64), intent(out) :: wk(2, nblk)
+    real(real64), intent(out) :: wk(2, nblk), uk(nblk)
     integer :: i, j, k, h, kb, kt
     real(real64) :: dx, dy, u, fr, is2, rho, dxb, dyb, ub, is2b, rhob, rab, frb
     ! The divider bounds these loops (square roots and a division a pair).  In the
@@ -238,7 +240,9 @@ contains
     ! and pair k + h share one division, 1/(rho_a rho_b), whose products with
     ! rho_b and rho_a are 1/rho_a and 1/rho_b to within 2 ulp (rho >= tiny_rho:
     ! no underflow).  The one-pair loops after them do the rest (an odd block's
-    ! last pair; every pair with y offsets or a general alpha).
+    ! last pair; every pair with y offsets or a general alpha), adding shy always (a
+    ! zero without y images: with the test in the loop gfortran vectorised it only
+    ! while the body stayed small enough to unswitch).
     kt = k0
     if (ysh == 0 .and. mode /= 0) then
       h = (m - k0 + 1) / 2
@@ -267,6 +271,8 @@ contains
           wk(2, k - k0 + 1) = fr * dy
           wk(1, kb - k0 + 1) = frb * dxb
           wk(2, kb - k0 + 1) = frb * dyb
+          uk(k - k0 + 1) = u
+          uk(kb - k0 + 1) = ub
         end do
       else                                 ! harmonic
         do k = k0, k0 + h - 1
@@ -292,6 +298,8 @@ contains
           wk(2, k - k0 + 1) = fr * dy
           wk(1, kb - k0 + 1) = frb * dxb
           wk(2, kb - k0 + 1) = frb * dyb
+          uk(k - k0 + 1) = u
+          uk(kb - k0 + 1) = ub
         end do
       end if
     end if
@@ -301,42 +309,42 @@ contains
         i = pi(k)
         j = pj(k)
         dx = x(i, 1) - x(j, 1) + shx(k)
-        dy = x(i, 2) - x(j, 2)
-        if (ysh /= 0) dy = dy + shy(k)
+        dy = x(i, 2) - x(j, 2) + shy(k)
         is2 = ivs(k) * ivs(k)
         rho = sqrt((dx * dx + dy * dy) * is2)
         u = max(0.0_real64, 1.0_real64 - rho)
         fr = eps * is2 * u * sqrt(u) / max(rho, tiny_rho)
         wk(1, k - k0 + 1) = fr * dx
         wk(2, k - k0 + 1) = fr * dy
+        uk(k - k0 + 1) = u
       end do
     case (2)                               ! harmonic: u^1
       do k = kt, m
         i = pi(k)
         j = pj(k)
         dx = x(i, 1) - x(j, 1) + shx(k)
-        dy = x(i, 2) - x(j, 2)
-        if (ysh /= 0) dy = dy + shy(k)
+        dy = x(i, 2) - x(j, 2) + shy(k)
         is2 = ivs(k) * ivs(k)
         rho = sqrt((dx * dx + dy * dy) * is2)
         u = max(0.0_real64, 1.0_real64 - rho)
         fr = eps * is2 * u / max(rho, tiny_rho)
         wk(1, k - k0 + 1) = fr * dx
         wk(2, k - k0 + 1) = fr * dy
+        uk(k - k0 + 1) = u
       end do
     case default                           ! general alpha > 1
       do k = k0, m
         i = pi(k)
         j = pj(k)
         dx = x(i, 1) - x(j, 1) + shx(k)
-        dy = x(i, 2) - x(j, 2)
-        if (ysh /= 0) dy = dy + shy(k)
+        dy = x(i, 2) - x(j, 2) + shy(k)
         is2 = ivs(k) * ivs(k)
         rho = sqrt((dx * dx + dy * dy) * is2)
         u = max(0.0_real64, 1.0_real64 - rho)
         fr = eps * is2 * u**am1 / max(rho, tiny_rho)
         wk(1, k - k0 + 1) = fr * dx
         wk(2, k - k0 + 1) = fr * dy
+        uk(k - k0 + 1) = u
       end do
     end select
   end subroutine pair_block
@@ -369,13 +377,17 @@ contains
   end subroutine scatter_block
 
   ! Pair energy, virial and contact count of the pairs k0..k1 from their pair forces
-  ! wk(:, k - k0 + 1), added to pm (e_pair, W_xx, W_xy, W_yy, contacts) in the list's
-  ! order.
-  subroutine pair_measure(n, x, npmax, k0, k1, pi, pj, shx, shy, ivs, alpha, eps, mode, &
-                          wk, pm, status, bad)
+  ! wk(:, k - k0 + 1) and u = 1 - r/s_ij uk(k - k0 + 1) (pair_block's: the contacts
+  ! and the overlaps the forces had), added to pm (sum of u^alpha, W_xx, W_xy, W_yy,
+  ! contacts) in the list's order; e_pair = (eps/alpha) pm(1) (compute_forces).  No
+  ! division and at most one square root a pair: the samples' own pass over the list
+  ! took 2.5% of a step sampled every 100 steps, with the distance's root and a
+  ! division by alpha a pair.
+  subroutine pair_measure(n, x, npmax, k0, k1, pi, pj, shx, shy, alpha, mode, wk, uk, &
+                          pm, status, bad)
     integer, intent(in) :: n, npmax, k0, k1, mode
-    real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), ivs(npmax), alpha, eps
-    real(real64), intent(in) :: wk(:, :)
+    real(real64), intent(in) :: x(n, 2), shx(npmax), shy(npmax), alpha
+    real(real64), intent(in) :: wk(:, :), uk(:)
     integer, intent(in) :: pi(npmax), pj(npmax)
     real(real64), intent(inout) :: pm(5)
     integer, intent(inout) :: status, bad
@@ -383,24 +395,24 @@ contains
     real(real64) :: dx, dy, r2, u, e, wxx, wxy, wyy, nc
     e = pm(1); wxx = pm(2); wxy = pm(3); wyy = pm(4); nc = pm(5)
     do k = k0, k1
+      u = uk(k - k0 + 1)
+      if (.not. (u > 0.0_real64)) cycle
       i = pi(k)
       j = pj(k)
       dx = x(i, 1) - x(j, 1) + shx(k)
       dy = x(i, 2) - x(j, 2) + shy(k)
       r2 = dx * dx + dy * dy
-      if (r2 * ivs(k)**2 >= 1.0_real64) cycle
       if (r2 == 0.0_real64 .and. status == st_ok) then
         status = st_coincident
         bad = i
       end if
-      u = 1.0_real64 - sqrt(r2) * ivs(k)
       select case (mode)
       case (1)
-        e = e + eps * u * u * sqrt(u) / alpha
+        e = e + u * u * sqrt(u)
       case (2)
-        e = e + 0.5_real64 * eps * u * u
+        e = e + u * u
       case default
-        e = e + eps * u**alpha / alpha
+        e = e + u**alpha
       end select
       wxx = wxx + dx * wk(1, k - k0 + 1)
       wxy = wxy + dx * wk(2, k - k0 + 1)

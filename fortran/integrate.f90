@@ -352,7 +352,7 @@ contains
     ! fw and xref back from L3 (docs/benchmarks_step.md).
     subroutine forces_and_move()
       integer :: k0, m, i0, i1
-      real(real64) :: wk(2, nblk)
+      real(real64) :: wk(2, nblk), uk(nblk)
       ! the fewest disks a move takes (48 KB of x, fw and xref: within L2): the moves'
       ! own overheads (a call, the flag, the vector loop's ends) cost more than the
       ! caches saved when every block moved its own disks, at N = 900
@@ -367,7 +367,7 @@ contains
       do k0 = 1, np, nblk
         m = min(np, k0 + nblk - 1)
         call pair_block(n, x, maxpairs, k0, m, pi, pj, shx, shy, ivs, prm(p_eps), &
-                        prm(p_alpha) - 1.0_real64, sws(w_mode), perl, wk)
+                        prm(p_alpha) - 1.0_real64, sws(w_mode), perl, wk, uk)
         call scatter_block(n, maxpairs, k0, m, pi, pj, wk, fw)
         i1 = n
         if (m < np) i1 = pi(m) - back - 1
