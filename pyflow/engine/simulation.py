@@ -472,6 +472,11 @@ class Simulation:
             part = left
             if every > 0 and left > 0:
                 if self.step % every == 0:
+                    # a sample due here first, in the storage it was reached in (as a
+                    # stretch that ended here with sampling on took it): the same
+                    # bits however the run was split
+                    if k and self.step % k == 0 and self._ctr.sampled != self.step:
+                        rows += self._call(0, k, 1)
                     self._resort()
                 part = min(left, every - self.step % every)
             rows += self._call(part, k, self._sample_slots(part, k))

@@ -9,7 +9,7 @@ import pytest
 
 import pyflow
 from pyflow.engine import order
-from pyflow.engine.kernels import cells
+from pyflow.engine.kernels import CTR, cells
 from pyflow.engine.numerics import Numerics
 
 from reference import forces_energy
@@ -42,10 +42,12 @@ def test_cell_order_is_columns_then_y_and_stable():
     same = np.diff(col) == 0
     assert np.all(np.diff(x[p, 1])[same] >= 0)
     assert np.array_equal(order.cell_order(x[p], lx=10.0, ly=10.0, column=1.5), np.arange(500))
-    o = order.compose(None, p)
-    q = rng.permutation(500)
-    assert np.array_equal(order.compose(o, q), p[q])
     assert np.array_equal(order.to_labels(order.to_storage(x, p), p), x)
+    # two re-sorts in a row: the composed order maps the twice-moved storage to labels
+    q = rng.permutation(500)
+    twice = order.to_storage(order.to_storage(x, p), q)
+    assert np.array_equal(order.to_labels(twice, order.compose(order.compose(None, p), q)),
+                          x)
 
 
 def test_re_sorted_storage_keeps_every_label_and_observable():
@@ -103,6 +105,26 @@ def test_re_sorted_run_is_split_and_restore_invariant_bit_for_bit():
         assert np.array_equal(getattr(s_back, col), getattr(s_one, col)[first:]), col
 
 
+def test_a_sample_at_a_re_sort_is_the_same_however_the_run_was_split():
+    """The sample due at a re-sort's step is taken before the re-sort, whether the
+    stretch before it sampled or not."""
+    a, b = sim_of(every=40), sim_of(every=40)
+    a.run(80)
+    b.run(79)
+    sa, sb = a.run(30, sample_every=10), b.run(31, sample_every=10)
+    assert sa.step[0] == 80 and sb.step[0] == 80
+    for col in ("energy", "W_xy", "drag_x", "max_disp"):
+        assert np.array_equal(getattr(sa, col), getattr(sb, col)), col
+
+
+def test_samples_of_a_re_sorted_run_are_the_unsorted_runs():
+    plain, moved = sim_of(every=0), sim_of(every=25)
+    sp, sm = plain.run(300, sample_every=20), moved.run(300, sample_every=20)
+    for col in ("energy", "W_xy", "drag_x", "v_x", "max_disp"):
+        np.testing.assert_allclose(getattr(sm, col), getattr(sp, col), rtol=1e-8,
+                                   atol=1e-12, err_msg=col)
+
+
 def test_friction_run_re_sorted_keeps_its_velocities_and_history():
     """The history moves with its disks: the solve's start (the extrapolation of the
     last three levels, two of them from before the re-sort at step 390) and the
@@ -120,6 +142,11 @@ def test_friction_run_re_sorted_keeps_its_velocities_and_history():
                                atol=1e-7)
     it_plain, it_moved = s_plain.cg_iters[1:].mean(), s_moved.cg_iters[1:].mean()
     assert it_plain > 3 and abs(it_moved - it_plain) < 0.03 * it_plain
+    # the contacts' fingerprint hashes labels: the same contacts, the same fingerprint
+    ctr = [dict(zip(CTR.names, s.get_state()["ctr"].tolist())) for s in (plain, moved)]
+    assert ctr[0]["contact_hash"] >= 0
+    assert ctr[1]["contact_hash"] == ctr[0]["contact_hash"]
+    assert ctr[1]["contact_jump"] == ctr[0]["contact_jump"]
 
 
 def test_errors_name_the_particle_by_its_label():
