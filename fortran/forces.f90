@@ -380,9 +380,8 @@ contains
   ! wk(:, k - k0 + 1) and u = 1 - r/s_ij uk(k - k0 + 1) (pair_block's: the contacts
   ! and the overlaps the forces had), added to pm (sum of u^alpha, W_xx, W_xy, W_yy,
   ! contacts) in the list's order; e_pair = (eps/alpha) pm(1) (compute_forces).  No
-  ! division and at most one square root a pair: the samples' own pass over the list
-  ! took 2.5% of a step sampled every 100 steps, with the distance's root and a
-  ! division by alpha a pair.
+  ! division and at most one square root a pair (this pass had the distance's root, a
+  ! division by alpha a pair and its own test of a contact, r^2 / s^2 < 1).
   subroutine pair_measure(n, x, npmax, k0, k1, pi, pj, shx, shy, alpha, mode, wk, uk, &
                           pm, status, bad)
     integer, intent(in) :: n, npmax, k0, k1, mode
