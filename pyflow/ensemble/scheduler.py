@@ -102,6 +102,7 @@ class Root:
         self.t_start, self.idle = time.perf_counter(), 0.0
         self.serial, self.handed = 0, {}           # hand-outs: a cancel names one
         self.held = None                           # the in-flight record as last written
+        self.stop_ckpts: set[str] = set()          # tasks checkpointed by the stop
 
     # ---- the ranks ---------------------------------------------------------------
     def note_holders(self) -> None:
@@ -177,8 +178,10 @@ class Root:
                     store.write_checkpoint(self.out, self.busy[src], msg)
             elif tag == TAG_RESULT:
                 self.finish(self.busy.pop(src), msg)
-            elif tag == TAG_STOPPED:
-                self.busy.pop(src, None)
+            elif tag == TAG_STOPPED:               # (its checkpoint came just before)
+                t = self.busy.pop(src, None)
+                if t is not None and self.work.keeps_checkpoints(t):
+                    self.stop_ckpts.add(t.task_id)
                 self.stopping = True
 
     # ---- the loop ----------------------------------------------------------------
@@ -192,6 +195,7 @@ class Root:
         if self.own is not None:
             if self.work.keeps_checkpoints(self.own.task):
                 store.write_checkpoint(self.out, self.own.task, self.own.checkpoint())
+                self.stop_ckpts.add(self.own.task.task_id)
             self.own = None
 
     def advance_own(self) -> bool:
@@ -259,8 +263,12 @@ class Root:
         if not self.stopping:
             return 0
         sig = stop_signal["sig"] or signal.SIGTERM
-        print(f"pyflow.ensemble: stopped by {signal.Signals(sig).name}; tasks in flight were "
-              "checkpointed. Rerun the same command to resume.", file=sys.stderr, flush=True)
+        k = len(self.stop_ckpts)
+        # the count, not a blanket claim: a stop between tasks checkpoints none
+        flying = (f"{k} task{'s' if k != 1 else ''} in flight checkpointed" if k else
+                  "no task was in flight")
+        print(f"pyflow.ensemble: stopped by {signal.Signals(sig).name}; {flying}. Rerun the "
+              "same command to resume.", file=sys.stderr, flush=True)
         return EXIT_SIGINT if sig == signal.SIGINT else EXIT_SIGTERM
 
 

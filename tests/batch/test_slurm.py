@@ -22,6 +22,7 @@ import pytest
 
 import slurm_local
 from pyflow import store
+from pyflow.store.layout import task_file
 
 pytestmark = [pytest.mark.slurm, pytest.mark.slow]
 
@@ -173,6 +174,25 @@ def wait_log(cluster, cwd, jid, pattern, timeout=180):
     raise AssertionError(f"job {jid}: no {pattern!r} in its log:\n{job_log(cwd, jid)}")
 
 
+def wait_fresh_task(cluster, d, jid, out, timeout=180) -> str:
+    """The id of a task not finished with exactly one checkpoint segment (it has most
+    of its chunks ahead), once there is one."""
+    parts = store.parts_dir(out)
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        segs: dict[str, int] = {}
+        for f in parts.glob("ckpt_*.h5"):
+            tid = f.name[len("ckpt_"):].split(".")[0]
+            segs[tid] = segs.get(tid, 0) + 1
+        for tid, k in segs.items():
+            if k == 1 and not task_file(out, tid).exists():
+                return tid
+        if cluster.job(jid).get("JobState") in TERMINAL:
+            break
+        time.sleep(0.05)
+    raise AssertionError(f"job {jid}: no task in flight:\n{job_log(d, jid)}")
+
+
 def finish_events(text: str) -> tuple[int, int]:
     """(tasks finished before the job, finished by its end) from its progress lines:
     with --log-every 0 every finished task prints one line."""
@@ -234,16 +254,21 @@ def test_scancel_term_stops_cleanly_and_resubmission_resumes(cluster, reference,
     c = submit(cluster, d, "term.h5", "--ntasks=2", "--time=10", STOP_MARGIN=560)
     m = wait_log(cluster, d, c, r"tasks ([1-9]\d*)/\d+ done")     # one task finished
     assert int(m.group(1)) < N_TASKS // 2, "the study ran too fast to be stopped mid-run"
+    # and a task surely in flight: one just past its first of 8 chunks (a TERM sent right
+    # after a finish could find both ranks between tasks, which checkpoints none)
+    fresh = wait_fresh_task(cluster, d, c, d / "term.h5")
     subprocess.run(["scancel", "--signal=TERM", c], env=cluster.env, check=True, timeout=30)
     info = wait_end(cluster, d, c)
     text = job_log(d, c)
     assert info["ExitCode"] == "143:0", text
-    assert "stopped by SIGTERM; tasks in flight were checkpointed" in text, text
+    m = re.search(r"stopped by SIGTERM; (\d+) tasks? in flight checkpointed", text)
+    assert m and int(m.group(1)) >= 1, text
     assert "the run exited with 143" in text                 # the batch shell went on
     assert "Traceback" not in text and "Killed" not in text and "Abort" not in text, text
     with store.open(d / "term.h5") as ens:
         stopped_at = len(ens)
-        assert ens.checkpoints, "tasks in flight were not checkpointed"
+        assert len(ens.checkpoints) == int(m.group(1)), (ens.checkpoints, text)
+        assert fresh in ens.checkpoints, (fresh, ens.checkpoints, text)
     assert 1 <= stopped_at < N_TASKS
     r = submit(cluster, d, "term.h5", "--ntasks=2", "--time=10")
     info = wait_end(cluster, d, r)

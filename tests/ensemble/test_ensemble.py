@@ -230,9 +230,13 @@ def test_signal_checkpoints_and_resume_is_bit_identical(long_reference, sig, nam
     _, err = p.communicate(timeout=120)
     assert p.returncode != 0
     assert f"stopped by {name}" in err and "Rerun the same command to resume" in err, err
+    m = re.search(rf"stopped by {name}; (?:(\d+) tasks? in flight checkpointed|no task "
+                  r"was in flight)\.", err)
+    assert m, err
     with store.open(d / out) as ens:              # opens, partial
         n_done = len(ens)
         assert ens.provenance["finished"] == ""
+        assert len(ens.checkpoints) == int(m.group(1) or 0), (ens.checkpoints, err)
     assert 1 <= n_done < 6
     r = run_cli(["summary", out], cwd=d)            # a stopped store says so
     assert r.returncode == 0 and f"incomplete: {n_done} of 6 tasks finished" in r.stdout
