@@ -80,7 +80,7 @@ contains
     real(real64) :: wk(2, nblk), uk(nblk)
     logical(1) :: c
     integer :: i, j, k, k0, m, nv
-    real(real64) :: fx, fy, am1, fm2, a1, a2, w1, w2
+    real(real64) :: fx, fy, am1, fm2
     real(real64) :: e_wall, e_obs, dragx, dragy, ytop, rad, gap, yi, pm(5)
     real(real64) :: lx, ly, w, sigma_obs, kw, alpha, eps, f_ext
     integer :: hit, mode, walls, obstacle, pery
@@ -163,33 +163,26 @@ contains
       m = min(npairs, k0 + nblk - 1)
       call pair_block(n, x, npmax, k0, m, pi, pj, shx, shy, ivs, eps, am1, mode, ysh, wk, &
                       uk)
-      ! scatter (scatter_block; with the contact flags, the same adds in a loop here)
-      if (flags == 0) then
-        call scatter_block(n, npmax, k0, m, pi, pj, wk, fw)
-      else
-        ! the contact flags in the same pass (a pass of their own over the forces was
-        ! 3.5% of a friction step at N = 14,400; a loop of its own, so that the
-        ! frictionless scatter_block stays as it was); each pair is written at
-        ! kc(nchg + 1) and kept by advancing nchg (branch-free: no contact change to
-        ! mispredict)
+      call scatter_block(n, npmax, k0, m, pi, pj, wk, fw)
+      if (flags /= 0) then
+        ! the contact flags from u (a contact is u > 0, i.e. rho < 1: contact_graph's
+        ! rule), in a loop of their own that the compiler vectorises, and the changed
+        ! pairs collected (at kc(nchg + 1), kept by advancing nchg: branch-free) only
+        ! in a block where some changed, most blocks of most steps none (the flags in
+        ! the scatter's loop, with its collection for every pair, cost 3 us a step at
+        ! N = 900, docs/benchmarks_step.md)
+        nv = 0
         do k = k0, m
-          i = pi(k)
-          j = pj(k)
-          w1 = wk(1, k - k0 + 1)
-          w2 = wk(2, k - k0 + 1)
-          a1 = fw(1, i) + w1
-          a2 = fw(2, i) + w2
-          fw(1, i) = a1
-          fw(2, i) = a2
-          a1 = fw(1, j) - w1
-          a2 = fw(2, j) - w2
-          fw(1, j) = a1
-          fw(2, j) = a2
-          c = abs(w1) + abs(w2) > 0.0_real64        ! (one compare: no branch)
-          kc(nchg + 1) = k
-          nchg = nchg + merge(1, 0, c .neqv. was(k))
+          c = uk(k - k0 + 1) > 0.0_real64
+          nv = nv + merge(1, 0, c .neqv. was(k))
           flag(k) = c
         end do
+        if (nv /= 0) then
+          do k = k0, m
+            kc(nchg + 1) = k
+            nchg = nchg + merge(1, 0, flag(k) .neqv. was(k))
+          end do
+        end if
       end if
       if (measure /= 0) call pair_measure(n, x, npmax, k0, m, pi, pj, shx, shy, alpha, &
                                           mode, wk, uk, pm, status, bad)
