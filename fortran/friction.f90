@@ -545,7 +545,8 @@ contains
   ! Solve (zeta I + b L) v = f by conjugate gradients preconditioned with symmetric
   ! Gauss-Seidel, M = (D + E) D^(-1) (D + E^T) (contact_rows), from the guess in x,
   ! until ||f - A v|| <= tol ||f|| (2-norm over all 2n components).
-  ! f(n, 2): the forces in the disks' order, replaced by zeta v (the force the
+  ! f(2, n): the forces in the disks' order, components side by side (as the forces'
+  ! sum fw holds them: run_steps' Euler step passes it, no copy), replaced by zeta v (the force the
   ! frictionless update would need for the same move) when the solve succeeds; x:
   ! the guess and then the solution v, in the sweeps' order (disk perm(i) in column
   ! i; the caller keeps its history so, and column n + 1 is the padding's zero).
@@ -572,10 +573,10 @@ contains
     integer, intent(in) :: up(wl, n), dn(wl, n), ous(n + 1), ou(max(1, nc)), &
                            ods(n + 1), od(max(1, nc)), perm(n)
     real(real64), intent(in) :: zeta, b, dg(n), di(n), sd(n), dgmax, tol
-    real(real64), intent(inout) :: f(n, 2), x(2, n + 1)
+    real(real64), intent(inout) :: f(2, n), x(2, n + 1)
     integer, intent(out) :: iters, status
     real(real64), intent(out) :: res
-    integer :: i, j, off(sgs_stride)
+    integer :: i, j0, c, jq, off(sgs_stride)
     real(real64) :: fn2, target2, rr, rrh, rrn, pq, al, beta, kappa, ratio, sv(2)
     real(real64) :: a1, a2, a3, a4, g1, g2, g3, g4
     logical :: verified
@@ -593,10 +594,10 @@ contains
     ! single running sum is one long chain of dependent additions; the order is fixed)
     a1 = 0.0_real64; a2 = 0.0_real64; a3 = 0.0_real64; a4 = 0.0_real64
     do i = 1, n - 1, 2
-      g1 = f(perm(i), 1)
-      g2 = f(perm(i), 2)
-      g3 = f(perm(i + 1), 1)
-      g4 = f(perm(i + 1), 2)
+      g1 = f(1, perm(i))
+      g2 = f(2, perm(i))
+      g3 = f(1, perm(i + 1))
+      g4 = f(2, perm(i + 1))
       fb(1, i) = g1
       fb(2, i) = g2
       fb(1, i + 1) = g3
@@ -607,8 +608,8 @@ contains
       a4 = a4 + g4 * g4
     end do
     if (mod(n, 2) == 1) then
-      g1 = f(perm(n), 1)
-      g2 = f(perm(n), 2)
+      g1 = f(1, perm(n))
+      g2 = f(2, perm(n))
       fb(1, n) = g1
       fb(2, n) = g2
       a1 = a1 + g1 * g1
@@ -620,8 +621,8 @@ contains
       do i = 1, n
         x(1, i) = fb(1, i) * di(i)
         x(2, i) = fb(2, i) * di(i)
-        f(perm(i), 1) = zeta * x(1, i)
-        f(perm(i), 2) = zeta * x(2, i)
+        f(1, perm(i)) = zeta * x(1, i)
+        f(2, perm(i)) = zeta * x(2, i)
       end do
       res = fn2                                 ! (non-finite as f)
       return
@@ -680,16 +681,21 @@ contains
     end if
     ! back into the disks' order, disk by disk, the sum removed in the same pass: a
     ! gather from x (a scatter into f, two stores per disk to distant lines, was 4% of
-    ! a step at N = 14,400; docs/benchmarks.md)
+    ! a step at N = 14,400; docs/benchmarks.md); disk j = j0 + c of a run of
+    ! sgs_stride sits at off(c) + j0 / sgs_stride + 1 (sweep_position, without its
+    ! division and remainder per disk)
     call sweep_rank_offsets(n, off)
-    do j = 1, n
-      i = sweep_position(j, off)
-      g1 = x(1, i) + sv(1)
-      g2 = x(2, i) + sv(2)
-      x(1, i) = g1
-      x(2, i) = g2
-      f(j, 1) = zeta * g1
-      f(j, 2) = zeta * g2
+    do j0 = 0, n - 1, sgs_stride
+      jq = j0 / sgs_stride + 1
+      do c = 1, min(sgs_stride, n - j0)
+        i = off(c) + jq
+        g1 = x(1, i) + sv(1)
+        g2 = x(2, i) + sv(2)
+        x(1, i) = g1
+        x(2, i) = g2
+        f(1, j0 + c) = zeta * g1
+        f(2, j0 + c) = zeta * g2
+      end do
     end do
   end subroutine solve_rows
 
@@ -763,11 +769,11 @@ contains
     real(real64) :: dgmax
     integer :: i
     allocate (dg(n), di(n), sd(n), up(wl, n), dn(wl, n), ous(n + 1), ods(n + 1), &
-              ou(max(1, nc)), od(max(1, nc)), deg(n), perm(n), fw(n, 2), x(2, n + 1))
+              ou(max(1, nc)), od(max(1, nc)), deg(n), perm(n), fw(2, n), x(2, n + 1))
     call rows_setup(n, nc, ci, cj, zeta, b, up, dn, ous, ou, ods, od, deg, dg, di, sd, &
                     dgmax)
     call sweep_order(n, perm)
-    fw = f
+    fw = transpose(f)
     do i = 1, n
       x(1, i) = v(perm(i), 1)
       x(2, i) = v(perm(i), 2)

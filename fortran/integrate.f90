@@ -264,15 +264,18 @@ contains
         moved = status == st_ok
       else if (.not. fsmp) then
         call compute_forces(n, x, maxpairs, np, pi, pj, shx, shy, ivs, prm, sws, perl, 0, &
-                            fw, f, merge(0, 1, plain), meas, status, bad, merge(1, 0, fric), &
+                            fw, f, merge(0, 1, method == 1), meas, status, bad, merge(1, 0, fric), &
                             cflag(:, 3 - cur), cflag(:, cur), kc, nchg, merge(0, 1, fset), &
                             nb, bnd)
       end if
       fset = .false.
       fsmp = .false.
       if (status /= st_ok) exit
-      if (fric) then
-        call friction_solve(x, f, spare(1), .false.)
+      if (fric .and. method == 1) then     ! (the solve reads and writes fw itself)
+        call friction_solve(x, fw(:, 1:n), spare(1), .false.)
+        if (status /= st_ok) exit
+      else if (fric) then
+        call friction_solve_nk(x, f, spare(1), .false.)
         if (status /= st_ok) exit
       end if
       if (method == 2) then
@@ -281,7 +284,7 @@ contains
         if (redo) cycle                    ! the predictor left the skin: rebuild first
       end if
       if (moved) then                      ! (forces_and_move did it)
-      else if (plain) then
+      else if (method == 1) then           ! (plain, or friction's zeta v in fw)
         call euler_move_w(n, 1, n, dtz, half2, f_ext, fw, xref, x, over, bad)
       else
         call euler_move(n, dtz, half2, f_ext, f, fw, xref, x, over, bad)
@@ -489,7 +492,7 @@ contains
                           cflag(:, 3 - cur), cflag(:, cur), kc, nchg, 1, nb, bnd)
       if (status /= st_ok) return
       if (fric) then
-        call friction_solve(xp, fp, spare(2), .true.)
+        call friction_solve_nk(xp, fp, spare(2), .true.)
         if (status /= st_ok) return
       end if
       do j = 1, n
@@ -507,7 +510,7 @@ contains
     ! predictor's solution, at x(t)).
     subroutine friction_solve(xa, fa, slot, ahead)
       real(real64), intent(in) :: xa(n, 2)
-      real(real64), intent(inout) :: fa(n, 2)
+      real(real64), intent(inout) :: fa(2, n)
       integer, intent(in) :: slot
       logical, intent(in) :: ahead
       integer :: it
@@ -543,6 +546,19 @@ contains
                       fa, hs(:, :, slot), cg_tol, cg_maxit, it, res, status)
       ctr(c_cg) = ctr(c_cg) + it
     end subroutine friction_solve
+
+    ! friction_solve for forces fa(n, 2) (Heun's f and fp), through a copy with the
+    ! components side by side
+    subroutine friction_solve_nk(xa, fa, slot, ahead)
+      real(real64), intent(in) :: xa(n, 2)
+      real(real64), intent(inout) :: fa(n, 2)
+      integer, intent(in) :: slot
+      logical, intent(in) :: ahead
+      real(real64), allocatable :: f2(:, :)
+      f2 = transpose(fa)
+      call friction_solve(xa, f2, slot, ahead)
+      fa = transpose(f2)
+    end subroutine friction_solve_nk
 
   end subroutine run_steps
 
