@@ -5,7 +5,9 @@ is relaxed without friction, then for every b / zeta in (0.1, 1, 10) and cg_tol 
 (1e-6, 1e-8, 1e-10, 1e-12) relaxed further with that friction (so that the solve's
 history and the contact network are those of the friction model), and timed against
 the frictionless step of the same state: the repeats alternate a frictionless block
-and a friction block of the same steps, and each time is the best of its blocks, so
+and a friction block, each of the same steps from the same settled state (the same
+work in every repeat: the physics does not vary between them), and each time is the
+best of its blocks, so
 that both are measured in the same quiet moments of a shared machine (whose speed
 wanders in bursts of seconds) and the ratio is not shifted by them.  Prints one line
 per setting and a JSON record: microseconds per step (best of the repeats), the ratio
@@ -52,10 +54,15 @@ def friction_costs(N: int, steps: int, relax: int, settle: int, repeats: int = 5
             fr = Simulation(base.replace(b=b * base.zeta, cg_tol=tol), seed=seed)
             fr.set_state(start)
             fr.run(settle)
+            settled = fr.get_state()
             ref = Simulation(base, seed=seed)
-            ref.set_state(start)
             t_ref, t, its = np.inf, np.inf, []
             for _ in range(repeats):             # interleaved: the same moments
+                # every block the same steps from the same state, so that the best of
+                # the repeats filters the machine's noise, not the physics (a block
+                # with fewer contact changes needs fewer iterations)
+                ref.set_state(settled)
+                fr.set_state(settled)
                 t_ref = min(t_ref, _block(ref, steps)[0])
                 dt_block, it_block = _block(fr, steps)
                 t = min(t, dt_block)

@@ -932,8 +932,9 @@ def test_the_friction_benchmark_records():
     """pyflow.studies.bench_friction (docs/benchmarks.md's friction table) at a small
     size: one record per (b / zeta, cg_tol), its ratio the two timings' quotient, and its
     iterations per step those of the same steps run here one at a time from the same
-    state (the timing itself is the benchmark's business, not a test's); the iterations
-    do not fall as cg_tol tightens."""
+    state, every repeat the same 30 steps from the settled state (the timing itself is
+    the benchmark's business, not a test's); the iterations do not fall as cg_tol
+    tightens."""
     from pyflow.studies import bench_friction as bf
     recs = bf.friction_costs(N=900, steps=30, relax=300, settle=30, repeats=2)
     assert [(r["b_over_zeta"], r["cg_tol"]) for r in recs] == \
@@ -946,7 +947,9 @@ def test_the_friction_benchmark_records():
     fr = Simulation(base.replace(b=1.0, cg_tol=1e-8), seed=1)
     fr.set_state(sim.get_state())
     fr.run(30)
-    per_step = fr.run(60, sample_every=1).cg_iters[1:]
+    per_step = fr.run(30, sample_every=1).cg_iters[1:]         # (the next 30 differ)
+    assert per_step.mean() != pytest.approx(fr.run(30, sample_every=1).cg_iters[1:].mean(),
+                                            rel=1e-12)
     rec = next(r for r in recs if r["b_over_zeta"] == 1.0 and r["cg_tol"] == 1e-8)
     assert rec["cg_iters_per_step"] == pytest.approx(per_step.mean(), rel=1e-12)
     for b in bf.B_OVER_ZETA:
