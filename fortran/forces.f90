@@ -52,8 +52,9 @@ contains
   ! bnd(1:nb(1), 1) and bnd(1:nb(2), 2), built with the list); nb(k) < 0 visits every
   ! disk (sample_state: a state off the step loop's list).
   ! flags /= 0 (the friction solve's contacts, pyflow_integrate): flag(k) whether pair
-  ! k of the list is in contact (its force nonzero: the one definition of a contact
-  ! in a step, which the friction's rows are built from), nchg the number of pairs
+  ! k of the list is in contact (u = 1 - rho > 0, i.e. rho < 1, contact_graph's rule:
+  ! the one definition of a contact in a step, which the friction's rows are built
+  ! from), nchg the number of pairs
   ! where it differs from was(k) (the flags of the call before on the same list) and
   ! kc(1:nchg) those pairs in the list's order; with flags = 0, was, flag and kc are
   ! not touched (size 1 will do) and nchg = 0.

@@ -94,7 +94,7 @@ contains
   end function pair_hash
 
   ! The same edges from the contact flags of the list (pyflow_forces compute_forces'
-  ! flags: a pair is in contact exactly when its force is nonzero, u = 1 - rho > 0),
+  ! flags: a pair is in contact exactly when u = 1 - rho > 0, contact_graph's rho < 1),
   ! which needs no distances.  Used by run_steps for a fresh build of the rows (the
   ! first solve on a list, or when rows_update refuses) and by rows_of_contacts.
   pure subroutine contacts_from_flags(npmax, npairs, pi, pj, flag, ci, cj, nc)

@@ -103,6 +103,7 @@ class Root:
         self.serial, self.handed = 0, {}           # hand-outs: a cancel names one
         self.held = None                           # the in-flight record as last written
         self.stop_ckpts: set[str] = set()          # tasks checkpointed by the stop
+        self.wrote: dict[int, bool] = {}           # rank -> its last checkpoint written
 
     # ---- the ranks ---------------------------------------------------------------
     def note_holders(self) -> None:
@@ -174,13 +175,14 @@ class Root:
                 self.busy.pop(src, None)           # a cancelled task's rank asks again
                 self.give(src)
             elif tag == TAG_CKPT:
-                if self.work.keeps_checkpoints(self.busy[src]):
+                self.wrote[src] = self.work.keeps_checkpoints(self.busy[src])
+                if self.wrote[src]:
                     store.write_checkpoint(self.out, self.busy[src], msg)
             elif tag == TAG_RESULT:
                 self.finish(self.busy.pop(src), msg)
-            elif tag == TAG_STOPPED:               # (its checkpoint came just before)
-                t = self.busy.pop(src, None)
-                if t is not None and self.work.keeps_checkpoints(t):
+            elif tag == TAG_STOPPED:               # (its checkpoint came just before:
+                t = self.busy.pop(src, None)       # counted if it was written then)
+                if t is not None and self.wrote.get(src, False):
                     self.stop_ckpts.add(t.task_id)
                 self.stopping = True
 
