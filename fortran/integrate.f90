@@ -25,7 +25,8 @@
 !              held during a call in the solve's own order (run_steps' hs) and
 !              written back at its end
 ! The trajectory does not depend on how the steps are split into calls nor on the
-! sampling: measurements use their own force evaluation and never feed the update.
+! sampling: a sample's forces are the step's own bit for bit (the plain Euler step
+! after a sample moves from them), and the measurements never feed the update.
 !
 ! Bubble-bubble friction (b > 0, the paper's perspective): each step solves
 ! (zeta I + b L) v = f at the step's positions (pyflow_friction) and moves

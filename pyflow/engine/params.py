@@ -84,7 +84,8 @@ class Params:
     alpha: float = key(2.5, lo=1.0, lo_open=True, doc=(
         "exponent of the pair potential (eps/alpha)(1 - r/s_ij)^alpha: 2.5 Hertz, "
         "2 harmonic"))
-    f_ext: float = key(1e-3, allowed="any finite f_ext", unit="eps / sigma-bar", doc=(
+    f_ext: float = key(1e-3, allowed="any finite f_ext; f_ext >= 0 in a config",
+                       unit="eps / sigma-bar", doc=(
         "the constant drive along x on every disk (replaced by [search] f_ext in a drive "
         "search)"))
     dt: float = key(0.1, lo=0.0, lo_open=True, unit="t0", doc="the Euler step")
